@@ -1,0 +1,300 @@
+"""Load ``config/*.yaml`` into a frozen :class:`~airspring_rt.config.StandConfig`.
+
+Rules (each has a test in ``tests/test_config_loader.py``):
+
+* every key of the file must be a field of the schema (unknown key -> error, with the keys
+  that are allowed at that level);
+* every field without a default must be present (missing key -> error);
+* every quantity is written with a unit of the right dimension and lies inside the field's
+  range (wrong dimension / out of range -> error naming the range);
+* ``base: other.yaml`` (relative to the file) loads another file first and overlays this one
+  on it, key by key; errors still name the file and line the offending value came from;
+* ``overrides`` (dotted YAML key paths -> values, from a scenario's ``set:``) are applied last.
+
+Errors are :class:`~airspring_rt.errors.ConfigError` and name file, line, key, what was found
+and what is allowed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, Literal, TypeVar, get_args, get_origin
+
+from airspring_rt.app.units import QuantityError, parse_quantity, registry
+from airspring_rt.app.yamlsrc import load_yaml
+from airspring_rt.config import StandConfig
+from airspring_rt.errors import ConfigError
+
+T = TypeVar("T")
+
+_MAX_BASE_DEPTH = 4
+
+
+@dataclasses.dataclass
+class _Origin:
+    """Where each dotted key path came from: (file, line)."""
+
+    top_file: str
+    where: dict[str, tuple[str, int | None]] = dataclasses.field(default_factory=dict)
+
+    def of(self, path: str) -> tuple[str, int | None]:
+        p = path
+        while p:
+            if p in self.where:
+                return self.where[p]
+            cut = p.rfind(".")
+            p = p[:cut] if cut > 0 else ""
+        return (self.top_file, None)
+
+    def error(self, path: str, problem: str, **kw: Any) -> ConfigError:
+        file, line = self.of(path)
+        return ConfigError(file, path, problem, line=line, **kw)
+
+
+def _overlay(
+    base: dict[str, Any],
+    top: Mapping[str, Any],
+    prefix: str,
+    origin: _Origin,
+    file: str,
+    lines: Mapping[str, int],
+) -> None:
+    for key, value in top.items():
+        path = f"{prefix}.{key}" if prefix else key
+        origin.where[path] = (file, lines.get(path))
+        if isinstance(value, Mapping) and isinstance(base.get(key), dict):
+            _overlay(base[key], value, path, origin, file, lines)
+        else:
+            base[key] = _deep_copy(value)
+            _mark_all(value, path, origin, file, lines)
+
+
+def _mark_all(value: Any, path: str, origin: _Origin, file: str, lines: Mapping[str, int]) -> None:
+    if isinstance(value, Mapping):
+        for k, v in value.items():
+            sub = f"{path}.{k}"
+            origin.where[sub] = (file, lines.get(sub))
+            _mark_all(v, sub, origin, file, lines)
+
+
+def _deep_copy(value: Any) -> Any:
+    if isinstance(value, Mapping):
+        return {k: _deep_copy(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_deep_copy(v) for v in value]
+    return value
+
+
+def _read_with_bases(path: Path, origin: _Origin, depth: int = 0) -> dict[str, Any]:
+    doc = load_yaml(path)
+    if not isinstance(doc.data, dict):
+        raise ConfigError(str(path), "", "the file must be a mapping of keys to values")
+    data = dict(doc.data)
+    merged: dict[str, Any] = {}
+    base = data.pop("base", None)
+    if base is not None:
+        if not isinstance(base, str):
+            raise ConfigError(
+                str(path), "base", "must be a file name", found=base, line=doc.line("base")
+            )
+        if depth >= _MAX_BASE_DEPTH:
+            raise ConfigError(str(path), "base", "too many nested bases", line=doc.line("base"))
+        base_path = (path.parent / base).resolve()
+        if not base_path.is_file():
+            raise ConfigError(
+                str(path),
+                "base",
+                "base file not found",
+                found=str(base_path),
+                line=doc.line("base"),
+            )
+        merged = _read_with_bases(base_path, origin, depth + 1)
+    _overlay(merged, data, "", origin, str(path), doc.lines)
+    return merged
+
+
+def apply_overrides(
+    data: dict[str, Any],
+    overrides: Mapping[str, Any],
+    origin: _Origin,
+    file: str,
+    lines: Mapping[str, int] | None = None,
+    line_prefix: str = "",
+) -> None:
+    """Set dotted YAML key paths (``bleed.nozzle_coefficient``) in ``data``."""
+    for dotted, value in overrides.items():
+        parts = str(dotted).split(".")
+        node = data
+        for part in parts[:-1]:
+            nxt = node.get(part)
+            if not isinstance(nxt, dict):
+                nxt = {}
+                node[part] = nxt
+            node = nxt
+        node[parts[-1]] = value
+        line = (lines or {}).get(f"{line_prefix}.{dotted}" if line_prefix else str(dotted))
+        origin.where[str(dotted)] = (file, line)
+
+
+def _field_kind(tp: Any) -> tuple[str, Any]:
+    """Classify an annotation: ('section', cls) | ('optional_section', cls) | ('int'|'str'|
+    'bool'|'float', None) | ('choice', options)."""
+    origin = get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in get_args(tp) if a is not type(None)]
+        if len(args) == 1 and dataclasses.is_dataclass(args[0]):
+            return ("optional_section", args[0])
+    if origin is Literal:
+        return ("choice", get_args(tp))
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
+        return ("section", tp)
+    if tp is int:
+        return ("int", None)
+    if tp is float:
+        return ("float", None)
+    if tp is bool:
+        return ("bool", None)
+    if tp is str:
+        return ("str", None)
+    raise TypeError(f"unsupported config annotation {tp!r}")
+
+
+def _bound(bound: str | float | None, si_unit: str) -> float | None:
+    if bound is None or isinstance(bound, int | float):
+        return None if bound is None else float(bound)
+    return parse_quantity(bound, si_unit, pressure_kind=None if "psi" not in bound else "gauge")
+
+
+def _allowed_text(meta: Mapping[str, Any], si_unit: str) -> str:
+    lo, hi = meta.get("lo"), meta.get("hi")
+    unit = si_unit or "a number"
+    rng = f"{lo} .. {hi}" if lo is not None or hi is not None else "any value"
+    return f"a quantity in {unit} units, {rng}"
+
+
+def build(cls: type[T], data: Any, path: str, origin: _Origin) -> T:
+    """Build dataclass ``cls`` from the mapping ``data`` found at dotted ``path``."""
+    if not isinstance(data, Mapping):
+        raise origin.error(path, "must be a mapping of keys", found=data)
+    hints = typing.get_type_hints(cls)
+    fields = [f for f in dataclasses.fields(cls) if not f.metadata.get("internal")]  # type: ignore[arg-type]
+    by_key = {f.metadata["key"]: f for f in fields}
+    for key in data:
+        if key not in by_key:
+            sub = f"{path}.{key}" if path else str(key)
+            raise origin.error(
+                sub, "unknown key", found=key, allowed="one of " + ", ".join(sorted(by_key))
+            )
+    kwargs: dict[str, Any] = {}
+    for f in fields:
+        key = f.metadata["key"]
+        sub = f"{path}.{key}" if path else key
+        kind, extra = _field_kind(hints[f.name])
+        if key not in data:
+            if f.default is not dataclasses.MISSING:
+                continue
+            allowed = f.metadata.get("doc") or None
+            raise origin.error(sub, "missing key", allowed=allowed)
+        raw = data[key]
+        if kind in ("section", "optional_section"):
+            if raw is None and kind == "optional_section":
+                kwargs[f.name] = None
+            else:
+                kwargs[f.name] = build(extra, raw, sub, origin)
+        elif kind == "choice":
+            if raw not in extra:
+                raise origin.error(
+                    sub, "not an allowed choice", found=raw, allowed=" | ".join(map(str, extra))
+                )
+            kwargs[f.name] = raw
+        elif kind == "bool":
+            if not isinstance(raw, bool):
+                raise origin.error(sub, "must be true or false", found=raw)
+            kwargs[f.name] = raw
+        elif kind == "str":
+            if not isinstance(raw, str) or not raw:
+                raise origin.error(sub, "must be a non-empty string", found=raw)
+            kwargs[f.name] = raw
+        elif kind == "int":
+            if isinstance(raw, bool) or not isinstance(raw, int):
+                raise origin.error(sub, "must be a whole number", found=raw)
+            lo, hi = f.metadata.get("lo"), f.metadata.get("hi")
+            if (lo is not None and raw < lo) or (hi is not None and raw > hi):
+                raise origin.error(sub, "out of range", found=raw, allowed=f"{lo} .. {hi}")
+            kwargs[f.name] = raw
+        else:  # float quantity
+            si_unit = f.metadata["unit"]
+            pressure_kind = None
+            if f.name.endswith("_gauge_pa"):
+                pressure_kind = "gauge"
+            elif f.name.endswith("_abs_pa"):
+                pressure_kind = "abs"
+            elif f.name.endswith("_pa"):
+                pressure_kind = "gauge"  # pressure differences: psi or psig both read as psi
+            try:
+                value = parse_quantity(
+                    raw, si_unit, pressure_kind=pressure_kind, weight=bool(f.metadata.get("weight"))
+                )
+            except QuantityError as exc:
+                raise origin.error(
+                    sub, str(exc), found=raw, allowed=_allowed_text(f.metadata, si_unit)
+                ) from exc
+            lo = _bound(f.metadata.get("lo"), si_unit)
+            hi = _bound(f.metadata.get("hi"), si_unit)
+            if (lo is not None and value < lo) or (hi is not None and value > hi):
+                raise origin.error(
+                    sub, "out of range", found=raw, allowed=_allowed_text(f.metadata, si_unit)
+                )
+            kwargs[f.name] = value
+    return cls(**kwargs)
+
+
+def _cross_checks(cfg: StandConfig, origin: _Origin) -> None:
+    """Relations between keys that no single range can express."""
+    v, lim = cfg.vehicle, cfg.limits
+    if v.weight_min_n >= v.weight_max_n:
+        raise origin.error("vehicle.weight_min", "must be below vehicle.weight_max")
+    if v.drain_weight_min_fraction >= v.drain_weight_max_fraction:
+        raise origin.error(
+            "vehicle.drain_weight_min_fraction", "must be below drain_weight_max_fraction"
+        )
+    if lim.exciter_travel_m > lim.stop_travel_m:
+        raise origin.error("limits.exciter_travel", "must not exceed limits.stop_travel")
+    if lim.relief.setpoint_gauge_pa >= lim.pressure_rating_gauge_pa:
+        raise origin.error("limits.relief.setpoint", "must be below limits.pressure_rating")
+    if cfg.supply.pressure_low_gauge_pa >= cfg.supply.pressure_gauge_pa:
+        raise origin.error("supply.pressure_low", "must be below supply.pressure")
+    pot = cfg.sensors.potentiometer
+    if pot.voltage_at_design_height_v > pot.adc_full_scale_v:
+        raise origin.error(
+            "sensors.potentiometer.voltage_at_design_height", "must be inside the ADC's full scale"
+        )
+    if cfg.sim is not None and not (v.weight_min_n <= cfg.sim.initial_weight_n <= v.weight_max_n):
+        raise origin.error(
+            "sim.initial_weight", "must lie inside vehicle.weight_min .. vehicle.weight_max"
+        )
+
+
+def load_config(
+    path: str | Path,
+    overrides: Mapping[str, Any] | None = None,
+    *,
+    overrides_file: str = "<overrides>",
+    overrides_lines: Mapping[str, int] | None = None,
+    overrides_prefix: str = "",
+) -> StandConfig:
+    """Load, validate and freeze a stand configuration. Raises :class:`ConfigError`."""
+    registry()  # build pint's registry once, before any timing matters
+    p = Path(path)
+    origin = _Origin(str(p))
+    data = _read_with_bases(p, origin)
+    if overrides:
+        apply_overrides(data, overrides, origin, overrides_file, overrides_lines, overrides_prefix)
+    cfg = build(StandConfig, data, "", origin)
+    cfg = dataclasses.replace(cfg, source=str(p))
+    _cross_checks(cfg, origin)
+    return cfg

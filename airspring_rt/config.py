@@ -1,0 +1,327 @@
+"""Typed, frozen configuration of the stand, in SI units.
+
+The YAML files (``config/langley.yaml``, ``config/sim.yaml``) write every quantity with its
+unit ("7.25 in", "60 s", "15e-5 in^2/s"); the loader (:mod:`airspring_rt.app.config_loader`,
+which alone imports yaml and pint) converts them once, at load time, into these dataclasses.
+Attribute names carry their SI unit (``design_height_m``); the YAML key is the name without
+it (``design_height``). Each field's metadata declares its YAML key, its SI unit, the range
+the loader enforces and a one-line meaning; the loader is driven entirely by that metadata,
+so the schema lives in exactly one place.
+
+Pressures: names ending in ``_gauge_pa`` are gauge, ``_abs_pa`` absolute (see the paper
+notes, item 3: the paper mixes both and the distinction matters by a factor of up to 2).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+# Conventional standard gravity: used only to turn a mass written as "8000 lb" into a weight.
+STANDARD_GRAVITY_M_S2 = 9.80665
+
+
+def q(
+    key: str,
+    unit: str,
+    lo: str | float | None = None,
+    hi: str | float | None = None,
+    doc: str = "",
+    default: Any = dataclasses.MISSING,
+    weight: bool = False,
+) -> Any:
+    """Declare a quantity field.
+
+    ``unit`` is the SI unit the value is stored in (a pint unit expression, "" for
+    dimensionless). ``lo``/``hi`` are inclusive bounds written with units ("1 in").
+    ``weight=True`` accepts a mass ("8000 lb") as well as a force and stores newtons.
+    """
+    meta = {"key": key, "unit": unit, "lo": lo, "hi": hi, "doc": doc, "weight": weight}
+    if default is dataclasses.MISSING:
+        return field(metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+def section(key: str, doc: str = "", default: Any = dataclasses.MISSING) -> Any:
+    """Declare a nested section (a dataclass-typed field)."""
+    meta = {"key": key, "doc": doc}
+    if default is dataclasses.MISSING:
+        return field(metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+def plain(key: str, doc: str = "", default: Any = dataclasses.MISSING) -> Any:
+    """Declare a non-quantity field (str, int, bool, choice)."""
+    meta = {"key": key, "doc": doc, "lo": None, "hi": None}
+    if default is dataclasses.MISSING:
+        return field(metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+def count(key: str, lo: int, hi: int, doc: str = "", default: Any = dataclasses.MISSING) -> Any:
+    """Declare an integer field with an inclusive range."""
+    meta = {"key": key, "doc": doc, "lo": lo, "hi": hi}
+    if default is dataclasses.MISSING:
+        return field(metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+@dataclass(frozen=True)
+class SpringConfig:
+    """The bellows pair (paper: DESCRIPTION, eq. (2), TESTS)."""
+
+    bellows_count: int = count("bellows_count", 1, 8, "number of bellows in parallel")
+    effective_area_m2: float = q(
+        "effective_area", "m^2", "10 in^2", "5000 in^2", "A_H, all bellows, at h = H (fig. 7)"
+    )
+    area_slope_m: float = q("area_slope", "m", "0 in", "200 in", "l in A = A_H - l*dh (fig. 8)")
+    design_height_m: float = q("design_height", "m", "1 in", "40 in", "H, unstressed height")
+    volume_per_bellows_m3: float = q(
+        "volume_per_bellows", "m^3", "10 in^3", "100000 in^3", "water volume of one bellows at H"
+    )
+    sidewall_damping_n_s_per_m: float = q(
+        "sidewall_damping", "N*s/m", "0 lbf*s/in", "1000 lbf*s/in", "lambda_W (bounce tests)"
+    )
+    gamma: float = q("gamma", "", 1.0, 1.7, "ratio of specific heats of air")
+
+    @property
+    def volume_design_m3(self) -> float:
+        """V_H: all bellows at h = H (paper notes item 1: 2 x 2175 in^3)."""
+        return self.bellows_count * self.volume_per_bellows_m3
+
+    @property
+    def volume_slope_m2(self) -> float:
+        """A_W = V_H / H (eq. (2))."""
+        return self.volume_design_m3 / self.design_height_m
+
+
+@dataclass(frozen=True)
+class AirConfig:
+    """The gas (eq. (5)) and the surroundings."""
+
+    temperature_k: float = q(
+        "temperature", "K", "200 K", "400 K", "spring air temperature T (RT sets tau_N)"
+    )
+    gas_constant_j_per_kg_k: float = q(
+        "gas_constant", "J/(kg*K)", "200 J/(kg*K)", "400 J/(kg*K)", "specific gas constant R"
+    )
+    atmospheric_pressure_abs_pa: float = q(
+        "atmospheric_pressure", "Pa", "8 psi", "16 psi", "p_atm, absolute"
+    )
+    gravity_m_s2: float = q(
+        "gravity", "m/s^2", "9.7 m/s^2", "9.9 m/s^2", "g used in m = W/g (paper: 386 in/s^2)"
+    )
+
+    @property
+    def rt_m2_s2(self) -> float:
+        """R*T in J/kg (= m^2/s^2)."""
+        return self.gas_constant_j_per_kg_k * self.temperature_k
+
+
+@dataclass(frozen=True)
+class BleedConfig:
+    """The fixed-area bleed nozzle and its solenoid (eq. (8), appendix A)."""
+
+    nozzle_coefficient_m2_s: float = q(
+        "nozzle_coefficient",
+        "m^2/s",
+        "1e-7 in^2/s",
+        "1e-1 in^2/s",
+        "K_N: weight flow w_N = K_N * p_abs (paper notes item 2)",
+    )
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """The vehicle and its drain programme (SUMMARY, appendix C)."""
+
+    weight_min_n: float = q(
+        "weight_min", "N", "100 lbf", "1e6 lbf", "lightest vehicle", weight=True
+    )
+    weight_max_n: float = q(
+        "weight_max", "N", "100 lbf", "1e6 lbf", "heaviest vehicle", weight=True
+    )
+    reference_weight_fraction: float = q(
+        "reference_weight_fraction", "", 0.05, 1.0, "where the tuning rules are evaluated (C)"
+    )
+    max_drain_rate_n_s: float = q(
+        "max_drain_rate", "N/s", "0 lbf/s", "10000 lbf/s", "fastest weight reduction", weight=True
+    )
+    drain_weight_min_fraction: float = q(
+        "drain_weight_min_fraction", "", 0.01, 1.0, "lowest weight reached in a drain test (C)"
+    )
+    drain_weight_max_fraction: float = q(
+        "drain_weight_max_fraction", "", 0.01, 1.0, "heaviest weight at which drains start (C)"
+    )
+
+    @property
+    def reference_weight_n(self) -> float:
+        return self.reference_weight_fraction * self.weight_max_n
+
+
+@dataclass(frozen=True)
+class ReliefConfig:
+    """The relief valves (DESCRIPTION: they keep the spring below the bellows rating)."""
+
+    setpoint_gauge_pa: float = q("setpoint", "Pa", "1 psi", "1000 psi", "cracking pressure")
+    full_open_overpressure_pa: float = q(
+        "full_open_overpressure", "Pa", "0.1 psi", "100 psi", "rise above set-point to full flow"
+    )
+    capacity_kg_s: float = q("capacity", "kg/s", "0.001 lb/s", "100 lb/s", "flow when fully open")
+
+
+@dataclass(frozen=True)
+class LimitsConfig:
+    """Travel and pressure limits and the hardware that enforces them."""
+
+    stop_travel_m: float = q("stop_travel", "m", "0.05 in", "3 in", "mechanical stops, +/- about H")
+    exciter_travel_m: float = q("exciter_travel", "m", "0.01 in", "3 in", "exciter stroke, +/-")
+    personnel_pressure_gauge_pa: float = q(
+        "personnel_pressure", "Pa", "1 psi", "200 psi", "zone must be clear above this gauge"
+    )
+    pressure_rating_gauge_pa: float = q(
+        "pressure_rating", "Pa", "1 psi", "2000 psi", "bellows manufacturer's rating, gauge"
+    )
+    pressure_margin_fraction: float = q(
+        "pressure_margin_fraction", "", 0.0, 0.5, "required margin below the relief set-point"
+    )
+    stop_stiffness_n_m: float = q(
+        "stop_stiffness", "N/m", "1000 lbf/in", "1e9 lbf/in", "contact stiffness of the stops"
+    )
+    stop_damping_n_s_per_m: float = q(
+        "stop_damping", "N*s/m", "0 lbf*s/in", "1e7 lbf*s/in", "contact damping of the stops"
+    )
+    relief: ReliefConfig = section("relief", "relief valves")
+
+
+@dataclass(frozen=True)
+class RequirementsConfig:
+    """Design requirements that ``airspringctl design`` checks."""
+
+    natural_frequency_max_at_min_weight_hz: float = q(
+        "natural_frequency_max_at_min_weight", "Hz", "0.1 Hz", "50 Hz", "paper: 4.5 Hz"
+    )
+    natural_frequency_max_at_max_weight_hz: float = q(
+        "natural_frequency_max_at_max_weight", "Hz", "0.1 Hz", "50 Hz", "paper: 1.8 Hz"
+    )
+    tau_ratio_min: float = q("tau_ratio_min", "", 1.0, 10000.0, "tau_N/tau_n validity (>= 100)")
+
+
+@dataclass(frozen=True)
+class ValveConfig:
+    """The supply control valve and its electropneumatic actuator (appendix C)."""
+
+    characteristic: Literal["linear", "equal_percentage"] = plain(
+        "characteristic", "flow vs opening; equal_percentage compensates gain (C1)"
+    )
+    rangeability: float = q("rangeability", "", 2.0, 1000.0, "equal-percentage: max/min flow")
+    flow_capacity_kg_s: float = q(
+        "flow_capacity", "kg/s", "0.001 lb/s", "100 lb/s", "full-open choked flow at rated supply"
+    )
+    critical_pressure_ratio: float = q(
+        "critical_pressure_ratio", "", 0.1, 0.9, "downstream/upstream ratio for choking"
+    )
+    actuator_time_constant_s: float = q(
+        "actuator_time_constant", "s", "0.1 ms", "5 s", "first-order lag of the positioner"
+    )
+    actuator_rate_limit_per_s: float = q(
+        "actuator_rate_limit", "1/s", 0.01, 1000.0, "max opening change per second (fraction)"
+    )
+    deadband: float = q("deadband", "", 0.0, 0.2, "positioner deadband, fraction of travel")
+    hysteresis: float = q("hysteresis", "", 0.0, 0.2, "stem friction band, fraction of travel")
+
+
+@dataclass(frozen=True)
+class SupplyConfig:
+    """The high-pressure air supply."""
+
+    pressure_gauge_pa: float = q("pressure", "Pa", "10 psi", "5000 psi", "rated supply, gauge")
+    pressure_low_gauge_pa: float = q(
+        "pressure_low", "Pa", "1 psi", "5000 psi", "below this the supply cannot hold max weight"
+    )
+    valve: ValveConfig = section("valve", "supply control valve")
+
+
+@dataclass(frozen=True)
+class PotentiometerConfig:
+    """Rectilinear film potentiometer on a stabilised DC supply (DESCRIPTION)."""
+
+    supply_v: float = q("supply", "V", "1 V", "200 V", "stabilised supply")
+    gain_v_per_m: float = q("gain", "V/m", "0.1 V/in", "1000 V/in", "G_f")
+    voltage_at_design_height_v: float = q(
+        "voltage_at_design_height", "V", "0 V", "200 V", "E_0 for h = H"
+    )
+    adc_bits: int = count("adc_bits", 8, 24, "ADC resolution")
+    adc_full_scale_v: float = q("adc_full_scale", "V", "1 V", "200 V", "ADC input range 0..FS")
+    noise_rms_v: float = q("noise_rms", "V", "0 V", "10 V", "sensor + wiring noise")
+
+
+@dataclass(frozen=True)
+class PressureSensorConfig:
+    """A gauge-pressure transducer into an ADC."""
+
+    range_gauge_pa: float = q("range", "Pa", "1 psi", "10000 psi", "full scale, gauge")
+    adc_bits: int = count("adc_bits", 8, 24, "ADC resolution")
+    noise_rms_pa: float = q("noise_rms", "Pa", "0 psi", "100 psi", "noise")
+
+
+@dataclass(frozen=True)
+class SensorsConfig:
+    potentiometer: PotentiometerConfig = section("potentiometer")
+    spring_pressure: PressureSensorConfig = section("spring_pressure")
+    supply_pressure: PressureSensorConfig = section("supply_pressure")
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    """The digital controller's timing (gains come with the controller)."""
+
+    loop_rate_hz: float = q("loop_rate", "Hz", "20 Hz", "5000 Hz", "fixed control-loop rate")
+
+    @property
+    def period_ns(self) -> int:
+        return round(1e9 / self.loop_rate_hz)
+
+
+@dataclass(frozen=True)
+class CanConfig:
+    """CAN bus of the real stand; python-can interface names."""
+
+    interface: Literal["socketcan", "virtual", "udp_multicast"] = plain("interface")
+    channel: str = plain("channel", "socketcan: can0; virtual: any name")
+    bitrate_bps: int = count("bitrate", 10_000, 1_000_000, "bus bitrate")
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """The simulated plant that stands in for the hardware (``config/sim.yaml``)."""
+
+    initial_weight_n: float = q(
+        "initial_weight", "N", "100 lbf", "1e6 lbf", "vehicle weight at start", weight=True
+    )
+    start: Literal["at_height", "on_stops"] = plain("start", "initial state of the vehicle")
+    max_step_s: float = q(
+        "max_step", "s", "1 us", "10 ms", "largest integration sub-step of the plant"
+    )
+    seed: int = count("seed", 0, 2**31 - 1, "noise generator seed")
+
+
+@dataclass(frozen=True)
+class StandConfig:
+    """The whole stand. ``source`` is the file it was loaded from (for messages)."""
+
+    stand_id: str = plain("stand_id", "names recordings and telemetry")
+    display_units: Literal["us", "si"] = plain("display_units", "units of human output")
+    spring: SpringConfig = section("spring")
+    air: AirConfig = section("air")
+    bleed: BleedConfig = section("bleed")
+    vehicle: VehicleConfig = section("vehicle")
+    limits: LimitsConfig = section("limits")
+    requirements: RequirementsConfig = section("requirements")
+    supply: SupplyConfig = section("supply")
+    sensors: SensorsConfig = section("sensors")
+    control: ControlConfig = section("control")
+    can: CanConfig = section("can")
+    sim: SimConfig | None = section("sim", "simulated plant; absent on the real stand", None)
+    source: str = field(default="<memory>", metadata={"internal": True})

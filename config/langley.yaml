@@ -1,0 +1,97 @@
+# The Langley air-spring stand of Dixon & Pearson (1966), as the paper describes it.
+# Every quantity carries its unit; the loader converts to SI once (pint) and checks ranges.
+# Values marked "(assumed)" are not in the paper; they are engineering choices of ours and
+# each says why. See ../shared/PAPER_NOTES.md for how the paper's garbled passages read.
+stand_id: langley-1966
+display_units: us            # us: lb, in, psig, Hz | si: N, m, Pa, Hz
+
+spring:                      # DESCRIPTION, eq. (2), TESTS
+  bellows_count: 2
+  effective_area: "552 in^2"        # A_H of both bellows at h = H (fig. 7, TESTS)
+  area_slope: "40.3 in"             # l, A = A_H - l*dh (fig. 8, at 40,750 lb)
+  design_height: "7.25 in"          # H, unstressed height
+  volume_per_bellows: "2175 in^3"   # water volume at H; V_H = 2 x 2175 in^3, A_W = V_H/H = 600 in^2
+  sidewall_damping: "7 lbf*s/in"    # lambda_W from bounce tests (includes the lateral cables)
+  gamma: 1.4                        # adiabatic compression of air
+
+air:
+  temperature: "539.67 degR"        # 80 degF: gives tau_N = 60 s with K_N below (paper notes 2)
+  gas_constant: "287.05 J/(kg*K)"   # dry air
+  atmospheric_pressure: "14.7 psia"
+  gravity: "386 in/s^2"             # the paper's g (m = W/g)
+
+bleed:
+  nozzle_coefficient: "15e-5 in^2/s"  # K_N as tested; weight flow w_N = K_N*p (p absolute, psi)
+
+vehicle:
+  weight_min: "8000 lb"
+  weight_max: "100000 lb"
+  reference_weight_fraction: 0.5    # tuning rules evaluated at 50 % of maximum weight (appendix C)
+  max_drain_rate: "670 lb/s"        # 1 % of maximum weight per second (SUMMARY, appendix C)
+  drain_weight_min_fraction: 0.2    # drains run between 20 % ...
+  drain_weight_max_fraction: 0.8    # ... and 80 % of maximum weight (appendix C)
+
+limits:
+  stop_travel: "0.5 in"             # mechanical stops on the jig and inside the bellows, +/- about H
+  exciter_travel: "0.25 in"         # smallest exciter's displacement limit, +/-
+  personnel_pressure: "20 psig"     # nobody inside the enclosure above this
+  # Bellows rating (assumed): each bellows carries ~50,000 lb at H (DESCRIPTION), i.e. ~181 psig;
+  # we take a 250 psig rating, and the relief valves crack at 205 psig: above the 188 psig that
+  # 100,000 lb needs on the upper stop (A = A_H - l*0.5 in), below the rating.
+  pressure_rating: "250 psig"
+  pressure_margin_fraction: 0.05    # design check: max operating pressure 5 % below relief
+  stop_stiffness: "2e5 lbf/in"      # (assumed) steel stop on rubber pad: stiff against k_s ~ 2e4
+  stop_damping: "400 lbf*s/in"      # (assumed) ~ critically damps 100,000 lb on the stop pad
+  relief:
+    setpoint: "205 psig"
+    full_open_overpressure: "10 psi"
+    capacity: "2 lb/s"              # (assumed) far above the supply valve's capacity
+
+requirements:                       # DESCRIPTION, requirement (2)
+  natural_frequency_max_at_min_weight: "4.5 Hz"
+  natural_frequency_max_at_max_weight: "1.8 Hz"
+  tau_ratio_min: 100                # tau_N/tau_n >= 100: validity of the linear analysis (B8)
+
+supply:
+  # (assumed) a 300 psig receiver: enough to fill 100,000 lb (181 psig) subsonically.
+  pressure: "300 psig"
+  pressure_low: "220 psig"          # below this the supply cannot hold the heaviest vehicle with margin
+  valve:                            # single-seated globe valve, electropneumatic positioner
+    characteristic: linear          # linear | equal_percentage (appendix C gain compensation)
+    rangeability: 50                # equal-percentage valves only
+    flow_capacity: "0.25 lb/s"      # (assumed) choked flow full open at rated supply; bleed needs <= 0.03
+    critical_pressure_ratio: 0.528  # air
+    actuator_time_constant: "50 ms" # (assumed) positioner lag, well above the 2 Hz spring mode
+    actuator_rate_limit: "5 1/s"    # (assumed) full stroke in 0.2 s (fraction of travel per second)
+    deadband: 0.0                   # ideal positioner; the figure-10 scenario sets a deadband
+    hysteresis: 0.0
+
+sensors:
+  potentiometer:                    # rectilinear film potentiometer on a stabilised 100 V supply
+    supply: "100 V"
+    gain: "10 V/in"                 # G_f: 10 in electrical stroke over 100 V (assumed)
+    voltage_at_design_height: "50 V"  # E_0 at h = H: mid-stroke
+    adc_bits: 16                    # 1.5 mV per count = 0.00015 in
+    adc_full_scale: "100 V"
+    noise_rms: "2 mV"
+  spring_pressure:
+    range: "300 psig"
+    adc_bits: 16
+    noise_rms: "0.02 psi"
+  supply_pressure:
+    range: "500 psig"
+    adc_bits: 12
+    noise_rms: "0.2 psi"
+
+control:
+  # 250 Hz: the suspension mode is near 2 Hz and the tuned loop's poles sit below 1.5 Hz, so
+  # 4 ms is more than 100 samples per spring period (PAPER_NOTES 16: 5 ms already reproduces the
+  # continuous step response within 1 %). The exciter shakes the vehicle at 5-200 Hz: the ADC node
+  # averages over each 4 ms report (boxcar, first null at 250 Hz) and the two filter lags
+  # (tau_a ~ 0.13 s) attenuate what still aliases (200 Hz folds to 50 Hz: -65 dB through the lags).
+  loop_rate: "250 Hz"
+
+can:                                # the real stand
+  interface: socketcan
+  channel: can0
+  bitrate: 500000
