@@ -67,7 +67,7 @@ def count(key: str, lo: int, hi: int, doc: str = "", default: Any = dataclasses.
     return field(default=default, metadata=meta)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class SpringConfig:
     """The bellows pair (paper: DESCRIPTION, eq. (2), TESTS)."""
 
@@ -96,7 +96,7 @@ class SpringConfig:
         return self.volume_design_m3 / self.design_height_m
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class AirConfig:
     """The gas (eq. (5)) and the surroundings."""
 
@@ -119,7 +119,7 @@ class AirConfig:
         return self.gas_constant_j_per_kg_k * self.temperature_k
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class BleedConfig:
     """The fixed-area bleed nozzle and its solenoid (eq. (8), appendix A)."""
 
@@ -132,7 +132,7 @@ class BleedConfig:
     )
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class VehicleConfig:
     """The vehicle and its drain programme (SUMMARY, appendix C)."""
 
@@ -160,7 +160,7 @@ class VehicleConfig:
         return self.reference_weight_fraction * self.weight_max_n
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class ReliefConfig:
     """The relief valves (DESCRIPTION: they keep the spring below the bellows rating)."""
 
@@ -171,7 +171,7 @@ class ReliefConfig:
     capacity_kg_s: float = q("capacity", "kg/s", "0.001 lb/s", "100 lb/s", "flow when fully open")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class LimitsConfig:
     """Travel and pressure limits and the hardware that enforces them."""
 
@@ -195,7 +195,7 @@ class LimitsConfig:
     relief: ReliefConfig = section("relief", "relief valves")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class RequirementsConfig:
     """Design requirements that ``airspringctl design`` checks."""
 
@@ -208,7 +208,7 @@ class RequirementsConfig:
     tau_ratio_min: float = q("tau_ratio_min", "", 1.0, 10000.0, "tau_N/tau_n validity (>= 100)")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class ValveConfig:
     """The supply control valve and its electropneumatic actuator (appendix C)."""
 
@@ -232,7 +232,7 @@ class ValveConfig:
     hysteresis: float = q("hysteresis", "", 0.0, 0.2, "stem friction band, fraction of travel")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class SupplyConfig:
     """The high-pressure air supply."""
 
@@ -243,7 +243,7 @@ class SupplyConfig:
     valve: ValveConfig = section("valve", "supply control valve")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class PotentiometerConfig:
     """Rectilinear film potentiometer on a stabilised DC supply (DESCRIPTION)."""
 
@@ -257,7 +257,7 @@ class PotentiometerConfig:
     noise_rms_v: float = q("noise_rms", "V", "0 V", "10 V", "sensor + wiring noise")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class PressureSensorConfig:
     """A gauge-pressure transducer into an ADC."""
 
@@ -266,25 +266,60 @@ class PressureSensorConfig:
     noise_rms_pa: float = q("noise_rms", "Pa", "0 psi", "100 psi", "noise")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class SensorsConfig:
     potentiometer: PotentiometerConfig = section("potentiometer")
     spring_pressure: PressureSensorConfig = section("spring_pressure")
     supply_pressure: PressureSensorConfig = section("supply_pressure")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
+class ExplicitGainsConfig:
+    """Controller settings written out instead of computed by the paper's rules."""
+
+    G_0: float = q("G_0", "", 1.0, 1e5, "type 0 loop gain G_f G_p G_c A_H/(K_N k_l) at reference")
+    tau_a_s: float = q("tau_a", "s", "1 ms", "10 s", "first filter lag")
+    tau_b_s: float = q("tau_b", "s", "1 ms", "10 s", "second filter lag")
+    G_i: float = q("G_i", "", 1e-4, 100.0, "integral-plus-proportional gain")
+    tau_i_s: float = q("tau_i", "s", "1 ms", "100 s", "integral time")
+
+
+@dataclass(frozen=True, kw_only=True)
 class ControlConfig:
-    """The digital controller's timing (gains come with the controller)."""
+    """The digital controller: timing, gains and what it does beyond the paper."""
 
     loop_rate_hz: float = q("loop_rate", "Hz", "20 Hz", "5000 Hz", "fixed control-loop rate")
+    gains: Literal["auto", "explicit"] = plain(
+        "gains", "auto: the paper's rules at the reference weight; explicit: explicit_gains"
+    )
+    g0_scale: float = q("g0_scale", "", 0.01, 10.0, "multiplies the rule's G_0 (figure 10: 1/3)")
+    explicit_gains: ExplicitGainsConfig | None = section(
+        "explicit_gains", "used when gains: explicit", None
+    )
+    gain_compensation: Literal["none", "valve", "pressure"] = plain(
+        "gain_compensation",
+        "none | valve (G_c ∝ w_c as appendix C's valve) | pressure (G_0 held constant, C1)",
+    )
+    compensation_filter_s: float = q(
+        "compensation_filter", "s", "10 ms", "100 s", "low-pass on the pressure used to schedule"
+    )
+    setpoint_slew_m_s: float = q(
+        "setpoint_slew", "m/s", "0 in/s", "10 in/s", "limit on operator set-point changes (0: off)"
+    )
+    start_slew_m_s: float = q(
+        "start_slew", "m/s", "0.001 in/s", "10 in/s", "set-point ramp from the measured height at arm"
+    )
+    feedforward: bool = plain("feedforward", "feed a known weight rate forward into the flow")
+    integrator_limit_v: float = q(
+        "integrator_limit", "V", "0.1 V", "1e4 V", "bound on the type 1 integrator's output"
+    )
 
     @property
     def period_ns(self) -> int:
         return round(1e9 / self.loop_rate_hz)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class CanConfig:
     """CAN bus of the real stand; python-can interface names."""
 
@@ -293,7 +328,7 @@ class CanConfig:
     bitrate_bps: int = count("bitrate", 10_000, 1_000_000, "bus bitrate")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class SimConfig:
     """The simulated plant that stands in for the hardware (``config/sim.yaml``)."""
 
@@ -307,7 +342,7 @@ class SimConfig:
     seed: int = count("seed", 0, 2**31 - 1, "noise generator seed")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class StandConfig:
     """The whole stand. ``source`` is the file it was loaded from (for messages)."""
 

@@ -90,6 +90,15 @@ control:
   # averages over each 4 ms report (boxcar, first null at 250 Hz) and the two filter lags
   # (tau_a ~ 0.13 s) attenuate what still aliases (200 Hz folds to 50 Hz: -65 dB through the lags).
   loop_rate: "250 Hz"
+  gains: auto                       # auto: paper's rules at 50 % of max weight | explicit
+  g0_scale: 1.0                     # figure 10 used one third of the rule's G_0
+  # explicit_gains: {G_0: 413, tau_a: "132 ms", tau_b: "132 ms", G_i: 0.0709, tau_i: "93.3 ms"}
+  gain_compensation: pressure       # none | valve (appendix C's equal-percentage valve) | pressure (C1)
+  compensation_filter: "2 s"        # the schedule follows weight, not the 2 Hz bounce
+  setpoint_slew: "0 in/s"           # 0: operator steps are steps (the paper's step tests)
+  start_slew: "0.1 in/s"            # after arming, the set-point ramps from where the vehicle is
+  feedforward: true                 # drain rate fed forward into the supply flow (beyond the paper)
+  integrator_limit: "100 V"         # type 1 E_0 command stays inside the potentiometer's range
 
 can:                                # the real stand
   interface: socketcan

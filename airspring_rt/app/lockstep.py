@@ -1,0 +1,300 @@
+"""Lockstep virtual-time runner: the real control cycle against the simulated plant, one cycle
+then one plant period, as fast as the CPU allows. Deterministic: nothing depends on the wall
+clock except the measured execution times in the reports.
+
+Used by ``airspringctl scenario run``, by the closed-loop tests and by the benchmarks.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+import typing
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from airspring_rt.app.scenario import Action, Scenario
+from airspring_rt.cycle import Command, CommandKind, ControlCycle, CycleReport, Mode, State
+from airspring_rt.io import IoPort
+from drivers.recorder import McapRecorder, schema_for_fields
+from sim_plant.stand import DirectIo, SimulatedStand
+
+CYCLE_TOPIC = "/airspring/cycle"
+PLANT_TOPIC = "/sim/plant"
+EVENTS_TOPIC = "/airspring/events"
+
+# Per-cycle columns kept in memory for metrics, plots and tests (SI).
+COLUMNS = (
+    "t_s", "height_m", "height_command_m", "height_target_m", "height_error_m",
+    "pressure_gauge_pa", "valve_command", "valve_position", "flow_command_kg_s",
+    "weight_n", "true_height_m", "true_pressure_gauge_pa", "exciter_enabled", "bleed_open",
+    "armed", "exec_ns", "integral_vs", "feedforward_kg_s", "saturated",
+)  # fmt: skip
+
+_REPORT_FIELDS = {
+    f.name: f.type for f in dataclasses.fields(CycleReport) if f.name not in ("results",)
+}
+
+
+def _report_schema() -> dict[str, Any]:
+    hints = typing.get_type_hints(CycleReport)
+    fields: dict[str, Any] = {}
+    for name in _REPORT_FIELDS:
+        tp = hints[name]
+        if name == "faults":
+            fields[name] = list[str]
+        else:
+            fields[name] = tp
+    return schema_for_fields(fields, title="airspring.CycleReport")
+
+
+_PLANT_SCHEMA = schema_for_fields(
+    {
+        "t_ns": int, "height_m": float, "velocity_m_s": float, "pressure_gauge_pa": float,
+        "weight_n": float, "air_mass_kg": float, "valve_position": float, "valve_command": float,
+        "bleed_open": bool, "exciter_force_n": float, "supply_pressure_gauge_pa": float,
+    },
+    title="airspring.sim.PlantTruth",
+)  # fmt: skip
+_EVENT_SCHEMA = schema_for_fields(
+    {"t_ns": int, "t_s": float, "kind": str, "name": str, "detail": str},
+    title="airspring.Event",
+)
+
+
+def report_to_dict(r: CycleReport) -> dict[str, Any]:
+    d = {name: getattr(r, name) for name in _REPORT_FIELDS}
+    d["state"] = r.state.value
+    d["mode"] = r.mode.value
+    d["faults"] = list(r.faults)
+    return d
+
+
+@dataclass
+class RunResult:
+    scenario: Scenario
+    columns: dict[str, np.ndarray]
+    events: list[dict[str, Any]]
+    commands: list[dict[str, Any]]
+    final: dict[str, Any]
+    wall_s: float
+    cycles: int
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def column(self, name: str) -> np.ndarray:
+        return self.columns[name]
+
+    def window(self, t0_s: float, t1_s: float) -> np.ndarray:
+        t = self.columns["t_s"]
+        return (t >= t0_s) & (t <= t1_s)
+
+
+@dataclass
+class _Pending:
+    t_ns: int
+    command: Command
+    label: str
+
+
+class LockstepRunner:
+    """Runs one scenario. ``make_io`` builds the I/O port around the simulated stand (direct
+    by default; the CAN issue plugs the simulated ECUs in here)."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        *,
+        make_io: Callable[[SimulatedStand], IoPort] | None = None,
+        recorder: McapRecorder | None = None,
+    ) -> None:
+        self.scn = scenario
+        cfg = scenario.cfg
+        self.stand = SimulatedStand(cfg, scenario.weight_n, scenario.start)  # type: ignore[arg-type]
+        self.io: IoPort = make_io(self.stand) if make_io else DirectIo(self.stand)
+        self.cycle = ControlCycle(cfg, self.io, time.perf_counter_ns)
+        self.recorder = recorder
+        self.period_ns = cfg.control.period_ns
+        self.events: list[dict[str, Any]] = []
+        self.commands: list[dict[str, Any]] = []
+        self._pending: list[_Pending] = []
+        self._seq = 0
+        if recorder is not None:
+            recorder.register(CYCLE_TOPIC, "airspring.CycleReport", _report_schema())
+            recorder.register(PLANT_TOPIC, "airspring.sim.PlantTruth", _PLANT_SCHEMA)
+            recorder.register(EVENTS_TOPIC, "airspring.Event", _EVENT_SCHEMA)
+
+    # -- timeline -------------------------------------------------------------------------
+
+    def _event(self, t_ns: int, kind: str, name: str, detail: str) -> None:
+        ev = {"t_ns": t_ns, "t_s": t_ns * 1e-9, "kind": kind, "name": name, "detail": detail}
+        self.events.append(ev)
+        if self.recorder is not None:
+            self.recorder.write(EVENTS_TOPIC, t_ns, ev)
+
+    def _command(self, kind: CommandKind, value: float = 0.0, mode: Mode | None = None) -> Command:
+        self._seq += 1
+        return Command(kind, value, mode, source="scenario", seq=self._seq)
+
+    def _apply_action(self, a: Action, t_ns: int) -> list[tuple[Command, str]]:
+        """Plant-side actions happen here; controller-side ones become commands."""
+        st = self.stand
+        args = a.args
+        do = a.do
+        simple = {
+            "arm": CommandKind.ARM, "disarm": CommandKind.DISARM, "reset": CommandKind.RESET,
+            "exciter_request": CommandKind.EXCITER_REQUEST,
+            "exciter_release": CommandKind.EXCITER_RELEASE,
+        }  # fmt: skip
+        if do in simple:
+            return [(self._command(simple[do]), do)]
+        if do == "mode":
+            return [(self._command(CommandKind.MODE, mode=Mode(args["value"])), do)]
+        if do == "step":
+            return [(self._command(CommandKind.STEP, args["value"]), do)]
+        if do == "set_height":
+            return [(self._command(CommandKind.SET_HEIGHT, args["value"]), do)]
+        out: list[tuple[Command, str]] = []
+        detail = "applied to the simulated plant"
+        if do == "weight_ramp":
+            w = st.state.weight_n
+            target = args["to"]
+            rate = -args["rate"] if target < w else args["rate"]
+            st.set_weight_ramp(rate, target)
+            if args.get("inform", True):
+                out.append((self._command(CommandKind.WEIGHT_RATE, rate), do))
+                end = t_ns + round(abs(target - w) / args["rate"] * 1e9)
+                self._pending.append(
+                    _Pending(end, self._command(CommandKind.WEIGHT_RATE, 0.0), "weight_ramp_end")
+                )
+            detail = f"weight {w:.0f} N -> {target:.0f} N at {rate:.1f} N/s"
+        elif do == "exciter":
+            st.set_exciter(args["force"], args["frequency"])
+            if args.get("request", True):
+                kind = CommandKind.EXCITER_REQUEST if args["force"] > 0 else CommandKind.EXCITER_RELEASE
+                out.append((self._command(kind), do))
+            detail = f"exciter {args['force']:.1f} N at {args['frequency']:.2f} Hz"
+        elif do == "force_pulse":
+            st.add_pulse(args["force"], args["duration"])
+            detail = f"pulse {args['force']:.1f} N for {args['duration'] * 1e3:.1f} ms"
+        elif do == "supply":
+            st.set_supply_pressure(args["pressure"])
+            detail = f"supply pressure {args['pressure']:.0f} Pa gauge"
+        elif do == "input":
+            io = self.io
+            name, value = args["name"], args["value"]
+            if isinstance(io, DirectIo):
+                if name == "estop":
+                    io.estop_ok = value == "released"
+                else:
+                    io.zone_clear = value == "clear"
+            detail = f"{name} {value}"
+        self.commands.append(
+            {"t_s": t_ns * 1e-9, "do": do, "accepted": True, "reason": detail, "line": a.line}
+        )
+        self._event(t_ns, "plant", do, detail)
+        return out
+
+    # -- the run --------------------------------------------------------------------------
+
+    def run(self) -> RunResult:
+        scn = self.scn
+        period = self.period_ns
+        n_cycles = round(scn.duration_s * 1e9 / period) + 1
+        dt_s = period * 1e-9
+        actions = list(scn.timeline)
+        ai = 0
+        cols: dict[str, list[float]] = {c: [] for c in COLUMNS}
+        rec = self.recorder
+        last_state: State | None = None
+        last_mode: Mode | None = None
+        labels: dict[int, tuple[str, int | None]] = {}
+        h_design = scn.cfg.spring.design_height_m
+        del h_design
+        p_atm = self.stand.params.atmospheric_pressure_abs_pa
+        wall0 = time.perf_counter()
+        r: CycleReport | None = None
+        for k in range(n_cycles):
+            t = k * period
+            cmds: list[Command] = []
+            while ai < len(actions) and actions[ai].t_ns <= t:
+                a = actions[ai]
+                for c, label in self._apply_action(a, t):
+                    labels[c.seq] = (label, a.line)
+                    cmds.append(c)
+                ai += 1
+            due = [p for p in self._pending if p.t_ns <= t]
+            if due:
+                self._pending = [p for p in self._pending if p.t_ns > t]
+                for p in due:
+                    labels[p.command.seq] = (p.label, None)
+                    cmds.append(p.command)
+            r = self.cycle.run(t, cmds)
+            for res in r.results:
+                label, line = labels.pop(res.command.seq, (res.command.kind.value, None))
+                self.commands.append(
+                    {"t_s": t * 1e-9, "do": label, "accepted": res.accepted, "reason": res.reason,
+                     "line": line}
+                )  # fmt: skip
+                self._event(t, "command", label, ("accepted: " if res.accepted else "refused: ") + res.reason)
+            if r.state is not last_state:
+                self._event(t, "state", r.state.value, f"state {r.state.value}")
+                last_state = r.state
+            if r.mode is not last_mode:
+                self._event(t, "mode", r.mode.value, f"mode {r.mode.value}")
+                last_mode = r.mode
+            st = self.stand.state
+            truth = self.stand.truth() if rec is not None else None
+            cols["t_s"].append(t * 1e-9)
+            cols["height_m"].append(r.height_m)
+            cols["height_command_m"].append(r.height_command_m)
+            cols["height_target_m"].append(r.height_target_m)
+            cols["height_error_m"].append(r.height_error_m)
+            cols["pressure_gauge_pa"].append(r.pressure_gauge_pa)
+            cols["valve_command"].append(r.valve_command)
+            cols["valve_position"].append(st.valve_position)
+            cols["flow_command_kg_s"].append(r.flow_command_kg_s)
+            cols["weight_n"].append(st.weight_n)
+            cols["true_height_m"].append(st.height_m)
+            cols["true_pressure_gauge_pa"].append(st.pressure_abs_pa - p_atm)
+            cols["exciter_enabled"].append(float(r.exciter_enabled))
+            cols["bleed_open"].append(float(r.bleed_open))
+            cols["armed"].append(float(r.state is State.ARMED))
+            cols["exec_ns"].append(float(r.exec_ns))
+            cols["integral_vs"].append(r.integral_vs)
+            cols["feedforward_kg_s"].append(r.feedforward_kg_s)
+            cols["saturated"].append(float(r.saturated))
+            if rec is not None:
+                rec.write(CYCLE_TOPIC, t, report_to_dict(r))
+                rec.write(PLANT_TOPIC, t, truth)
+            if k < n_cycles - 1:
+                self.stand.advance(dt_s)
+        wall = time.perf_counter() - wall0
+        assert r is not None
+        final = {"state": r.state.value, "mode": r.mode.value, "exciter_enabled": r.exciter_enabled}
+        return RunResult(
+            scenario=scn,
+            columns={c: np.asarray(v, dtype=float) for c, v in cols.items()},
+            events=self.events,
+            commands=self.commands,
+            final=final,
+            wall_s=wall,
+            cycles=n_cycles,
+        )
+
+
+def run_scenario(scenario: Scenario, out_dir: Path | None = None) -> RunResult:
+    """Run ``scenario``; with ``out_dir``, record ``run.mcap`` there."""
+    if out_dir is None:
+        return LockstepRunner(scenario).run()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / "run.mcap"
+    rec = McapRecorder(path, overwrite=True, flush_interval_s=None, fsync=False)
+    try:
+        result = LockstepRunner(scenario, recorder=rec).run()
+    finally:
+        rec.close()
+    return result

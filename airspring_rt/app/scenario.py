@@ -1,0 +1,205 @@
+"""Scenario files: a test sequence to rehearse on the simulated plant.
+
+A scenario names a stand configuration (relative to the scenario file), optional dotted
+overrides of it (``set:``, the config's own YAML keys, e.g. ``bleed.nozzle_coefficient``), the
+I/O path (``direct`` or ``can``), the plant's initial weight and start, a duration and a
+timeline of actions. Every quantity carries its unit. A malformed scenario is refused before
+anything runs, with the file, the line and the reason (:class:`ConfigError`).
+
+Timeline actions (``at`` is the time from the start)::
+
+    {at: "0 s", do: arm}                      {at: "0 s", do: disarm}
+    {at: "0 s", do: mode, value: type1}       # type0 | type1 | sealed | standby
+    {at: "5 s", do: step, value: "0.1 in"}    # change of the height command
+    {at: "9 s", do: set_height, value: "0 in"}  # height command relative to H
+    {at: "20 s", do: weight_ramp, rate: "670 lb/s", to: "20000 lb"}   # inform: true|false
+    {at: "30 s", do: exciter, force: "500 lbf", frequency: "12 Hz"}    # 0 lbf stops it
+    {at: "32 s", do: force_pulse, force: "5000 lbf", duration: "0.05 s"}
+    {at: "33 s", do: exciter_request}         {at: "34 s", do: exciter_release}
+    {at: "35 s", do: input, name: estop, value: pressed}   # pressed|released; personnel_zone: breached|clear
+    {at: "36 s", do: supply, pressure: "0 psig"}           # supply pressure (0: supply lost)
+    {at: "37 s", do: reset}
+
+``weight_ramp`` changes the plant's weight at ``rate`` toward ``to``; with ``inform: true``
+(default) the test sequence also tells the controller the rate (feed-forward) from the start
+to the end of the ramp, as a drain programme would.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from airspring_rt.app.config_loader import load_config
+from airspring_rt.app.units import QuantityError, parse_quantity
+from airspring_rt.app.yamlsrc import Located, load_yaml
+from airspring_rt.config import StandConfig
+from airspring_rt.errors import ConfigError
+
+_TOP_KEYS = {"config", "set", "io", "plant", "duration", "timeline", "description", "expect"}
+
+# action -> {key: (si unit | None for words, required)}
+_ACTIONS: dict[str, dict[str, tuple[str | None, bool]]] = {
+    "arm": {},
+    "disarm": {},
+    "reset": {},
+    "exciter_request": {},
+    "exciter_release": {},
+    "mode": {"value": (None, True)},
+    "step": {"value": ("m", True)},
+    "set_height": {"value": ("m", True)},
+    "weight_ramp": {"rate": ("N/s", True), "to": ("N", True), "inform": (None, False)},
+    "exciter": {"force": ("N", True), "frequency": ("Hz", True), "request": (None, False)},
+    "force_pulse": {"force": ("N", True), "duration": ("s", True)},
+    "input": {"name": (None, True), "value": (None, True)},
+    "supply": {"pressure": ("Pa", True)},
+}
+_WORDS: dict[tuple[str, str], tuple[str, ...]] = {
+    ("mode", "value"): ("type0", "type1", "sealed", "standby"),
+    ("input", "name"): ("estop", "personnel_zone"),
+}
+_INPUT_VALUES = {"estop": ("pressed", "released"), "personnel_zone": ("breached", "clear")}
+_WEIGHT_KEYS = {("weight_ramp", "rate"), ("weight_ramp", "to")}
+
+
+@dataclass(frozen=True)
+class Action:
+    t_ns: int
+    do: str
+    args: dict[str, Any]
+    line: int | None
+
+
+@dataclass(frozen=True)
+class Scenario:
+    file: str
+    cfg: StandConfig
+    io: str
+    weight_n: float
+    start: str
+    duration_s: float
+    timeline: tuple[Action, ...]
+    description: str = ""
+    expect: dict[str, Any] = field(default_factory=dict)
+
+
+def _q(doc: Located, path: str, raw: Any, unit: str, *, weight: bool = False) -> float:
+    kind = "gauge" if unit == "Pa" else None
+    try:
+        return parse_quantity(raw, unit, pressure_kind=kind, weight=weight)
+    except QuantityError as exc:
+        raise doc.error(path, str(exc), found=raw, allowed=f"a quantity in {unit}") from exc
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    p = Path(path)
+    doc = load_yaml(p)
+    d = doc.data
+    if not isinstance(d, dict):
+        raise doc.error("", "a scenario is a mapping with config, duration and timeline")
+    for key in d:
+        if key not in _TOP_KEYS:
+            raise doc.error(key, "unknown key", found=key, allowed=", ".join(sorted(_TOP_KEYS)))
+    for key in ("config", "duration", "timeline"):
+        if key not in d:
+            raise doc.error(key, "missing key")
+    if not isinstance(d["config"], str):
+        raise doc.error("config", "must be a file name", found=d["config"])
+    cfg_path = (p.parent / d["config"]).resolve()
+    if not cfg_path.is_file():
+        raise doc.error("config", "configuration file not found", found=str(cfg_path))
+    overrides = d.get("set") or {}
+    if not isinstance(overrides, dict):
+        raise doc.error("set", "must be a mapping of dotted config keys to values", found=overrides)
+    cfg = load_config(
+        cfg_path,
+        overrides,
+        overrides_file=str(p),
+        overrides_lines=doc.lines,
+        overrides_prefix="set",
+    )
+    io = d.get("io", "direct")
+    if io not in ("direct", "can"):
+        raise doc.error("io", "not an allowed choice", found=io, allowed="direct | can")
+    plant = d.get("plant") or {}
+    if not isinstance(plant, dict):
+        raise doc.error("plant", "must be a mapping", found=plant)
+    for key in plant:
+        if key not in ("weight", "start"):
+            raise doc.error(f"plant.{key}", "unknown key", found=key, allowed="weight, start")
+    sim = cfg.sim
+    if "weight" in plant:
+        weight = _q(doc, "plant.weight", plant["weight"], "N", weight=True)
+    elif sim is not None:
+        weight = sim.initial_weight_n
+    else:
+        raise doc.error("plant.weight", "missing key (the config has no sim section)")
+    if not cfg.vehicle.weight_min_n * 0.5 <= weight <= cfg.vehicle.weight_max_n * 1.2:
+        raise doc.error("plant.weight", "outside the configured vehicle weight range", found=plant["weight"])
+    start = plant.get("start", sim.start if sim else "at_height")
+    if start not in ("at_height", "on_stops"):
+        raise doc.error("plant.start", "not an allowed choice", found=start, allowed="at_height | on_stops")
+    duration = _q(doc, "duration", d["duration"], "s")
+    if not 0 < duration <= 24 * 3600:
+        raise doc.error("duration", "out of range", found=d["duration"], allowed="0 s .. 24 h")
+    tl = d["timeline"]
+    if not isinstance(tl, list):
+        raise doc.error("timeline", "must be a list of actions", found=tl)
+    actions = []
+    for i, raw in enumerate(tl):
+        base = f"timeline[{i}]"
+        if not isinstance(raw, dict):
+            raise doc.error(base, "an action is a mapping like {at: '1 s', do: arm}", found=raw)
+        if "at" not in raw or "do" not in raw:
+            raise doc.error(base, "an action needs 'at' and 'do'", found=raw)
+        do = raw["do"]
+        if do not in _ACTIONS:
+            raise doc.error(f"{base}.do", "unknown action", found=do, allowed=", ".join(_ACTIONS))
+        t_s = _q(doc, f"{base}.at", raw["at"], "s")
+        if not 0 <= t_s <= duration:
+            raise doc.error(f"{base}.at", "outside the scenario's duration", found=raw["at"])
+        spec = _ACTIONS[do]
+        args: dict[str, Any] = {}
+        for key, value in raw.items():
+            if key in ("at", "do"):
+                continue
+            if key not in spec:
+                allowed = ", ".join(spec) or "no arguments"
+                raise doc.error(f"{base}.{key}", f"unknown argument of {do}", found=key, allowed=allowed)
+            unit, _ = spec[key]
+            if unit is None:
+                words = _WORDS.get((do, key))
+                if do == "input" and key == "value":
+                    words = _INPUT_VALUES.get(str(raw.get("name")), ())
+                if key in ("inform", "request"):
+                    if not isinstance(value, bool):
+                        raise doc.error(f"{base}.{key}", "must be true or false", found=value)
+                elif words is not None and value not in words:
+                    raise doc.error(f"{base}.{key}", "not an allowed choice", found=value, allowed=" | ".join(words))
+                args[key] = value
+            else:
+                args[key] = _q(doc, f"{base}.{key}", value, unit, weight=(do, key) in _WEIGHT_KEYS)
+        for key, (_, required) in spec.items():
+            if required and key not in args:
+                raise doc.error(f"{base}.{key}", f"missing argument of {do}")
+        if do == "weight_ramp" and args["rate"] <= 0:
+            raise doc.error(f"{base}.rate", "a ramp rate is a positive magnitude", found=raw["rate"])
+        if do == "force_pulse" and args["duration"] <= 0:
+            raise doc.error(f"{base}.duration", "must be positive", found=raw["duration"])
+        actions.append(Action(round(t_s * 1e9), do, args, doc.line(f"{base}.do")))
+    actions.sort(key=lambda a: a.t_ns)  # stable: same-time actions keep file order
+    expect = d.get("expect") or {}
+    if not isinstance(expect, dict):
+        raise doc.error("expect", "must be a mapping", found=expect)
+    return Scenario(
+        file=str(p),
+        cfg=cfg,
+        io=io,
+        weight_n=weight,
+        start=start,
+        duration_s=duration,
+        timeline=tuple(actions),
+        description=str(d.get("description", "")),
+        expect=expect,
+    )

@@ -1,0 +1,356 @@
+"""The paper's type 0 and type 1 height controllers (figure 4, figure 11), digitally.
+
+Signal flow, in the paper's voltages (G_f volts per metre of height)::
+
+    type 0:  u = E_0 − G_f h                          (error detector)
+    type 1:  E_0 = G_i (e_1 + (1/τ_i) ∫ e_1 dt),      e_1 = E_1 − G_f h   (PI stage, note 7)
+    both:    Δw = K_w · s_c · u / ((τ_a s + 1)(τ_b s + 1))   (G_p G_c and the two-lag filter)
+             w_cmd = w_bias + Δw + w_ff,   clamped to 0 .. w_max(p_spring, p_supply)
+
+``K_w = G_p G_c / g`` is the mass-flow gain per volt that gives the loop gain G_0 at the
+reference weight: G_0 = G_f G_p G_c A_H / (K_N k_l). ``s_c`` is the gain compensation over
+the weight range: 1 (``none``), p̄/p̄_ref (``valve``: an equal-percentage valve's G_c ∝ w_c =
+K_N p̄, appendix C) or p̄_g/p̄_g,ref (``pressure``: G_0 held constant, relation C1), from the
+measured spring pressure through a low-pass filter slower than the bounce.
+
+``w_bias`` is the steady inflow that the paper's operator set with E_0: the bleed flow
+K_N p/g at the moment control starts (arming, or a return from ``sealed``). It is frozen
+while controlling, so type 0 shows the paper's steady deflection (B11) after a weight change
+and type 1's integrator supplies the rest (B13).
+
+What the analog system did by hardware, done digitally (see the tests for each):
+
+* Exact discretisation: the two lags are advanced with the zero-order-hold matrix exponential
+  of their state-space model, the PI integral integrates the held error exactly. The
+  constants are computed at configure time for the nominal period and for whole multiples
+  of it (skipped cycles), so the hot path only multiplies.
+* Anti-windup: the integrator stops when the flow command is clamped and the error pushes
+  further into the clamp (conditional integration); it is also bounded.
+* Bumpless start: at entry the active set-point is the *measured* height and it ramps to the
+  target at ``start_slew``; the filter states are those of a loop at rest there. Arming at
+  height or on the stops does not kick the vehicle.
+* Bumpless type 0 ↔ type 1: the integrator (to type 1) or the bias and filter states (to
+  type 0) are set so that the flow command is continuous.
+* Set-point slew limit (off for step tests).
+* Weight-rate feed-forward (beyond the paper): while the weight changes at a known rate
+  Ẇ (scenario ``weight_ramp`` or an operator command), the spring must lose air at
+  ṁ = V Ẇ/(A_H γ R T) (eq. 4 at constant volume; the same balance as A1) and the bleed flow
+  falls with the pressure, K_N Δp/g with Δp = ∫Ẇ dt/A_H. Both are added to the flow command
+  from the *programme*, not from measurements, so the loop's stiffness and damping at ω_n are
+  unchanged (the controller does not see more of the bounce than before).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Literal
+
+from airspring_rt import physics as ph
+from airspring_rt.config import StandConfig
+from airspring_rt.errors import DesignError
+
+ControlMode = Literal["type0", "type1"]
+
+_MAX_CACHED_PERIODS = 64
+
+
+def _expm3(a: list[list[float]]) -> list[list[float]]:
+    """Matrix exponential of a 3×3 matrix (scaling and squaring, 20-term Taylor): exact to
+    rounding for the well-conditioned filter matrices here (|a|·dt ≪ 1 after scaling)."""
+    norm = max(sum(abs(x) for x in row) for row in a)
+    squarings = max(0, math.ceil(math.log2(norm)) + 1) if norm > 0.5 else 0
+    scale = 2.0**-squarings
+    m = [[x * scale for x in row] for row in a]
+    result = [[1.0 if i == j else 0.0 for j in range(3)] for i in range(3)]
+    term = [row[:] for row in result]
+    for k in range(1, 21):
+        term = [[sum(term[i][n] * m[n][j] for n in range(3)) / k for j in range(3)] for i in range(3)]
+        result = [[result[i][j] + term[i][j] for j in range(3)] for i in range(3)]
+    for _ in range(squarings):
+        result = [[sum(result[i][n] * result[n][j] for n in range(3)) for j in range(3)] for i in range(3)]
+    return result
+
+
+@dataclass(frozen=True, slots=True)
+class LagDiscretisation:
+    """x[k+1] = Φ x[k] + Γ u[k] for the two lags in series (zero-order hold on u)."""
+
+    phi11: float
+    phi21: float
+    phi22: float
+    gam1: float
+    gam2: float
+
+    @classmethod
+    def exact(cls, tau_a_s: float, tau_b_s: float, dt_s: float) -> LagDiscretisation:
+        a = [
+            [-dt_s / tau_a_s, 0.0, dt_s / tau_a_s],
+            [dt_s / tau_b_s, -dt_s / tau_b_s, 0.0],
+            [0.0, 0.0, 0.0],
+        ]
+        e = _expm3(a)
+        return cls(phi11=e[0][0], phi21=e[1][0], phi22=e[1][1], gam1=e[0][2], gam2=e[1][2])
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """Everything the controller needs, computed once at configure time."""
+
+    period_s: float
+    gain_v_per_m: float  # G_f
+    voltage_at_design_height_v: float
+    flow_gain_kg_s_per_v: float  # K_w = G_p G_c / g
+    G_0: float
+    tau_a_s: float
+    tau_b_s: float
+    G_i: float
+    tau_i_s: float
+    compensation: Literal["none", "valve", "pressure"]
+    compensation_alpha_per_s: float  # 1/τ of the scheduling filter
+    reference_pressure_gauge_pa: float
+    reference_pressure_abs_pa: float
+    atmospheric_pressure_abs_pa: float
+    bleed_coefficient_kg_s_per_pa: float  # K_N / g: bleed mass flow per Pa absolute
+    feedforward: bool
+    ff_mass_per_weight_kg_per_n: float  # V_H / (A_H γ R T): air mass to lose per N of weight
+    area_m2: float
+    setpoint_slew_v_s: float  # 0: off
+    start_slew_v_s: float
+    integrator_limit_v: float
+    lags: tuple[LagDiscretisation, ...]  # index k-1: k whole periods
+
+    def lag_for(self, dt_s: float) -> LagDiscretisation:
+        k = round(dt_s / self.period_s)
+        if 1 <= k <= len(self.lags) and abs(k * self.period_s - dt_s) <= 1e-3 * self.period_s:
+            return self.lags[k - 1]
+        return LagDiscretisation.exact(self.tau_a_s, self.tau_b_s, dt_s)
+
+    @classmethod
+    def from_config(cls, cfg: StandConfig) -> ControllerParams:
+        c = cfg.control
+        ref_w = cfg.vehicle.reference_weight_n
+        ref = ph.operating_point(cfg, ref_w)
+        if c.gains == "auto":
+            t = ph.tuning(cfg, ref_w, g0_scale=c.g0_scale)
+            g0, ta, tb, gi, ti = t.G_0, t.tau_a_s, t.tau_b_s, t.G_i, t.tau_i_s
+        else:
+            eg = c.explicit_gains
+            if eg is None:
+                raise DesignError("control.gains is explicit but control.explicit_gains is absent")
+            g0, ta, tb, gi, ti = eg.G_0, eg.tau_a_s, eg.tau_b_s, eg.G_i, eg.tau_i_s
+        g = cfg.air.gravity_m_s2
+        kn = cfg.bleed.nozzle_coefficient_m2_s
+        gf = cfg.sensors.potentiometer.gain_v_per_m
+        flow_gain_per_m = g0 * kn * ref.k_l_n_m / (cfg.spring.effective_area_m2 * g)
+        period = 1.0 / c.loop_rate_hz
+        s = cfg.spring
+        return cls(
+            period_s=period,
+            gain_v_per_m=gf,
+            voltage_at_design_height_v=cfg.sensors.potentiometer.voltage_at_design_height_v,
+            flow_gain_kg_s_per_v=flow_gain_per_m / gf,
+            G_0=g0,
+            tau_a_s=ta,
+            tau_b_s=tb,
+            G_i=gi,
+            tau_i_s=ti,
+            compensation=c.gain_compensation,
+            compensation_alpha_per_s=1.0 / c.compensation_filter_s,
+            reference_pressure_gauge_pa=ref.pressure_gauge_pa,
+            reference_pressure_abs_pa=ref.pressure_abs_pa,
+            atmospheric_pressure_abs_pa=cfg.air.atmospheric_pressure_abs_pa,
+            bleed_coefficient_kg_s_per_pa=kn / g,
+            feedforward=c.feedforward,
+            ff_mass_per_weight_kg_per_n=s.volume_design_m3
+            / (s.effective_area_m2 * s.gamma * cfg.air.rt_m2_s2),
+            area_m2=s.effective_area_m2,
+            setpoint_slew_v_s=c.setpoint_slew_m_s * gf,
+            start_slew_v_s=c.start_slew_m_s * gf,
+            integrator_limit_v=c.integrator_limit_v,
+            lags=tuple(
+                LagDiscretisation.exact(ta, tb, k * period) for k in range(1, _MAX_CACHED_PERIODS + 1)
+            ),
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class ControllerState:
+    mode: ControlMode
+    setpoint_v: float  # the active (slewed) set-point, E_0 (type 0) or E_1 (type 1)
+    target_v: float  # where the operator wants it
+    slew_v_s: float  # the slew in force for the current move (0: jump)
+    lag1: float  # first lag output (V)
+    lag2: float  # second lag output (V)
+    integral_vs: float  # ∫ e_1 dt (V·s), type 1
+    bias_kg_s: float  # w_bias
+    schedule_pressure_pa: float  # filtered gauge pressure for gain compensation
+    ff_pressure_offset_pa: float  # ∫Ẇ dt / A_H since control started (feed-forward)
+
+
+@dataclass(frozen=True, slots=True)
+class ControlInput:
+    height_v: float  # potentiometer voltage G_f h (+ offset)
+    spring_pressure_gauge_pa: float
+    flow_limit_kg_s: float  # what the valve can pass now, full open
+    weight_rate_n_s: float  # known programme weight rate (negative: drain); 0 if none
+
+
+@dataclass(frozen=True, slots=True)
+class ControlOutput:
+    flow_command_kg_s: float  # clamped to 0 .. flow_limit
+    flow_unclamped_kg_s: float
+    error_v: float  # u, the type 0 error detector output
+    e1_v: float  # type 1 error (E_1 − G_f h); equals −(height error) in volts
+    e0_command_v: float  # E_0 fed to the type 0 loop
+    gain_scale: float
+    feedforward_kg_s: float
+    saturated: bool
+
+
+def volts_for_height(p: ControllerParams, height_m: float, design_height_m: float) -> float:
+    return p.voltage_at_design_height_v + p.gain_v_per_m * (height_m - design_height_m)
+
+
+def enter(
+    p: ControllerParams,
+    mode: ControlMode,
+    meas: ControlInput,
+    target_v: float,
+) -> ControllerState:
+    """Start controlling from rest, bumplessly: the active set-point is the measured height,
+    the loop is at equilibrium there and the set-point ramps to ``target_v`` at start_slew."""
+    v = meas.height_v
+    bias = p.bleed_coefficient_kg_s_per_pa * (
+        meas.spring_pressure_gauge_pa + p.atmospheric_pressure_abs_pa
+    )
+    integral = v * p.tau_i_s / p.G_i if mode == "type1" else 0.0
+    return ControllerState(
+        mode=mode,
+        setpoint_v=v,
+        target_v=target_v,
+        slew_v_s=p.start_slew_v_s,
+        lag1=0.0,
+        lag2=0.0,
+        integral_vs=_clamp_integral(p, integral),
+        bias_kg_s=bias,
+        schedule_pressure_pa=max(meas.spring_pressure_gauge_pa, 0.0),
+        ff_pressure_offset_pa=0.0,
+    )
+
+
+def _clamp_integral(p: ControllerParams, integral_vs: float) -> float:
+    lim = p.integrator_limit_v * p.tau_i_s / p.G_i
+    return min(max(integral_vs, -lim), lim)
+
+
+def set_target(p: ControllerParams, s: ControllerState, target_v: float) -> ControllerState:
+    """An operator set-point change: jump (slew off) or ramp at setpoint_slew."""
+    if p.setpoint_slew_v_s <= 0.0:
+        return replace(s, target_v=target_v, setpoint_v=target_v, slew_v_s=0.0)
+    return replace(s, target_v=target_v, slew_v_s=p.setpoint_slew_v_s)
+
+
+def switch_mode(
+    p: ControllerParams, s: ControllerState, mode: ControlMode, meas: ControlInput
+) -> ControllerState:
+    """Bumpless type 0 ↔ type 1: the type 0 error u = E_0 − G_f h is the same just before and
+    just after the switch, so the filter and the flow command are continuous."""
+    if mode == s.mode:
+        return s
+    v = meas.height_v
+    if mode == "type1":
+        # E_0 (type 0's set-point) must equal G_i (e_1 + I/τ_i) with e_1 = E_1 − v.
+        e1 = s.setpoint_v - v
+        integral = p.tau_i_s * (s.setpoint_v / p.G_i - e1)
+        return replace(s, mode=mode, integral_vs=_clamp_integral(p, integral))
+    # type 1 -> type 0: E_0 was G_i(e_1 + I/τ_i); the operator's set-point is E_1. Move the
+    # difference d = E_0 − E_1 out of the error and into the bias (and the filter states).
+    e1 = s.setpoint_v - v
+    e0 = p.G_i * (e1 + s.integral_vs / p.tau_i_s)
+    d = e0 - s.setpoint_v
+    k = p.flow_gain_kg_s_per_v * _gain_scale(p, s.schedule_pressure_pa)
+    return replace(
+        s, mode=mode, lag1=s.lag1 + d, lag2=s.lag2 + d, bias_kg_s=s.bias_kg_s + k * d, integral_vs=0.0
+    )
+
+
+def _gain_scale(p: ControllerParams, pressure_gauge_pa: float) -> float:
+    if p.compensation == "none":
+        return 1.0
+    pg = max(pressure_gauge_pa, 0.01 * p.reference_pressure_gauge_pa)
+    if p.compensation == "pressure":
+        return pg / p.reference_pressure_gauge_pa
+    return (pg + p.atmospheric_pressure_abs_pa) / p.reference_pressure_abs_pa
+
+
+def step(
+    p: ControllerParams, s: ControllerState, meas: ControlInput, dt_s: float
+) -> tuple[ControllerState, ControlOutput]:
+    """Advance the controller by one (measured) period. Pure: no clock, no I/O."""
+    # the active set-point moves toward the target
+    sp = s.setpoint_v
+    if sp != s.target_v:
+        if s.slew_v_s <= 0.0:
+            sp = s.target_v
+        else:
+            d = s.target_v - sp
+            lim = s.slew_v_s * dt_s
+            sp = s.target_v if abs(d) <= lim else sp + math.copysign(lim, d)
+    v = meas.height_v
+    e1 = sp - v
+    if s.mode == "type1":
+        e0_cmd = p.G_i * (e1 + s.integral_vs / p.tau_i_s)
+    else:
+        e0_cmd = sp
+    u = e0_cmd - v
+    # gain compensation from the filtered pressure
+    a = min(1.0, dt_s * p.compensation_alpha_per_s)
+    sched_p = s.schedule_pressure_pa + a * (meas.spring_pressure_gauge_pa - s.schedule_pressure_pa)
+    scale = _gain_scale(p, sched_p)
+    k = p.flow_gain_kg_s_per_v * scale
+    # feed-forward from the known weight rate
+    ff = 0.0
+    ff_offset = s.ff_pressure_offset_pa
+    if p.feedforward:
+        ff_offset += meas.weight_rate_n_s * dt_s / p.area_m2
+        ff = (
+            p.ff_mass_per_weight_kg_per_n * meas.weight_rate_n_s
+            + p.bleed_coefficient_kg_s_per_pa * ff_offset
+        )
+    # the output uses the filter state reached so far (its input u is held over this period)
+    w = s.bias_kg_s + k * s.lag2 + ff
+    w_cmd = min(max(w, 0.0), meas.flow_limit_kg_s)
+    saturated = w_cmd != w
+    lag = p.lag_for(dt_s)
+    lag1 = lag.phi11 * s.lag1 + lag.gam1 * u
+    lag2 = lag.phi21 * s.lag1 + lag.phi22 * s.lag2 + lag.gam2 * u
+    integral = s.integral_vs
+    if s.mode == "type1":
+        # conditional integration: hold while clamped and e_1 pushes further into the clamp
+        pushes_up = e1 > 0.0
+        if not saturated or (w > w_cmd and not pushes_up) or (w < w_cmd and pushes_up):
+            integral = _clamp_integral(p, integral + e1 * dt_s)
+    new = ControllerState(
+        mode=s.mode,
+        setpoint_v=sp,
+        target_v=s.target_v,
+        slew_v_s=s.slew_v_s,
+        lag1=lag1,
+        lag2=lag2,
+        integral_vs=integral,
+        bias_kg_s=s.bias_kg_s,
+        schedule_pressure_pa=sched_p,
+        ff_pressure_offset_pa=ff_offset,
+    )
+    out = ControlOutput(
+        flow_command_kg_s=w_cmd,
+        flow_unclamped_kg_s=w,
+        error_v=u,
+        e1_v=e1,
+        e0_command_v=e0_cmd,
+        gain_scale=scale,
+        feedforward_kg_s=ff,
+        saturated=saturated,
+    )
+    return new, out

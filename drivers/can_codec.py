@@ -1,0 +1,1032 @@
+"""The stand's CAN frame codec: DBC-driven, precompiled, and it never raises on a bad frame.
+
+The DBC (``config/airspring.dbc``) is the single source of truth for IDs, layouts, scaling,
+ranges, rates and timeouts. :meth:`FrameCodec.from_dbc` loads it with cantools once, at start-up,
+and derives from each message's signal layout (start bit, length, byte order, signedness,
+IEEE-float flag, scale, offset, range) a small set of Python functions specialised to that
+layout: plain integer shifts and masks, the scale and offset as constants. cantools' generic
+path costs ≈10 µs per frame (encode + decode); the specialised functions ≈1 µs. Nothing in them
+is written by hand per message: the generator is tested byte-for-byte against cantools over
+our map and over randomly generated layouts (``tests/test_can_codec.py``).
+
+Why generated source rather than a loop over a signal table: the loop costs ≈0.15 µs per
+signal in interpreter overhead; the generated function has none. The generated text embeds
+only integers and names of our own; every DBC-derived object (names, scales, offsets) enters
+through the function's namespace, never through the source, so nothing from the DBC is ever
+evaluated as code.
+
+Framing rules (end-to-end protection on top of CAN's own CRC-15; see ``docs/CAN.md``):
+
+* ``AliveCounter``: a message's rolling counter, +1 modulo 2**length per frame sent.
+* ``Crc8``: CRC-8/SAE-J1850 (poly 0x1D, init 0xFF, xor-out 0xFF, not reflected) over the
+  frame ID (two bytes, low byte first; four for an extended ID) followed by every payload byte
+  except the CRC byte itself, in order. Mixing in the ID catches a payload sent under the
+  wrong ID; the CRC catches corruption between the sender's software and ours (buffers,
+  gateways, a node writing a half-updated frame), which CAN's wire CRC cannot see.
+
+Receiving: :class:`RxChecker` classifies every received frame as one of :class:`FrameError`
+or good, keeping one alive counter per ID. :meth:`RxChecker.decode_checked` never raises for
+any frame ID and any payload bytes; the caller counts the errors. The codec itself is
+immutable after construction and may be shared between threads; a :class:`RxChecker` or
+:class:`TxSequencer` belongs to one thread.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import os
+import struct
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Any, Final, Literal, TypeAlias, cast
+
+import cantools
+from cantools.database.can import Database, Message, Signal
+from cantools.errors import Error as CantoolsError
+
+from airspring_rt.errors import AirspringError
+
+__all__ = [
+    "ALIVE_SIGNAL",
+    "CHECKSUM_SIGNAL",
+    "CanCodecError",
+    "DbcError",
+    "DecodeError",
+    "EncodeError",
+    "FrameCodec",
+    "FrameData",
+    "FrameError",
+    "MessageInfo",
+    "RxChecker",
+    "SignalInfo",
+    "TxSequencer",
+    "alive_delta",
+    "crc8_sae_j1850",
+    "next_alive",
+]
+
+FrameData: TypeAlias = bytes | bytearray | memoryview
+"""What a received payload may be (python-can hands over a ``bytearray``)."""
+
+Values: TypeAlias = dict[str, int | float]
+
+ALIVE_SIGNAL: Final = "AliveCounter"
+"""Name of the rolling counter signal; a message without it has no sequence check."""
+CHECKSUM_SIGNAL: Final = "Crc8"
+"""Name of the CRC signal; a message without it has no checksum check."""
+
+_CYCLE_ATTRIBUTE: Final = "GenMsgCycleTime"
+_TIMEOUT_ATTRIBUTE: Final = "RxTimeoutMs"
+_MAX_STANDARD_ID: Final = 0x7FF
+_MAX_EXTENDED_ID: Final = 0x1FFFFFFF
+
+
+# --------------------------------------------------------------------------- errors
+
+
+class CanCodecError(AirspringError):
+    """Root of the codec's errors (set-up and programming errors, never a received frame)."""
+
+
+class DbcError(CanCodecError):
+    """The DBC uses a feature the codec does not support, or is inconsistent."""
+
+
+class EncodeError(CanCodecError):
+    """A value cannot be encoded: missing or unknown signal, wrong type, out of range."""
+
+
+class DecodeError(CanCodecError):
+    """:meth:`FrameCodec.decode` was given an unknown ID or a payload of the wrong length.
+
+    Only the unchecked decode raises it; :meth:`RxChecker.decode_checked` classifies instead.
+    """
+
+
+class FrameError(enum.Enum):
+    """Why a received frame was rejected (or, for ``ALIVE_SKIP``, flagged)."""
+
+    UNKNOWN_ID = "unknown_id"
+    """No message with this ID (and this standard/extended format) in the map."""
+    WRONG_DLC = "wrong_dlc"
+    """The payload length differs from the message's DBC length."""
+    BAD_CHECKSUM = "bad_checksum"
+    """``Crc8`` does not match the ID and payload."""
+    OUT_OF_RANGE = "out_of_range"
+    """A signal's raw value lies outside its DBC [minimum, maximum]: a sender bug."""
+    ALIVE_REPEAT = "alive_repeat"
+    """The alive counter did not advance: a stuck sender or a duplicated frame."""
+    ALIVE_SKIP = "alive_skip"
+    """The alive counter advanced by more than one: frames were lost (data itself is good)."""
+
+
+# --------------------------------------------------------------------------- CRC and counters
+
+
+def _make_crc8_table(poly: int) -> bytes:
+    table = bytearray(256)
+    for i in range(256):
+        c = i
+        for _ in range(8):
+            c = ((c << 1) ^ poly) & 0xFF if c & 0x80 else (c << 1) & 0xFF
+        table[i] = c
+    return bytes(table)
+
+
+_CRC8_POLY: Final = 0x1D
+_CRC8_INIT: Final = 0xFF
+_CRC8_XOROUT: Final = 0xFF
+_CRC8_TABLE: Final = _make_crc8_table(_CRC8_POLY)
+
+
+def crc8_sae_j1850(data: Iterable[int], state: int = _CRC8_INIT) -> int:
+    """CRC-8/SAE-J1850 of ``data`` (check value of ``b"123456789"``: 0x4B).
+
+    ``state`` continues a running CRC (the raw register, before the final xor); the result
+    has the final xor applied.
+    """
+    table = _CRC8_TABLE
+    for byte in data:
+        state = table[state ^ byte]
+    return state ^ _CRC8_XOROUT
+
+
+def _crc_id_bytes(frame_id: int, is_extended_id: bool) -> bytes:
+    return frame_id.to_bytes(4 if is_extended_id else 2, "little")
+
+
+def _crc_seed(frame_id: int, is_extended_id: bool) -> int:
+    """The CRC register after the frame ID bytes (computed once per message)."""
+    state = _CRC8_INIT
+    for byte in _crc_id_bytes(frame_id, is_extended_id):
+        state = _CRC8_TABLE[state ^ byte]
+    return state
+
+
+def next_alive(counter: int, modulus: int = 16) -> int:
+    """The alive counter value after ``counter`` (rolling 0 .. modulus-1)."""
+    return (counter + 1) % modulus
+
+
+def alive_delta(previous: int, current: int, modulus: int = 16) -> int:
+    """How far the counter advanced from ``previous`` to ``current`` (0 = repeat, 1 = good)."""
+    return (current - previous) % modulus
+
+
+# --------------------------------------------------------------------------- metadata
+
+
+@dataclass(frozen=True, slots=True)
+class SignalInfo:
+    """One signal's layout and meaning, as the DBC declares it."""
+
+    name: str
+    start: int
+    """DBC start bit (LSB for little-endian, MSB in sawtooth numbering for big-endian)."""
+    length: int
+    byte_order: Literal["little_endian", "big_endian"]
+    is_signed: bool
+    is_float: bool
+    scale: float
+    offset: float
+    minimum: float | None
+    maximum: float | None
+    raw_minimum: float
+    """Smallest raw value a valid frame may carry (derived from ``minimum``)."""
+    raw_maximum: float
+    """Largest raw value a valid frame may carry (derived from ``maximum``)."""
+    unit: str
+    comment: str
+    choices: Mapping[int, str]
+    """Value table (VAL_): raw value to name; empty if none."""
+    receivers: tuple[str, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class MessageInfo:
+    """One message's identity, timing and signals, as the DBC declares them."""
+
+    name: str
+    frame_id: int
+    is_extended_id: bool
+    length: int
+    """DLC in bytes."""
+    senders: tuple[str, ...]
+    receivers: tuple[str, ...]
+    cycle_time_ms: int | None
+    """``GenMsgCycleTime``: the sender's period."""
+    timeout_ms: int | None
+    """``RxTimeoutMs``: after this long without a valid frame the receiver acts."""
+    comment: str
+    signals: tuple[SignalInfo, ...]
+    alive_signal: str | None
+    checksum_signal: str | None
+
+    @property
+    def cycle_time_ns(self) -> int | None:
+        """``cycle_time_ms`` in integer nanoseconds."""
+        return None if self.cycle_time_ms is None else self.cycle_time_ms * 1_000_000
+
+    @property
+    def timeout_ns(self) -> int | None:
+        """``timeout_ms`` in integer nanoseconds."""
+        return None if self.timeout_ms is None else self.timeout_ms * 1_000_000
+
+    @property
+    def signal_names(self) -> tuple[str, ...]:
+        return tuple(s.name for s in self.signals)
+
+    def signal(self, name: str) -> SignalInfo:
+        """The signal called ``name``; ``KeyError`` if there is none."""
+        for s in self.signals:
+            if s.name == name:
+                return s
+        raise KeyError(f"message {self.name} has no signal {name!r}")
+
+
+# --------------------------------------------------------------------------- layout analysis
+
+
+_ConvKind = Literal["identity", "linear_int", "linear"]
+
+
+@dataclass(frozen=True, slots=True)
+class _Field:
+    """Where a signal's raw bits live and how raw and physical values relate."""
+
+    info: SignalInfo
+    big_endian: bool
+    lsb: int
+    """Bit position of the raw value's LSB in the payload as one integer: little-endian
+    payload integer for Intel signals, big-endian payload integer for Motorola signals."""
+    mask: int
+    kind: _ConvKind
+    scale: float
+    offset: float
+    raw_lo: float
+    raw_hi: float
+    field_lo: float
+    field_hi: float
+
+
+def _conversion_kind(scale: float, offset: float, is_float: bool) -> _ConvKind:
+    # Mirrors cantools.database.conversion.BaseConversion.factory, whose choice decides
+    # whether a decoded value is an int or a float and how encoding rounds.
+    if scale == 1 and offset == 0:
+        return "identity"
+    if float(scale).is_integer() and float(offset).is_integer() and not is_float:
+        return "linear_int"
+    return "linear"
+
+
+def _to_raw(kind: _ConvKind, scale: float, offset: float, is_float: bool, value: float) -> float:
+    """Physical to raw exactly as the generated encoder does (and as cantools does)."""
+    if kind == "identity":
+        return value if is_float else round(value)
+    if kind == "linear_int":
+        shifted = value - offset
+        quotient, remainder = divmod(shifted, scale)
+        return round(quotient) if remainder == 0 else round(shifted / scale)
+    raw = (value - offset) / scale
+    return raw if is_float else round(raw)
+
+
+def _bit_position(sig: Signal, length_bytes: int, msg_name: str) -> tuple[bool, int]:
+    if sig.byte_order == "little_endian":
+        lsb = sig.start
+        if lsb + sig.length > 8 * length_bytes:
+            raise DbcError(f"{msg_name}.{sig.name} does not fit in {length_bytes} bytes")
+        return False, lsb
+    msb_byte, msb_bit = divmod(sig.start, 8)
+    msb = (length_bytes - 1 - msb_byte) * 8 + msb_bit
+    lsb = msb - (sig.length - 1)
+    if msb_byte >= length_bytes or lsb < 0:
+        raise DbcError(f"{msg_name}.{sig.name} does not fit in {length_bytes} bytes")
+    return True, lsb
+
+
+def _comment_text(comment: object) -> str:
+    if comment is None:
+        return ""
+    if isinstance(comment, str):
+        return comment
+    if isinstance(comment, Mapping):
+        return str(next(iter(comment.values()), ""))
+    return str(comment)
+
+
+def _attribute(msg: Message, name: str) -> int | None:
+    dbc = msg.dbc
+    if dbc is None or name not in dbc.attributes:
+        return None
+    value = dbc.attributes[name].value
+    return int(value) if value not in (None, "") else None
+
+
+def _analyse_signal(msg: Message, sig: Signal) -> _Field:
+    where = f"{msg.name}.{sig.name}"
+    if sig.is_multiplexer or sig.multiplexer_ids:
+        raise DbcError(f"{where}: multiplexed signals are not supported")
+    conv = sig.conversion
+    is_float = bool(conv.is_float)
+    if is_float and sig.length not in (32, 64):
+        raise DbcError(f"{where}: IEEE float signals must be 32 or 64 bits long")
+    if sig.length < 1 or sig.length > 64:
+        raise DbcError(f"{where}: length {sig.length} is outside 1..64")
+    scale, offset = conv.scale, conv.offset
+    if scale == 0:
+        raise DbcError(f"{where}: scale 0")
+    kind = _conversion_kind(scale, offset, is_float)
+    if kind == "linear_int":
+        scale, offset = int(scale), int(offset)
+    big_endian, lsb = _bit_position(sig, msg.length, msg.name)
+
+    if is_float:
+        field_lo, field_hi = -math.inf, math.inf
+    elif sig.is_signed:
+        field_lo, field_hi = -(1 << (sig.length - 1)), (1 << (sig.length - 1)) - 1
+    else:
+        field_lo, field_hi = 0, (1 << sig.length) - 1
+
+    # The raw range a valid frame may carry: the raw values that encoding a physical value
+    # inside [minimum, maximum] can produce (cantools' tolerance of |scale| * 1e-6 included).
+    # Encoding and the receive check both compare raw values against it, so whatever we
+    # encode passes our own check, exactly.
+    tolerance = abs(scale) * 1e-6
+    raw_a: float = field_lo if scale > 0 else field_hi
+    raw_b: float = field_hi if scale > 0 else field_lo
+    if sig.minimum is not None:
+        raw_a = _to_raw(kind, scale, offset, is_float, sig.minimum - tolerance)
+    if sig.maximum is not None:
+        raw_b = _to_raw(kind, scale, offset, is_float, sig.maximum + tolerance)
+    raw_lo, raw_hi = min(raw_a, raw_b), max(raw_a, raw_b)
+    if raw_lo < field_lo or raw_hi > field_hi:
+        raise DbcError(
+            f"{where}: range [{sig.minimum}, {sig.maximum}] needs raw values "
+            f"{raw_lo}..{raw_hi}, which {sig.length} bits cannot hold"
+        )
+    choices = {int(k): str(v) for k, v in (sig.choices or {}).items()}
+    for raw in choices:
+        if not raw_lo <= raw <= raw_hi:
+            raise DbcError(f"{where}: value table entry {raw} lies outside the signal's range")
+
+    info = SignalInfo(
+        name=sig.name,
+        start=sig.start,
+        length=sig.length,
+        byte_order="big_endian" if big_endian else "little_endian",
+        is_signed=bool(sig.is_signed),
+        is_float=is_float,
+        scale=scale,
+        offset=offset,
+        minimum=sig.minimum,
+        maximum=sig.maximum,
+        raw_minimum=raw_lo,
+        raw_maximum=raw_hi,
+        unit=sig.unit or "",
+        comment=_comment_text(sig.comment),
+        choices=MappingProxyType(choices),
+        receivers=tuple(sig.receivers or ()),
+    )
+    return _Field(
+        info=info,
+        big_endian=big_endian,
+        lsb=lsb,
+        mask=(1 << sig.length) - 1,
+        kind=kind,
+        scale=scale,
+        offset=offset,
+        raw_lo=raw_lo,
+        raw_hi=raw_hi,
+        field_lo=field_lo,
+        field_hi=field_hi,
+    )
+
+
+def _byte_slot(f: _Field, length_bytes: int) -> tuple[int, int] | None:
+    """(byte index, shift) if the field lies inside one byte, else None."""
+    if f.big_endian:
+        byte = length_bytes - 1 - f.lsb // 8
+    else:
+        byte = f.lsb // 8
+    shift = f.lsb % 8
+    if shift + f.info.length > 8:
+        return None
+    return byte, shift
+
+
+# --------------------------------------------------------------------------- code generation
+
+
+_PackFn: TypeAlias = Callable[[Mapping[str, float]], int]
+_FrameFn: TypeAlias = Callable[[Mapping[str, float], int], bytes]
+_DecodeFn: TypeAlias = Callable[[FrameData], Values]
+_CheckFn: TypeAlias = Callable[[FrameData], Values | FrameError]
+_CrcFn: TypeAlias = Callable[[FrameData], int]
+
+_F32 = struct.Struct("<f")
+_F64 = struct.Struct("<d")
+_U32 = struct.Struct("<I")
+_U64 = struct.Struct("<Q")
+
+
+def _f32_from_bits(bits: int) -> float:
+    return cast(float, _F32.unpack(_U32.pack(bits))[0])
+
+
+def _f64_from_bits(bits: int) -> float:
+    return cast(float, _F64.unpack(_U64.pack(bits))[0])
+
+
+def _f32_to_bits(value: float) -> int:
+    return cast(int, _U32.unpack(_F32.pack(value))[0])
+
+
+def _f64_to_bits(value: float) -> int:
+    return cast(int, _U64.unpack(_F64.pack(value))[0])
+
+
+class _Generator:
+    """Builds the specialised functions of one message."""
+
+    def __init__(self, msg_name: str, frame_id: int, is_extended_id: bool, length: int) -> None:
+        self.msg_name = msg_name
+        self.length = length
+        self.crc_seed = _crc_seed(frame_id, is_extended_id)
+        self.ns: dict[str, Any] = {
+            "_T": _CRC8_TABLE,
+            "_f32_from_bits": _f32_from_bits,
+            "_f64_from_bits": _f64_from_bits,
+            "_f32_to_bits": _f32_to_bits,
+            "_f64_to_bits": _f64_to_bits,
+            "_BAD_CHECKSUM": FrameError.BAD_CHECKSUM,
+            "_OUT_OF_RANGE": FrameError.OUT_OF_RANGE,
+            "_range_error": self._range_error,
+            "_value_error": self._value_error,
+            "_missing": self._missing,
+        }
+
+    def _range_error(self, sig: str, value: object, lo: float, hi: float) -> EncodeError:
+        return EncodeError(
+            f"{self.msg_name}.{sig}: {value!r} is outside the encodable range "
+            f"(raw {lo}..{hi} of the DBC range)"
+        )
+
+    def _value_error(self, exc: BaseException) -> EncodeError:
+        return EncodeError(f"{self.msg_name}: a value cannot be encoded ({exc})")
+
+    def _missing(self, exc: KeyError) -> EncodeError:
+        return EncodeError(f"{self.msg_name}: missing signal {exc}")
+
+    def _compile(self, fn_name: str, lines: list[str]) -> Any:
+        src = "\n".join(lines)
+        code = compile(src, f"<can_codec {self.msg_name}.{fn_name}>", "exec")
+        exec(code, self.ns)
+        return self.ns[fn_name]
+
+    def _const(self, i: int, f: _Field) -> None:
+        self.ns[f"N{i}"] = f.info.name
+        self.ns[f"S{i}"] = f.scale
+        self.ns[f"O{i}"] = f.offset
+        self.ns[f"LO{i}"] = f.raw_lo
+        self.ns[f"HI{i}"] = f.raw_hi
+
+    # ---- decode
+
+    def _extract(self, i: int, f: _Field) -> list[str]:
+        src = "b" if f.big_endian else "x"
+        total = 8 * self.length
+        if f.lsb == 0:
+            expr = f"{src} & {f.mask}" if f.info.length < total else src
+        elif f.lsb + f.info.length >= total:
+            expr = f"{src} >> {f.lsb}"
+        else:
+            expr = f"{src} >> {f.lsb} & {f.mask}"
+        lines = [f"    r{i} = {expr}"]
+        if f.info.is_float:
+            conv = "_f32_from_bits" if f.info.length == 32 else "_f64_from_bits"
+            lines.append(f"    r{i} = {conv}(r{i})")
+        elif f.info.is_signed:
+            lines.append(f"    r{i} -= (r{i} & {1 << (f.info.length - 1)}) << 1")
+        return lines
+
+    def _physical(self, i: int, f: _Field) -> str:
+        if f.kind == "identity":
+            return f"r{i}"
+        return f"r{i} * S{i} + O{i}"
+
+    def _read_payload(self, fields: list[_Field]) -> list[str]:
+        lines = []
+        if any(not f.big_endian for f in fields):
+            lines.append("    x = int.from_bytes(d, 'little')")
+        if any(f.big_endian for f in fields):
+            lines.append("    b = int.from_bytes(d, 'big')")
+        return lines
+
+    def _range_test(self, i: int, f: _Field) -> str | None:
+        if f.info.is_float:
+            return f"not (LO{i} <= r{i} <= HI{i})"
+        parts = []
+        if f.raw_lo > f.field_lo:
+            parts.append(f"r{i} < LO{i}")
+        if f.raw_hi < f.field_hi:
+            parts.append(f"r{i} > HI{i}")
+        return " or ".join(parts) if parts else None
+
+    def _dict_literal(self, fields: list[_Field]) -> str:
+        items = ", ".join(f"N{i}: {self._physical(i, f)}" for i, f in enumerate(fields))
+        return "{" + items + "}"
+
+    def decoder(self, fields: list[_Field]) -> _DecodeFn:
+        for i, f in enumerate(fields):
+            self._const(i, f)
+        lines = ["def decode(d):", *self._read_payload(fields)]
+        for i, f in enumerate(fields):
+            lines += self._extract(i, f)
+        lines.append(f"    return {self._dict_literal(fields)}")
+        return cast(_DecodeFn, self._compile("decode", lines))
+
+    def _crc_lines(self, crc_byte: int, target: str) -> list[str]:
+        lines = []
+        state = str(self.crc_seed)
+        for k in range(self.length):
+            if k == crc_byte:
+                continue
+            lines.append(f"    c = _T[{state} ^ d[{k}]]")
+            state = "c"
+        lines.append(f"    {target} = {state} ^ {_CRC8_XOROUT}")
+        return lines
+
+    def crc(self, crc_byte: int) -> _CrcFn:
+        lines = ["def crc(d):", *self._crc_lines(crc_byte, "c"), "    return c"]
+        return cast(_CrcFn, self._compile("crc", lines))
+
+    def checked_decoder(self, fields: list[_Field], crc_byte: int | None) -> _CheckFn:
+        """CRC, then range, then decode: returns the values or a FrameError."""
+        for i, f in enumerate(fields):
+            self._const(i, f)
+        lines = ["def check_decode(d):"]
+        if crc_byte is not None:
+            lines += self._crc_lines(crc_byte, "c")
+            lines += [f"    if c != d[{crc_byte}]:", "        return _BAD_CHECKSUM"]
+        lines += self._read_payload(fields)
+        tests = []
+        for i, f in enumerate(fields):
+            lines += self._extract(i, f)
+            test = self._range_test(i, f)
+            if test is not None:
+                tests.append(test)
+        if tests:
+            lines += ["    if " + " or ".join(tests) + ":", "        return _OUT_OF_RANGE"]
+        lines.append(f"    return {self._dict_literal(fields)}")
+        return cast(_CheckFn, self._compile("check_decode", lines))
+
+    # ---- encode
+
+    def _encode_one(self, i: int, f: _Field) -> list[str]:
+        is_float = f.info.is_float
+        lines = [f"        v = values[N{i}]"]
+        if f.kind == "identity":
+            lines.append("        r = v" if is_float else "        r = round(v)")
+        elif f.kind == "linear_int":
+            lines += [
+                f"        t = v - O{i}",
+                f"        q, m = divmod(t, S{i})",
+                f"        r = round(q) if m == 0 else round(t / S{i})",
+            ]
+        else:
+            expr = f"(v - O{i}) / S{i}"
+            lines.append(f"        r = {expr}" if is_float else f"        r = round({expr})")
+        # Both bounds always: a raw value outside the field would be silently masked.
+        test = f"not (LO{i} <= r <= HI{i})" if is_float else f"r < LO{i} or r > HI{i}"
+        lines += [f"        if {test}:", f"            raise _range_error(N{i}, v, LO{i}, HI{i})"]
+        if is_float:
+            conv = "_f32_to_bits" if f.info.length == 32 else "_f64_to_bits"
+            lines.append(f"        r = {conv}(r)")
+        target = "b" if f.big_endian else "x"
+        placed = f"(r & {f.mask})" if f.info.is_signed or is_float else "r"
+        lines.append(
+            f"        {target} |= {placed} << {f.lsb}" if f.lsb else f"        {target} |= {placed}"
+        )
+        return lines
+
+    def _encode_body(self, fields: list[_Field]) -> list[str]:
+        lines = ["    x = 0", "    b = 0", "    try:"]
+        for i, f in enumerate(fields):
+            lines += self._encode_one(i, f)
+        if not fields:
+            lines.append("        pass")
+        lines += [
+            "    except KeyError as e:",
+            "        raise _missing(e) from None",
+            "    except (TypeError, ValueError, OverflowError, ArithmeticError) as e:",
+            "        raise _value_error(e) from None",
+        ]
+        if any(f.big_endian for f in fields):
+            lines.append(f"    x |= int.from_bytes(b.to_bytes({self.length}, 'big'), 'little')")
+        return lines
+
+    def packer(self, fields: list[_Field]) -> _PackFn:
+        """All signals (cantools-equivalent layout packing), as the little-endian integer."""
+        for i, f in enumerate(fields):
+            self._const(i, f)
+        lines = ["def pack(values):", *self._encode_body(fields), "    return x"]
+        return cast(_PackFn, self._compile("pack", lines))
+
+    def framer(
+        self,
+        fields: list[_Field],
+        alive_pos: int | None,
+        crc_byte: int | None,
+    ) -> _FrameFn:
+        """All signals but the alive counter and CRC; those are filled in here."""
+        for i, f in enumerate(fields):
+            self._const(i, f)
+        lines = ["def frame(values, alive):", *self._encode_body(fields)]
+        if alive_pos is not None:
+            lines.append(f"    x |= alive << {alive_pos}")
+        lines.append(f"    d = x.to_bytes({self.length}, 'little')")
+        if crc_byte is not None:
+            lines += self._crc_lines(crc_byte, "c")
+            lines.append(f"    d = (x | c << {8 * crc_byte}).to_bytes({self.length}, 'little')")
+        lines.append("    return d")
+        return cast(_FrameFn, self._compile("frame", lines))
+
+
+# --------------------------------------------------------------------------- per-message codec
+
+
+@dataclass(frozen=True, slots=True)
+class _MessageCodec:
+    info: MessageInfo
+    frame_id: int
+    is_extended_id: bool
+    length: int
+    pack: _PackFn
+    frame: _FrameFn
+    decode: _DecodeFn
+    check_decode: _CheckFn
+    crc: _CrcFn | None
+    crc_byte: int
+    """Index of the CRC byte, -1 without CRC."""
+    alive_byte: int
+    """Index of the byte holding the alive counter, -1 without one."""
+    alive_shift: int
+    alive_mask: int
+    all_names: frozenset[str]
+    framed_names: frozenset[str]
+    """Signals the caller supplies to :meth:`FrameCodec.encode` (all but the CRC)."""
+
+
+def _build_message(msg: Message) -> _MessageCodec:
+    if msg.is_container:
+        raise DbcError(f"{msg.name}: container messages are not supported")
+    if msg.is_multiplexed():
+        raise DbcError(f"{msg.name}: multiplexed messages are not supported")
+    limit = _MAX_EXTENDED_ID if msg.is_extended_frame else _MAX_STANDARD_ID
+    if not 0 <= msg.frame_id <= limit:
+        raise DbcError(f"{msg.name}: frame ID {msg.frame_id:#x} out of range")
+    fields = [_analyse_signal(msg, s) for s in msg.signals]
+    by_name = {f.info.name: f for f in fields}
+    if len(by_name) != len(fields):
+        raise DbcError(f"{msg.name}: duplicate signal names")
+
+    alive = by_name.get(ALIVE_SIGNAL)
+    alive_byte, alive_shift, alive_pos = -1, 0, None
+    if alive is not None:
+        slot = _byte_slot(alive, msg.length)
+        if (
+            slot is None
+            or alive.kind != "identity"
+            or alive.info.is_signed
+            or alive.info.is_float
+            or alive.raw_lo != 0
+            or alive.raw_hi != alive.mask
+        ):
+            raise DbcError(
+                f"{msg.name}.{ALIVE_SIGNAL}: must be an unsigned, unscaled counter over its "
+                "whole raw range inside one byte"
+            )
+        alive_byte, alive_shift = slot
+        alive_pos = 8 * alive_byte + alive_shift
+    crc = by_name.get(CHECKSUM_SIGNAL)
+    crc_byte = -1
+    if crc is not None:
+        slot = _byte_slot(crc, msg.length)
+        if (
+            slot is None
+            or slot[1] != 0
+            or crc.info.length != 8
+            or crc.kind != "identity"
+            or crc.info.is_signed
+            or crc.raw_lo != 0
+            or crc.raw_hi != 255
+        ):
+            raise DbcError(f"{msg.name}.{CHECKSUM_SIGNAL}: must be one whole unsigned byte")
+        crc_byte = slot[0]
+
+    framed = [f for f in fields if f is not alive and f is not crc]
+    all_names = frozenset(by_name)
+    info = MessageInfo(
+        name=msg.name,
+        frame_id=msg.frame_id,
+        is_extended_id=bool(msg.is_extended_frame),
+        length=msg.length,
+        senders=tuple(msg.senders or ()),
+        receivers=tuple(sorted({r for f in fields for r in f.info.receivers})),
+        cycle_time_ms=msg.cycle_time or _attribute(msg, _CYCLE_ATTRIBUTE) or None,
+        timeout_ms=_attribute(msg, _TIMEOUT_ATTRIBUTE) or None,
+        comment=_comment_text(msg.comment),
+        signals=tuple(f.info for f in fields),
+        alive_signal=ALIVE_SIGNAL if alive is not None else None,
+        checksum_signal=CHECKSUM_SIGNAL if crc is not None else None,
+    )
+    gen = _Generator(msg.name, msg.frame_id, info.is_extended_id, msg.length)
+    return _MessageCodec(
+        info=info,
+        frame_id=msg.frame_id,
+        is_extended_id=info.is_extended_id,
+        length=msg.length,
+        pack=gen.packer(fields),
+        frame=gen.framer(framed, alive_pos, crc_byte if crc is not None else None),
+        decode=gen.decoder(fields),
+        check_decode=gen.checked_decoder(fields, crc_byte if crc is not None else None),
+        crc=gen.crc(crc_byte) if crc is not None else None,
+        crc_byte=crc_byte,
+        alive_byte=alive_byte,
+        alive_shift=alive_shift,
+        alive_mask=alive.mask if alive is not None else 0,
+        all_names=all_names,
+        framed_names=all_names - {CHECKSUM_SIGNAL},
+    )
+
+
+# --------------------------------------------------------------------------- public API
+
+
+class FrameCodec:
+    """Encoder/decoder for every message of one DBC. Immutable; share it freely.
+
+    Values are plain numbers in the DBC's physical units (ints where the DBC scaling is
+    integral, floats otherwise, exactly as cantools returns them with
+    ``decode_choices=False``); value tables are metadata (:attr:`SignalInfo.choices`).
+    """
+
+    __slots__ = ("_by_id", "_by_name", "_database", "_messages")
+
+    def __init__(self, database: Database) -> None:
+        codecs = [_build_message(m) for m in database.messages]
+        by_name = {c.info.name: c for c in codecs}
+        if len(by_name) != len(codecs):
+            raise DbcError("duplicate message names")
+        by_id = {c.frame_id: c for c in codecs}
+        if len(by_id) != len(codecs):
+            raise DbcError("duplicate frame IDs")
+        self._database = database
+        self._by_name: Final = by_name
+        self._by_id: Final = by_id
+        self._messages: Final = tuple(c.info for c in sorted(codecs, key=lambda c: c.frame_id))
+
+    @classmethod
+    def from_dbc(cls, path: str | os.PathLike[str]) -> FrameCodec:
+        """Load a DBC file (with cantools, strict layout checks) and build the codec."""
+        try:
+            database = cantools.database.load_file(os.fspath(path), database_format="dbc")
+        except (OSError, CantoolsError) as exc:
+            raise DbcError(f"{os.fspath(path)}: {exc}") from exc
+        if not isinstance(database, Database):
+            raise DbcError(f"{os.fspath(path)}: not a CAN database")
+        return cls(database)
+
+    @classmethod
+    def from_database(cls, database: Database) -> FrameCodec:
+        return cls(database)
+
+    # ---- metadata
+
+    @property
+    def database(self) -> Database:
+        """The cantools database the codec was built from (for tools and tests)."""
+        return self._database
+
+    @property
+    def messages(self) -> tuple[MessageInfo, ...]:
+        """Every message, in ID (priority) order."""
+        return self._messages
+
+    def message(self, name: str) -> MessageInfo:
+        return self._codec(name).info
+
+    def message_by_id(self, frame_id: int) -> MessageInfo:
+        try:
+            return self._by_id[frame_id].info
+        except KeyError:
+            raise KeyError(f"no message with frame ID {frame_id:#x}") from None
+
+    def frame_id(self, name: str) -> int:
+        return self._codec(name).frame_id
+
+    def name_of(self, frame_id: int) -> str:
+        return self.message_by_id(frame_id).name
+
+    def _codec(self, name: str) -> _MessageCodec:
+        try:
+            return self._by_name[name]
+        except KeyError:
+            raise KeyError(f"no message named {name!r}") from None
+
+    # ---- encode
+
+    def pack(self, name: str, values: Mapping[str, float]) -> bytes:
+        """Lay out every signal, the alive counter and CRC included, exactly as cantools'
+        ``encode_message`` does. No CRC is computed: this is the layout primitive.
+
+        Raises :class:`EncodeError` for a missing, unknown, non-numeric or out-of-range value.
+        """
+        c = self._codec(name)
+        if len(values) != len(c.all_names):
+            self._unknown(c, values, c.all_names)
+        return c.pack(values).to_bytes(c.length, "little")
+
+    def encode(self, name: str, values: Mapping[str, float]) -> bytes:
+        """A complete frame: the caller's signals (``AliveCounter`` included), CRC computed.
+
+        ``values`` may omit ``Crc8`` (if given it is ignored). For the sending side that owns
+        the counter, :class:`TxSequencer` supplies ``AliveCounter`` itself.
+        """
+        c = self._codec(name)
+        n = len(values)
+        if n != len(c.framed_names) and not (
+            n == len(c.all_names) and CHECKSUM_SIGNAL in values
+        ):
+            self._unknown(c, values, c.all_names)
+        alive = 0
+        if c.alive_byte >= 0:
+            alive = self._alive_value(c, values.get(ALIVE_SIGNAL))
+        return c.frame(values, alive)
+
+    def _frame(self, c: _MessageCodec, values: Mapping[str, float], alive: int) -> bytes:
+        if len(values) != len(c.framed_names) - (1 if c.alive_byte >= 0 else 0):
+            self._unknown(c, values, c.framed_names - {ALIVE_SIGNAL})
+        return c.frame(values, alive)
+
+    @staticmethod
+    def _alive_value(c: _MessageCodec, value: object) -> int:
+        if value is None:
+            raise EncodeError(f"{c.info.name}: missing signal '{ALIVE_SIGNAL}'")
+        if not isinstance(value, int) or not 0 <= value <= c.alive_mask:
+            raise EncodeError(
+                f"{c.info.name}.{ALIVE_SIGNAL}: {value!r} is not an integer 0..{c.alive_mask}"
+            )
+        return value
+
+    @staticmethod
+    def _unknown(c: _MessageCodec, values: Mapping[str, float], allowed: frozenset[str]) -> None:
+        unknown = sorted(set(values) - allowed)
+        if unknown:
+            raise EncodeError(f"{c.info.name}: unknown signal(s) {', '.join(unknown)}")
+        missing = sorted(allowed - set(values))
+        raise EncodeError(f"{c.info.name}: missing signal(s) {', '.join(missing)}")
+
+    # ---- decode
+
+    def decode(self, frame_id: int, data: FrameData) -> Values:
+        """Every signal of the frame, unchecked (no CRC, range or counter check), exactly as
+        cantools' ``decode_message(..., decode_choices=False)``.
+
+        Raises :class:`DecodeError` for an unknown ID or a wrong length. For frames from the
+        bus use :meth:`RxChecker.decode_checked`, which never raises.
+        """
+        c = self._by_id.get(frame_id)
+        if c is None:
+            raise DecodeError(f"unknown frame ID {frame_id:#x}")
+        if len(data) != c.length:
+            raise DecodeError(f"{c.info.name}: {len(data)} bytes instead of {c.length}")
+        return c.decode(data)
+
+    def checksum(self, frame_id: int, data: FrameData) -> int:
+        """The CRC the frame should carry (its own CRC byte is skipped). Raises
+        :class:`DecodeError` for an unknown ID, a wrong length or a message without CRC."""
+        c = self._by_id.get(frame_id)
+        if c is None:
+            raise DecodeError(f"unknown frame ID {frame_id:#x}")
+        if c.crc is None:
+            raise DecodeError(f"{c.info.name} has no {CHECKSUM_SIGNAL}")
+        if len(data) != c.length:
+            raise DecodeError(f"{c.info.name}: {len(data)} bytes instead of {c.length}")
+        return c.crc(data)
+
+    def check_static(
+        self, frame_id: int, data: FrameData, is_extended_id: bool = False
+    ) -> FrameError | None:
+        """The stateless checks (ID, DLC, CRC, range); no alive counter. Never raises."""
+        c = self._by_id.get(frame_id)
+        if c is None or c.is_extended_id != is_extended_id:
+            return FrameError.UNKNOWN_ID
+        if len(data) != c.length:
+            return FrameError.WRONG_DLC
+        result = c.check_decode(data)
+        return result if isinstance(result, FrameError) else None
+
+
+class TxSequencer:
+    """The sending side of one node: owns each message's alive counter.
+
+    ``encode(name, values)`` takes every signal except ``AliveCounter`` and ``Crc8`` and
+    returns the complete frame; the counter starts at 0 and advances by one per frame.
+    """
+
+    __slots__ = ("_codec", "_counters")
+
+    def __init__(self, codec: FrameCodec) -> None:
+        self._codec = codec
+        self._counters: dict[str, int] = {}
+
+    def encode(self, name: str, values: Mapping[str, float]) -> bytes:
+        codec = self._codec
+        c = codec._codec(name)
+        alive = self._counters.get(name, 0)
+        data = codec._frame(c, values, alive)
+        if c.alive_byte >= 0:
+            self._counters[name] = (alive + 1) & c.alive_mask
+        return data
+
+    def next_counter(self, name: str) -> int:
+        """The alive counter the next frame of ``name`` will carry."""
+        self._codec._codec(name)
+        return self._counters.get(name, 0)
+
+    def reset(self, name: str | None = None) -> None:
+        """Restart one message's counter (or all) at 0, as after a node reboot."""
+        if name is None:
+            self._counters.clear()
+        else:
+            self._counters.pop(name, None)
+
+
+class RxChecker:
+    """The receiving side: classifies each frame, tracking one alive counter per ID.
+
+    Check order: unknown ID (or wrong standard/extended format) → wrong DLC → bad CRC →
+    out of range → alive counter. The counter state is updated by every frame whose CRC is
+    good (an out-of-range frame too), so one lost frame costs one ``ALIVE_SKIP``, not a
+    stream of them. The first frame after construction or :meth:`reset` is accepted
+    whatever its counter.
+    """
+
+    __slots__ = ("_by_id", "_last")
+
+    def __init__(self, codec: FrameCodec) -> None:
+        self._by_id = codec._by_id
+        self._last: dict[int, int] = {}
+
+    def decode_checked(
+        self, frame_id: int, data: FrameData, is_extended_id: bool = False
+    ) -> tuple[FrameError | None, Values | None]:
+        """``(error, values)``; never raises, for any ID and any payload bytes.
+
+        ``values`` is not None exactly when the payload itself is trustworthy: known ID,
+        right length, good CRC, every signal in range, counter not repeated. ``error`` is not
+        None when there is something to count. Both are set for ``ALIVE_SKIP``: frames were
+        lost before this one, but this one is good and fresh.
+        """
+        c = self._by_id.get(frame_id)
+        if c is None or c.is_extended_id != is_extended_id:
+            return FrameError.UNKNOWN_ID, None
+        if len(data) != c.length:
+            return FrameError.WRONG_DLC, None
+        result = c.check_decode(data)
+        if result is FrameError.BAD_CHECKSUM:
+            return result, None
+        if c.alive_byte < 0:
+            if isinstance(result, FrameError):
+                return result, None
+            return None, result
+        alive = data[c.alive_byte] >> c.alive_shift & c.alive_mask
+        last = self._last.get(frame_id)
+        self._last[frame_id] = alive
+        if isinstance(result, FrameError):
+            return result, None
+        if last is None:
+            return None, result
+        delta = (alive - last) & c.alive_mask
+        if delta == 1:
+            return None, result
+        if delta == 0:
+            return FrameError.ALIVE_REPEAT, None
+        return FrameError.ALIVE_SKIP, result
+
+    def check_frame(
+        self, frame_id: int, data: FrameData, is_extended_id: bool = False
+    ) -> FrameError | None:
+        """The classification of :meth:`decode_checked` alone (updates the counter state)."""
+        return self.decode_checked(frame_id, data, is_extended_id)[0]
+
+    def reset(self, frame_id: int | None = None) -> None:
+        """Forget the last counter of one ID (or all): after a timeout or a node restart."""
+        if frame_id is None:
+            self._last.clear()
+        else:
+            self._last.pop(frame_id, None)

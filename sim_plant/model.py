@@ -1,0 +1,814 @@
+"""The faithful nonlinear plant: vehicle on the air spring, after Dixon & Pearson (1966).
+
+Pure: no I/O, no clock, no threads, no global state. ``step(state, inputs, dt_s, params)``
+returns the next frozen :class:`PlantState`. SI throughout (N, m, Pa, kg, s); flows are *mass*
+flows (kg/s); pressures named ``*_abs_pa`` are absolute, ``*_gauge_pa`` gauge.
+
+Process equations, *not* linearised
+-----------------------------------
+Motion, eq. (1) with eq. (2) for the area, plus the mechanical stops::
+
+    m ḧ = A(h) p_g + F_e − W − λ_W ḣ + F_stop,   m = W/g,   A(h) = A_H − l Δh,   Δh = h − H
+
+The vehicle weight ``W`` may ramp (a drain); the momentum of the draining water is neglected
+(appendix C says so), so only m = W/g changes.
+
+Gas, eq. (4) in absolute pressure with the air mass M (the paper's W_s/g) as a state and the
+volume of eq. (2), V(h) = V_H + A_W Δh::
+
+    ṗ = γ p Ṁ/M − γ p V̇/V,    Ṁ = w_c − w_N − w_relief − w_leak         (eqs. (4), (7))
+
+Eq. (4) integrates exactly: d ln p = γ d ln M − γ d ln V, so ``p = K (M/V)^γ`` with K constant
+for the whole run — whatever the flows. The model therefore integrates (h, ḣ, M) and evaluates p
+algebraically from K, which it recovers from the state at the start of every call
+(K = p (V/M)^γ). A sealed spring (Ṁ = 0) then keeps M bit-exact and p V^γ = K M^γ constant to
+rounding. Eq. (5), pV = M R T, defines the temperature T = pV/(MR) that eq. (4) implies: it is
+the configured T at an ``initial_state`` and moves isentropically with the density afterwards.
+(Consequence worth knowing: filling the spring from atmospheric, a start ``on_stops``, heats the
+air as an adiabatic compression would — T rises ≈ (p/p_atm)^((γ−1)/γ), ≈1.6× at 41,500 lb — and
+τ_N = V g/(K_N γ R T) shortens by that factor. Eq. (4) has no heat transfer; the opt-in
+``PlantParams.heat_transfer_time_constant_s`` relaxes T towards the configured temperature at
+constant density, default ∞ = the paper.)
+
+Flows (mass, kg/s):
+
+* bleed nozzle, eq. (8): choked ``w_N = K_N p / g`` (K_N is a weight-flow coefficient,
+  PAPER_NOTES 2) whenever p_atm/p ≤ b_N = (2/(γ+1))^(γ/(γ−1)) = 0.528, i.e. p ≥ 27.8 psia, which
+  covers the whole 8,000–100,000 lb operating range (29.2 psia at 8,000 lb). Below that the
+  orifice turns subsonic (the same ellipse as the valve), and for |1 − p_down/p_up| < 10⁻³ the
+  flow is made linear in Δp (a laminar band, so that the vented spring at p ≈ p_atm is a smooth
+  ODE); an open nozzle also lets air *in* when p < p_atm. Zero when the solenoid seals it.
+* leak (fault injection): the same orifice law with its own coefficient, in K_N's units.
+* supply valve: :class:`airspring_rt.valve.ValveModel` — the same code the controller inverts —
+  ``w_c = C f(x) (p_sup/p_sup,rated) φ(p/p_sup)``, f linear or equal-percentage
+  ``(R^x − 1)/(R − 1)`` (= R^(x−1) with its 1/R floor subtracted and rescaled so that f(0) = 0
+  and f(1) = 1: the shut-off; slope ln R (f + 1/(R−1)), proportional to flow as appendix C
+  wants, up to the 1/(R−1) offset), φ the compressible-orifice function (1 choked, ellipse
+  subsonic, 0 for p ≥ p_sup: a check valve, no back-flow). x is the *stem* position.
+* relief valve: ``capacity · clip((p_g − setpoint)/full_open_overpressure, 0, 1)``.
+
+Valve actuator (the source of figure 10's limit cycle): the positioner/diaphragm position a
+follows the command u through a deadband (no motion while |u − a| ≤ deadband/2, then it aims at
+the near edge of the band), a first-order lag τ and a rate limit; the stem x follows a through
+backlash (stem friction) of width ``hysteresis``: x = clip(x, a − hys/2, a + hys/2). The
+actuator travel is [−hys/2, 1 + hys/2] so that the stem can seat; a command ≤ 0 (≥ 1) is *tight
+shut-off* (full open): the positioner drives the actuator onto its end at the lag/rate limit,
+ignoring the deadband, so "closed" closes exactly. ``valve_stuck`` freezes both.
+
+Stops: one-sided Kelvin–Voigt contacts at Δh = ±stop_travel, F = k δ + c δ̇ clipped to push
+only (no sticky pull when separating), so the vehicle can rest on either stop.
+
+Integrator (chosen on evidence, ``benchmarks/bench_plant.py``)
+-------------------------------------------------------------
+Classical fixed-step RK4 on (h, ḣ, M [, K]), sub-stepping each call into n equal steps of
+≤ ``max_step_s`` (config ``sim.max_step``, 1 ms) and ≤ 0.5/(√(k_stop/m) + c_stop/m + λ_W/m +
+λ_relief) — the fastest contact / relief mode, so a stiffer stop in the config cannot make the
+step unstable. The weight is evaluated in closed form at the stage times, the valve stem is
+advanced once per sub-step (exact exponential of the lag, then the rate limit and backlash) and
+interpolated linearly across the RK4 stages. TBD-MEASURED
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from airspring_rt.config import StandConfig
+from airspring_rt.valve import ValveModel
+
+StartMode = Literal["at_height", "on_stops"]
+ValveCharacteristic = Literal["linear", "equal_percentage"]
+
+#: |1 − p_down/p_up| below which the bleed/leak orifice flow is linear in Δp (laminar band).
+LAMINAR_PRESSURE_RATIO_BAND = 1e-3
+#: Extra command beyond an end of travel with which the positioner drives onto its end stop
+#: (tight shut-off / full open), fraction of travel.
+_END_OVERDRIVE = 0.1
+#: The default weight floor, as a fraction of the configured minimum vehicle weight.
+_WEIGHT_FLOOR_FRACTION = 0.01
+
+Derivatives = Callable[
+    [float, float, float, float, float, float], tuple[float, float, float, float]
+]
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """Everything the plant needs, SI floats. Build with :func:`plant_params_from_config`;
+    vary with :func:`dataclasses.replace` (derived members are recomputed)."""
+
+    # The spring (eq. (2), DESCRIPTION, TESTS)
+    design_height_m: float  # H
+    effective_area_m2: float  # A_H
+    area_slope_m: float  # l
+    volume_design_m3: float  # V_H
+    volume_slope_m2: float  # A_W
+    sidewall_damping_n_s_per_m: float  # λ_W
+    gamma: float
+    # The air (eq. (5))
+    gas_constant_j_per_kg_k: float
+    air_temperature_k: float
+    atmospheric_pressure_abs_pa: float
+    gravity_m_s2: float
+    # The bleed nozzle (eq. (8)): weight flow [N/s] = K_N [m^2/s] * p_abs [Pa]
+    bleed_coefficient_m2_s: float
+    # Stops
+    stop_travel_m: float
+    stop_stiffness_n_m: float
+    stop_damping_n_s_per_m: float
+    # Relief valve
+    relief_setpoint_gauge_pa: float
+    relief_full_open_overpressure_pa: float
+    relief_capacity_kg_s: float
+    # Supply and its valve
+    supply_pressure_rated_gauge_pa: float
+    valve_characteristic: ValveCharacteristic
+    valve_rangeability: float
+    valve_flow_capacity_kg_s: float
+    valve_critical_pressure_ratio: float
+    valve_actuator_time_constant_s: float
+    valve_actuator_rate_limit_per_s: float
+    valve_deadband: float
+    valve_hysteresis: float
+    # Sensors
+    pot_supply_v: float
+    pot_gain_v_per_m: float  # G_f
+    pot_voltage_at_design_height_v: float
+    pot_adc_bits: int
+    pot_adc_full_scale_v: float
+    pot_noise_rms_v: float
+    spring_sensor_range_gauge_pa: float
+    spring_sensor_adc_bits: int
+    spring_sensor_noise_rms_pa: float
+    supply_sensor_range_gauge_pa: float
+    supply_sensor_adc_bits: int
+    supply_sensor_noise_rms_pa: float
+    # Simulation
+    max_step_s: float
+    weight_floor_n: float
+    heat_transfer_time_constant_s: float = math.inf  # ∞: adiabatic, eq. (4) as printed
+
+    # Derived (recomputed on every construction, also by dataclasses.replace)
+    valve: ValveModel = field(init=False, repr=False, compare=False)
+    nozzle_critical_pressure_ratio: float = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(
+            self,
+            "valve",
+            ValveModel(
+                characteristic=self.valve_characteristic,
+                rangeability=self.valve_rangeability,
+                flow_capacity_kg_s=self.valve_flow_capacity_kg_s,
+                supply_rated_abs_pa=self.supply_pressure_rated_gauge_pa
+                + self.atmospheric_pressure_abs_pa,
+                critical_pressure_ratio=self.valve_critical_pressure_ratio,
+            ),
+        )
+        g = self.gamma
+        object.__setattr__(
+            self, "nozzle_critical_pressure_ratio", (2.0 / (g + 1.0)) ** (g / (g - 1.0))
+        )
+
+    @property
+    def rt_m2_s2(self) -> float:
+        """R T of the configured air temperature (J/kg)."""
+        return self.gas_constant_j_per_kg_k * self.air_temperature_k
+
+    @property
+    def supply_pressure_rated_abs_pa(self) -> float:
+        return self.supply_pressure_rated_gauge_pa + self.atmospheric_pressure_abs_pa
+
+
+def plant_params_from_config(cfg: StandConfig, max_step_s: float | None = None) -> PlantParams:
+    """The plant parameters of ``cfg`` (all SI already). ``max_step_s`` defaults to
+    ``cfg.sim.max_step_s`` (1 ms when the config has no ``sim`` section)."""
+    s, a, lim, v = cfg.spring, cfg.air, cfg.limits, cfg.supply.valve
+    pot = cfg.sensors.potentiometer
+    sp, su = cfg.sensors.spring_pressure, cfg.sensors.supply_pressure
+    if max_step_s is None:
+        max_step_s = cfg.sim.max_step_s if cfg.sim is not None else 1e-3
+    return PlantParams(
+        design_height_m=s.design_height_m,
+        effective_area_m2=s.effective_area_m2,
+        area_slope_m=s.area_slope_m,
+        volume_design_m3=s.volume_design_m3,
+        volume_slope_m2=s.volume_slope_m2,
+        sidewall_damping_n_s_per_m=s.sidewall_damping_n_s_per_m,
+        gamma=s.gamma,
+        gas_constant_j_per_kg_k=a.gas_constant_j_per_kg_k,
+        air_temperature_k=a.temperature_k,
+        atmospheric_pressure_abs_pa=a.atmospheric_pressure_abs_pa,
+        gravity_m_s2=a.gravity_m_s2,
+        bleed_coefficient_m2_s=cfg.bleed.nozzle_coefficient_m2_s,
+        stop_travel_m=lim.stop_travel_m,
+        stop_stiffness_n_m=lim.stop_stiffness_n_m,
+        stop_damping_n_s_per_m=lim.stop_damping_n_s_per_m,
+        relief_setpoint_gauge_pa=lim.relief.setpoint_gauge_pa,
+        relief_full_open_overpressure_pa=lim.relief.full_open_overpressure_pa,
+        relief_capacity_kg_s=lim.relief.capacity_kg_s,
+        supply_pressure_rated_gauge_pa=cfg.supply.pressure_gauge_pa,
+        valve_characteristic=v.characteristic,
+        valve_rangeability=v.rangeability,
+        valve_flow_capacity_kg_s=v.flow_capacity_kg_s,
+        valve_critical_pressure_ratio=v.critical_pressure_ratio,
+        valve_actuator_time_constant_s=v.actuator_time_constant_s,
+        valve_actuator_rate_limit_per_s=v.actuator_rate_limit_per_s,
+        valve_deadband=v.deadband,
+        valve_hysteresis=v.hysteresis,
+        pot_supply_v=pot.supply_v,
+        pot_gain_v_per_m=pot.gain_v_per_m,
+        pot_voltage_at_design_height_v=pot.voltage_at_design_height_v,
+        pot_adc_bits=pot.adc_bits,
+        pot_adc_full_scale_v=pot.adc_full_scale_v,
+        pot_noise_rms_v=pot.noise_rms_v,
+        spring_sensor_range_gauge_pa=sp.range_gauge_pa,
+        spring_sensor_adc_bits=sp.adc_bits,
+        spring_sensor_noise_rms_pa=sp.noise_rms_pa,
+        supply_sensor_range_gauge_pa=su.range_gauge_pa,
+        supply_sensor_adc_bits=su.adc_bits,
+        supply_sensor_noise_rms_pa=su.noise_rms_pa,
+        max_step_s=max_step_s,
+        weight_floor_n=_WEIGHT_FLOOR_FRACTION * cfg.vehicle.weight_min_n,
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class PlantState:
+    """The plant's state. ``pressure_abs_pa`` and ``air_mass_kg`` are both kept: with the
+    height they fix the gas's entropy constant K = p (V/M)^γ (eq. (4) integrated), hence its
+    temperature (eq. (5)). ``supply_pressure_gauge_pa`` is the supply pressure the last step
+    saw, kept so that :func:`measure` can read the supply transducer."""
+
+    t_ns: int
+    height_m: float  # h, absolute spring height
+    velocity_m_s: float  # ḣ
+    pressure_abs_pa: float  # p
+    air_mass_kg: float  # M = W_s / g
+    valve_position: float  # x, the actual stem position 0..1
+    valve_actuator_position: float  # a, positioner side of the stem backlash (friction state)
+    weight_n: float  # W_v
+    supply_pressure_gauge_pa: float
+
+
+@dataclass(frozen=True, slots=True)
+class PlantInputs:
+    """What acts on the plant during one step (held constant over it).
+
+    ``weight_rate_n_s`` changes the weight (negative = drain) until it reaches
+    ``weight_target_n`` (``None``: no target; the weight never falls below
+    ``PlantParams.weight_floor_n``). ``leak_coefficient_m2_s`` is a leak to atmosphere in the
+    units of K_N (fault injection). ``valve_stuck`` freezes the stem and actuator."""
+
+    valve_command: float  # opening 0..1 asked of the positioner
+    supply_pressure_gauge_pa: float  # 0 = supply lost
+    bleed_open: bool = True
+    excitation_force_n: float = 0.0  # F_e, up positive
+    weight_rate_n_s: float = 0.0
+    weight_target_n: float | None = None
+    leak_coefficient_m2_s: float = 0.0
+    relief_enabled: bool = True
+    valve_stuck: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class Sensors:
+    """Quantised, noisy readings as the ADCs deliver them (codes and their values)."""
+
+    height_voltage_v: float  # potentiometer voltage after the ADC
+    height_adc_code: int
+    spring_pressure_gauge_pa: float
+    spring_pressure_adc_code: int
+    supply_pressure_gauge_pa: float
+    supply_pressure_adc_code: int
+
+
+# ---------------------------------------------------------------------------------------------
+# Algebraic relations
+
+
+def volume_m3(height_m: float, params: PlantParams) -> float:
+    """V = V_H + A_W Δh (eq. (2))."""
+    return params.volume_design_m3 + params.volume_slope_m2 * (height_m - params.design_height_m)
+
+
+def effective_area_m2(height_m: float, params: PlantParams) -> float:
+    """A = A_H − l Δh (eq. (2))."""
+    return params.effective_area_m2 - params.area_slope_m * (height_m - params.design_height_m)
+
+
+def spring_force_n(state: PlantState, params: PlantParams) -> float:
+    """The air's force on the vehicle, A(h) p_g (eq. (1)); sidewall damping and stops excluded."""
+    return effective_area_m2(state.height_m, params) * (
+        state.pressure_abs_pa - params.atmospheric_pressure_abs_pa
+    )
+
+
+def stop_force_n(height_m: float, velocity_m_s: float, params: PlantParams) -> float:
+    """Force of the mechanical stops on the vehicle (up positive): one-sided, push-only."""
+    dh = height_m - params.design_height_m
+    k, c = params.stop_stiffness_n_m, params.stop_damping_n_s_per_m
+    pen = dh - params.stop_travel_m
+    if pen > 0.0:
+        return -max(0.0, k * pen + c * velocity_m_s)
+    pen = -params.stop_travel_m - dh
+    if pen > 0.0:
+        return max(0.0, k * pen - c * velocity_m_s)
+    return 0.0
+
+
+def air_temperature_k(state: PlantState, params: PlantParams) -> float:
+    """T = p V / (M R), eq. (5)."""
+    return (
+        state.pressure_abs_pa
+        * volume_m3(state.height_m, params)
+        / (state.air_mass_kg * params.gas_constant_j_per_kg_k)
+    )
+
+
+def _orifice_psi(r: float, b: float, psi_band: float) -> float:
+    """Flow function of an orifice at pressure ratio r = p_down/p_up ≤ 1 (critical ratio b),
+    linear in (1 − r) inside the laminar band; ``psi_band`` is its value at the band's edge."""
+    if r <= b:
+        return 1.0
+    one_minus_r = 1.0 - r
+    if one_minus_r < LAMINAR_PRESSURE_RATIO_BAND:
+        return psi_band * one_minus_r / LAMINAR_PRESSURE_RATIO_BAND if one_minus_r > 0 else 0.0
+    z = (r - b) / (1.0 - b)
+    return math.sqrt(1.0 - z * z)
+
+
+def _psi_at_band_edge(b: float) -> float:
+    z = (1.0 - LAMINAR_PRESSURE_RATIO_BAND - b) / (1.0 - b)
+    return math.sqrt(1.0 - z * z)
+
+
+def orifice_flow_kg_s(
+    coefficient_m2_s: float, pressure_abs_pa: float, params: PlantParams
+) -> float:
+    """Mass flow out of the spring through an orifice to atmosphere with weight-flow
+    coefficient ``coefficient_m2_s`` (K_N's units): K p ψ(p_atm/p)/g, eq. (8) when choked;
+    negative (inflow) when p < p_atm."""
+    b = params.nozzle_critical_pressure_ratio
+    band = _psi_at_band_edge(b)
+    patm = params.atmospheric_pressure_abs_pa
+    k = coefficient_m2_s / params.gravity_m_s2
+    p = pressure_abs_pa
+    if p >= patm:
+        return k * p * _orifice_psi(patm / p, b, band)
+    return -k * patm * _orifice_psi(p / patm, b, band)
+
+
+def bleed_flow_kg_s(pressure_abs_pa: float, params: PlantParams) -> float:
+    """Bleed-nozzle mass flow with the solenoid open: K_N p / g when choked (eq. (8))."""
+    return orifice_flow_kg_s(params.bleed_coefficient_m2_s, pressure_abs_pa, params)
+
+
+def relief_flow_kg_s(pressure_abs_pa: float, params: PlantParams) -> float:
+    """Relief-valve mass flow: ramps from 0 at the set-point to capacity at full open."""
+    over = pressure_abs_pa - params.atmospheric_pressure_abs_pa - params.relief_setpoint_gauge_pa
+    if over <= 0.0:
+        return 0.0
+    return params.relief_capacity_kg_s * min(1.0, over / params.relief_full_open_overpressure_pa)
+
+
+def valve_flow_kg_s(
+    opening: float, p_spring_abs_pa: float, p_supply_abs_pa: float, params: PlantParams
+) -> float:
+    """Supply-valve mass flow at stem position ``opening`` (see :mod:`airspring_rt.valve`)."""
+    return params.valve.flow_kg_s(opening, p_spring_abs_pa, p_supply_abs_pa)
+
+
+def valve_opening_for_flow(
+    flow_kg_s: float, p_spring_abs_pa: float, p_supply_abs_pa: float, params: PlantParams
+) -> float:
+    """Inverse of :func:`valve_flow_kg_s` (clipped to 0..1; 1 if the pressures allow no flow)."""
+    return params.valve.opening_for_flow(flow_kg_s, p_spring_abs_pa, p_supply_abs_pa)
+
+
+def balancing_valve_opening(
+    params: PlantParams, pressure_abs_pa: float, supply_pressure_gauge_pa: float | None = None
+) -> float:
+    """The stem position whose flow equals the open bleed's at ``pressure_abs_pa``: the steady
+    opening w_c = K_N p̄ / g of the paper's "spring with constant flow" (appendix B)."""
+    p_sup = params.atmospheric_pressure_abs_pa + (
+        params.supply_pressure_rated_gauge_pa
+        if supply_pressure_gauge_pa is None
+        else supply_pressure_gauge_pa
+    )
+    return valve_opening_for_flow(
+        bleed_flow_kg_s(pressure_abs_pa, params), pressure_abs_pa, p_sup, params
+    )
+
+
+def default_inputs(params: PlantParams, valve_command: float = 0.0) -> PlantInputs:
+    """Rated supply, bleed open, no excitation, constant weight, no faults."""
+    return PlantInputs(
+        valve_command=valve_command,
+        supply_pressure_gauge_pa=params.supply_pressure_rated_gauge_pa,
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# Initial states
+
+
+def initial_state(
+    params: PlantParams,
+    weight_n: float,
+    start: StartMode = "at_height",
+    supply_pressure_gauge_pa: float | None = None,
+) -> PlantState:
+    """An exact static equilibrium.
+
+    ``at_height``: h = H, ḣ = 0, p_g = W/A_H, M from pV = M R T (eq. (5), configured T), the
+    valve stem (and actuator) at :func:`balancing_valve_opening` so that with the bleed open and
+    that command the state does not move. ``on_stops``: vented spring at p_atm, valve shut
+    (actuator on its closed end), the vehicle resting on the lower stop, pressed into it by
+    W/k_stop.
+    """
+    if weight_n <= 0.0:
+        raise ValueError(f"weight must be positive, got {weight_n} N")
+    p_sup_g = (
+        params.supply_pressure_rated_gauge_pa
+        if supply_pressure_gauge_pa is None
+        else supply_pressure_gauge_pa
+    )
+    H = params.design_height_m
+    if start == "at_height":
+        h = H
+        p = weight_n / params.effective_area_m2 + params.atmospheric_pressure_abs_pa
+        x = balancing_valve_opening(params, p, p_sup_g)
+        a = x
+    elif start == "on_stops":
+        h = H - params.stop_travel_m - weight_n / params.stop_stiffness_n_m
+        p = params.atmospheric_pressure_abs_pa
+        x = 0.0
+        a = -0.5 * params.valve_hysteresis
+    else:
+        raise ValueError(f"start must be 'at_height' or 'on_stops', got {start!r}")
+    m_air = p * volume_m3(h, params) / params.rt_m2_s2
+    return PlantState(
+        t_ns=0,
+        height_m=h,
+        velocity_m_s=0.0,
+        pressure_abs_pa=p,
+        air_mass_kg=m_air,
+        valve_position=x,
+        valve_actuator_position=a,
+        weight_n=weight_n,
+        supply_pressure_gauge_pa=p_sup_g,
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# The right-hand side
+
+
+def make_derivatives(params: PlantParams, inputs: PlantInputs) -> Derivatives:
+    """The continuous right-hand side for constant ``inputs``:
+    ``f(h, ḣ, M, K, W, f_valve) -> (ḣ, ḧ, Ṁ, K̇)`` where K is the gas constant of
+    p = K (M/V)^γ and ``f_valve`` the characteristic fraction f(x) at the stem position.
+    :func:`step` integrates it; the benchmark hands it to ``solve_ivp`` as the same model."""
+    H = params.design_height_m
+    A_H = params.effective_area_m2
+    ell = params.area_slope_m
+    V_H = params.volume_design_m3
+    A_W = params.volume_slope_m2
+    v_min = 1e-3 * V_H
+    gam = params.gamma
+    patm = params.atmospheric_pressure_abs_pa
+    g = params.gravity_m_s2
+    lam = params.sidewall_damping_n_s_per_m
+    s_stop = params.stop_travel_m
+    k_stop = params.stop_stiffness_n_m
+    c_stop = params.stop_damping_n_s_per_m
+    fe = inputs.excitation_force_n
+    # Orifices to atmosphere: bleed (when open) and leak share the law; mass-flow coefficient.
+    k_out = (
+        (params.bleed_coefficient_m2_s if inputs.bleed_open else 0.0)
+        + max(0.0, inputs.leak_coefficient_m2_s)
+    ) / g
+    b_n = params.nozzle_critical_pressure_ratio
+    psi_band = _psi_at_band_edge(b_n)
+    band = LAMINAR_PRESSURE_RATIO_BAND
+    # Supply valve: w_c = cap_now * f(x) * φ(p/p_sup)
+    p_sup = max(0.0, inputs.supply_pressure_gauge_pa + patm)
+    cap_now = params.valve_flow_capacity_kg_s * p_sup / params.supply_pressure_rated_abs_pa
+    b_v = params.valve_critical_pressure_ratio
+    # Relief
+    relief_on = inputs.relief_enabled
+    relief_crack_abs = params.relief_setpoint_gauge_pa + patm
+    relief_cap = params.relief_capacity_kg_s
+    relief_over = params.relief_full_open_overpressure_pa
+    # Heat transfer (opt-in; ∞ = eq. (4) as printed)
+    tau_th = params.heat_transfer_time_constant_s
+    heat = math.isfinite(tau_th)
+    R = params.gas_constant_j_per_kg_k
+    T_amb = params.air_temperature_k
+
+    def rhs(
+        h: float, v: float, m_air: float, k_gas: float, weight_n: float, f_valve: float
+    ) -> tuple[float, float, float, float]:
+        dh = h - H
+        vol = V_H + A_W * dh
+        if vol < v_min:
+            vol = v_min
+        p = k_gas * (m_air / vol) ** gam
+        force = (A_H - ell * dh) * (p - patm) + fe - weight_n - lam * v
+        pen = dh - s_stop
+        if pen > 0.0:
+            fs = k_stop * pen + c_stop * v
+            if fs > 0.0:
+                force -= fs
+        else:
+            pen = -s_stop - dh
+            if pen > 0.0:
+                fs = k_stop * pen - c_stop * v
+                if fs > 0.0:
+                    force += fs
+        acc = force * g / weight_n
+        # Air mass balance, eq. (7)
+        mdot = 0.0
+        if f_valve > 0.0 and p < p_sup:
+            r = p / p_sup
+            if r <= b_v:
+                mdot = cap_now * f_valve
+            else:
+                z = (r - b_v) / (1.0 - b_v)
+                mdot = cap_now * f_valve * math.sqrt(max(0.0, 1.0 - z * z))
+        if k_out > 0.0:
+            if p >= patm:
+                r = patm / p
+                up = p
+                sign = 1.0
+            else:
+                r = p / patm
+                up = patm
+                sign = -1.0
+            if r <= b_n:
+                psi = 1.0
+            elif 1.0 - r < band:
+                psi = psi_band * (1.0 - r) / band
+            else:
+                z = (r - b_n) / (1.0 - b_n)
+                psi = math.sqrt(1.0 - z * z)
+            mdot -= sign * k_out * up * psi
+        if relief_on and p > relief_crack_abs:
+            over = (p - relief_crack_abs) / relief_over
+            mdot -= relief_cap * (over if over < 1.0 else 1.0)
+        dk = 0.0
+        if heat:
+            temp = p * vol / (m_air * R)
+            dk = -k_gas * (1.0 - T_amb / temp) / tau_th
+        return v, acc, mdot, dk
+
+    return rhs
+
+
+# ---------------------------------------------------------------------------------------------
+# Valve actuator
+
+
+def actuator_step(
+    actuator_position: float,
+    stem_position: float,
+    command: float,
+    dt_s: float,
+    params: PlantParams,
+) -> tuple[float, float]:
+    """Advance the positioner (deadband → first-order lag → rate limit) and the stem (backlash)
+    by ``dt_s``; returns (actuator, stem). Exact for the lag and for the rate limit separately;
+    at a switch between them the error is second order in dt/τ."""
+    tau = params.valve_actuator_time_constant_s
+    return _actuator_step(
+        actuator_position,
+        stem_position,
+        command,
+        math.exp(-dt_s / tau) if tau > 0.0 else 0.0,
+        params.valve_actuator_rate_limit_per_s * dt_s,
+        0.5 * params.valve_deadband,
+        0.5 * params.valve_hysteresis,
+    )
+
+
+def _actuator_step(
+    a: float,
+    x: float,
+    u: float,
+    decay: float,
+    max_move: float,
+    db_half: float,
+    hys_half: float,
+) -> tuple[float, float]:
+    a_min = -hys_half
+    a_max = 1.0 + hys_half
+    if u <= 0.0:
+        target = a_min - _END_OVERDRIVE
+    elif u >= 1.0:
+        target = a_max + _END_OVERDRIVE
+    else:
+        e = u - a
+        if e > db_half:
+            target = u - db_half
+        elif e < -db_half:
+            target = u + db_half
+        else:
+            target = a
+    if target != a:
+        move = (target - a) * (1.0 - decay)
+        if move > max_move:
+            move = max_move
+        elif move < -max_move:
+            move = -max_move
+        a += move
+        if a < a_min:
+            a = a_min
+        elif a > a_max:
+            a = a_max
+    if a <= a_min:  # actuator on its closed end: the stem is seated
+        return a, 0.0
+    if a >= a_max:  # on its open end: the stem is fully open
+        return a, 1.0
+    if x < a - hys_half:
+        x = a - hys_half
+    elif x > a + hys_half:
+        x = a + hys_half
+    if x < 0.0:
+        x = 0.0
+    elif x > 1.0:
+        x = 1.0
+    return a, x
+
+
+# ---------------------------------------------------------------------------------------------
+# The step
+
+
+def substep_limit_s(params: PlantParams, weight_n: float) -> float:
+    """Largest sub-step used at ``weight_n``: ``max_step_s`` or 0.5 over the fastest contact /
+    damping / relief rate, whichever is smaller."""
+    m = max(weight_n, params.weight_floor_n) / params.gravity_m_s2
+    rate = (
+        math.sqrt(params.stop_stiffness_n_m / m)
+        + (params.stop_damping_n_s_per_m + params.sidewall_damping_n_s_per_m) / m
+    )
+    # Relief: dṗ/dp ≈ γ p/M · cap/over = γ R T cap/(V over), at the configured temperature.
+    rate += (
+        params.gamma
+        * params.rt_m2_s2
+        * params.relief_capacity_kg_s
+        / (params.volume_design_m3 * params.relief_full_open_overpressure_pa)
+    )
+    return min(params.max_step_s, 0.5 / rate)
+
+
+def _ramp_weight(w0: float, change: float, target: float | None, floor: float) -> float:
+    w = w0 + change
+    if target is not None:
+        if change < 0.0:
+            w = max(w, min(target, w0))
+        elif change > 0.0:
+            w = min(w, max(target, w0))
+    if change < 0.0 and w < floor:
+        w = floor if w0 >= floor else w0
+    return w
+
+
+def step(state: PlantState, inputs: PlantInputs, dt_s: float, params: PlantParams) -> PlantState:
+    """Advance the plant by ``dt_s`` with ``inputs`` held (eqs. (1), (2), (4), (5), (7), (8)).
+
+    Sub-steps of equal length ≤ :func:`substep_limit_s`; RK4 on (h, ḣ, M, K). A sealed spring
+    (bleed shut, stem at 0, no leak, below the relief set-point) keeps M bit-exact.
+    """
+    if dt_s <= 0.0:
+        if dt_s == 0.0:
+            return state
+        raise ValueError(f"dt_s must not be negative, got {dt_s}")
+    W = state.weight_n
+    floor = params.weight_floor_n
+    rate = inputs.weight_rate_n_s
+    target = inputs.weight_target_n
+    w_end = _ramp_weight(W, rate * dt_s, target, floor)
+    dt_lim = substep_limit_s(params, min(W, w_end))
+    n = max(1, math.ceil(dt_s / dt_lim - 1e-9))
+    hs = dt_s / n
+    half = 0.5 * hs
+    sixth = hs / 6.0
+
+    h = state.height_m
+    v = state.velocity_m_s
+    m_air = state.air_mass_kg
+    gam = params.gamma
+    vol0 = params.volume_design_m3 + params.volume_slope_m2 * (h - params.design_height_m)
+    k_gas = state.pressure_abs_pa * (vol0 / m_air) ** gam
+
+    rhs = make_derivatives(params, inputs)
+    char = params.valve.characteristic_fraction
+
+    a = state.valve_actuator_position
+    x = state.valve_position
+    u = inputs.valve_command
+    moving_valve = not inputs.valve_stuck
+    tau = params.valve_actuator_time_constant_s
+    decay = math.exp(-hs / tau) if tau > 0.0 else 0.0
+    max_move = params.valve_actuator_rate_limit_per_s * hs
+    db_half = 0.5 * params.valve_deadband
+    hys_half = 0.5 * params.valve_hysteresis
+    f0 = char(x)
+    ramping = rate != 0.0
+
+    for _ in range(n):
+        # Valve stem over this sub-step
+        fm = f1 = f0
+        if moving_valve:
+            x_old = x
+            a, x = _actuator_step(a, x, u, decay, max_move, db_half, hys_half)
+            if x != x_old:
+                f1 = char(x)
+                fm = char(0.5 * (x_old + x))
+        # Weight at the stage times
+        if ramping:
+            wm = _ramp_weight(W, rate * half, target, floor)
+            w1 = _ramp_weight(W, rate * hs, target, floor)
+        else:
+            wm = w1 = W
+        # RK4
+        d1h, d1v, d1m, d1k = rhs(h, v, m_air, k_gas, W, f0)
+        d2h, d2v, d2m, d2k = rhs(
+            h + half * d1h, v + half * d1v, m_air + half * d1m, k_gas + half * d1k, wm, fm
+        )
+        d3h, d3v, d3m, d3k = rhs(
+            h + half * d2h, v + half * d2v, m_air + half * d2m, k_gas + half * d2k, wm, fm
+        )
+        d4h, d4v, d4m, d4k = rhs(
+            h + hs * d3h, v + hs * d3v, m_air + hs * d3m, k_gas + hs * d3k, w1, f1
+        )
+        h += sixth * (d1h + 2.0 * (d2h + d3h) + d4h)
+        v += sixth * (d1v + 2.0 * (d2v + d3v) + d4v)
+        m_air += sixth * (d1m + 2.0 * (d2m + d3m) + d4m)
+        k_gas += sixth * (d1k + 2.0 * (d2k + d3k) + d4k)
+        W = w1
+        f0 = f1
+
+    vol = params.volume_design_m3 + params.volume_slope_m2 * (h - params.design_height_m)
+    vol = max(vol, 1e-3 * params.volume_design_m3)
+    return PlantState(
+        t_ns=state.t_ns + round(dt_s * 1e9),
+        height_m=h,
+        velocity_m_s=v,
+        pressure_abs_pa=k_gas * (m_air / vol) ** gam,
+        air_mass_kg=m_air,
+        valve_position=x,
+        valve_actuator_position=a,
+        weight_n=W,
+        supply_pressure_gauge_pa=inputs.supply_pressure_gauge_pa,
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# Sensors
+
+
+def _adc(value: float, full_scale: float, bits: int) -> tuple[float, int]:
+    """Unipolar ADC 0..full_scale, round to nearest code, saturating."""
+    n_codes = 1 << bits
+    lsb = full_scale / n_codes
+    code = round(value / lsb)
+    code = min(max(code, 0), n_codes - 1)
+    return code * lsb, code
+
+
+def measure(
+    state: PlantState, params: PlantParams, rng: np.random.Generator | None = None
+) -> Sensors:
+    """Sensor readings of ``state``: potentiometer E = E_H + G_f (h − H) clipped to its supply,
+    plus noise, into its ADC; gauge spring and supply transducers (noise, saturation at 0 and
+    full range, quantisation). ``rng=None``: noiseless. Three normal draws per call whatever
+    the noise levels, so runs with different noise settings stay in step."""
+    if rng is not None:
+        n_pot, n_spring, n_supply = rng.standard_normal(3)
+    else:
+        n_pot = n_spring = n_supply = 0.0
+    e = params.pot_voltage_at_design_height_v + params.pot_gain_v_per_m * (
+        state.height_m - params.design_height_m
+    )
+    e = min(max(e, 0.0), params.pot_supply_v) + params.pot_noise_rms_v * float(n_pot)
+    e_q, e_code = _adc(e, params.pot_adc_full_scale_v, params.pot_adc_bits)
+    p_g = state.pressure_abs_pa - params.atmospheric_pressure_abs_pa
+    p_g += params.spring_sensor_noise_rms_pa * float(n_spring)
+    p_q, p_code = _adc(p_g, params.spring_sensor_range_gauge_pa, params.spring_sensor_adc_bits)
+    s_g = state.supply_pressure_gauge_pa + params.supply_sensor_noise_rms_pa * float(n_supply)
+    s_q, s_code = _adc(s_g, params.supply_sensor_range_gauge_pa, params.supply_sensor_adc_bits)
+    return Sensors(
+        height_voltage_v=e_q,
+        height_adc_code=e_code,
+        spring_pressure_gauge_pa=p_q,
+        spring_pressure_adc_code=p_code,
+        supply_pressure_gauge_pa=s_q,
+        supply_pressure_adc_code=s_code,
+    )

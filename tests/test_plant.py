@@ -1,0 +1,554 @@
+"""The nonlinear plant (sim_plant.model) against the paper's linear theory and its own physics.
+
+Expected numbers are computed here from the paper's formulas (appendix B, eq. (9)), not taken
+from the model: k_s = γ A_H p̄/H with p̄ absolute, k_l = l p̄_g with p̄_g = W/A_H gauge
+(PAPER_NOTES 3), m = W/g, ω_n = √((k_s + k_l)/m), τ_N = V_H g/(K_N γ R T) (K_N a weight-flow
+coefficient, PAPER_NOTES 2), τ_s = τ_N (1 + k_s/k_l). Virtual time only.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.optimize import brentq
+
+from airspring_rt.config import StandConfig
+from sim_plant.model import (
+    PlantInputs,
+    PlantParams,
+    PlantState,
+    air_temperature_k,
+    balancing_valve_opening,
+    bleed_flow_kg_s,
+    default_inputs,
+    effective_area_m2,
+    initial_state,
+    make_derivatives,
+    measure,
+    plant_params_from_config,
+    relief_flow_kg_s,
+    spring_force_n,
+    step,
+    stop_force_n,
+    valve_flow_kg_s,
+    valve_opening_for_flow,
+    volume_m3,
+)
+from tests.conftest import IN_M, LB_N, PSI_PA
+
+DT_S = 0.004  # the controller's period (250 Hz)
+
+
+@dataclass(frozen=True)
+class Linear:
+    """The paper's linear theory at one weight, computed from the formulas directly."""
+
+    p_g: float
+    p: float
+    m: float
+    k_s: float
+    k_l: float
+    omega_n: float
+    zeta_w: float
+    tau_N: float
+
+    @property
+    def omega_d(self) -> float:
+        return self.omega_n * math.sqrt(1.0 - self.zeta_w**2)
+
+    @property
+    def tau_s(self) -> float:
+        return self.tau_N * (1.0 + self.k_s / self.k_l)
+
+
+def linear(p: PlantParams, weight_n: float) -> Linear:
+    p_g = weight_n / p.effective_area_m2
+    p_abs = p_g + p.atmospheric_pressure_abs_pa
+    m = weight_n / p.gravity_m_s2
+    k_s = p.gamma * p.effective_area_m2 * p_abs / p.design_height_m
+    k_l = p.area_slope_m * p_g
+    omega_n = math.sqrt((k_s + k_l) / m)
+    tau_N = p.volume_design_m3 * p.gravity_m_s2 / (p.bleed_coefficient_m2_s * p.gamma * p.rt_m2_s2)
+    return Linear(
+        p_g=p_g,
+        p=p_abs,
+        m=m,
+        k_s=k_s,
+        k_l=k_l,
+        omega_n=omega_n,
+        zeta_w=p.sidewall_damping_n_s_per_m / (2.0 * m * omega_n),
+        tau_N=tau_N,
+    )
+
+
+@pytest.fixture(scope="module")
+def params(sim_cfg: StandConfig) -> PlantParams:
+    return plant_params_from_config(sim_cfg)
+
+
+def sealed(p: PlantParams) -> PlantInputs:
+    return replace(default_inputs(p, 0.0), bleed_open=False)
+
+
+def sealed_state(p: PlantParams, weight_n: float) -> PlantState:
+    """At height, valve shut (stem and actuator seated): a sealed-spring equilibrium."""
+    return replace(initial_state(p, weight_n), valve_position=0.0, valve_actuator_position=0.0)
+
+
+def run(
+    state: PlantState, inputs: PlantInputs, t_s: float, p: PlantParams, dt_s: float = DT_S
+) -> tuple[PlantState, list[PlantState]]:
+    out = []
+    for _ in range(round(t_s / dt_s)):
+        state = step(state, inputs, dt_s, p)
+        out.append(state)
+    return state, out
+
+
+def dh_m(s: PlantState, p: PlantParams) -> float:
+    return s.height_m - p.design_height_m
+
+
+# ---------------------------------------------------------------------------------------------
+# Sealed spring: eq. (9), (B6), invariants
+
+
+@pytest.mark.parametrize(
+    ("weight_lb", "f_n_paper_hz"), [(8_000, 2.125), (41_500, None), (100_000, 1.660)]
+)
+def test_free_decay_frequency_matches_eq9(
+    params: PlantParams, weight_lb: float, f_n_paper_hz: float | None
+) -> None:
+    """Bounce on the sealed spring (TESTS, figure 9): the damped frequency from the zero
+    crossings is eq. (9)'s ω_n corrected by ζ_W, ω_d = ω_n √(1 − ζ²), within 1 %."""
+    w = weight_lb * LB_N
+    lin = linear(params, w)
+    if f_n_paper_hz is not None:
+        assert lin.omega_n / (2 * math.pi) == pytest.approx(f_n_paper_hz, abs=0.002)
+    s0 = replace(sealed_state(params, w), velocity_m_s=0.01)  # ≈ 0.035 in amplitude
+    _, traj = run(s0, sealed(params), 8.0, params)
+    d = [dh_m(s, params) for s in traj]
+    crossings = [
+        (i + d[i] / (d[i] - d[i + 1])) * DT_S for i in range(len(d) - 1) if d[i] < 0.0 <= d[i + 1]
+    ]
+    assert len(crossings) >= 10
+    omega = 2 * math.pi * (len(crossings) - 1) / (crossings[-1] - crossings[0])
+    assert omega == pytest.approx(lin.omega_d, rel=0.01)
+    assert omega == pytest.approx(lin.omega_d, rel=1e-3)  # what it really achieves
+
+
+def test_sealed_spring_conserves_air_and_isentrope(params: PlantParams) -> None:
+    """A hard bounce (a 20,000 lbf pulse for 0.1 s) on the sealed spring: M is bit-exact and
+    p V^γ constant to 1e-9 (eq. (4) with Ẇ_s = 0)."""
+    s = sealed_state(params, 41_500 * LB_N)
+    m0 = s.air_mass_kg
+    inv0 = s.pressure_abs_pa * volume_m3(s.height_m, params) ** params.gamma
+    kick = replace(sealed(params), excitation_force_n=20_000 * LB_N)
+    s, t1 = run(s, kick, 0.1, params)
+    s, t2 = run(s, sealed(params), 5.0, params)
+    travel = max(abs(dh_m(x, params)) for x in t1 + t2)
+    assert travel > 0.1 * IN_M  # it really bounced
+    for x in t1 + t2:
+        assert x.air_mass_kg == m0
+        inv = x.pressure_abs_pa * volume_m3(x.height_m, params) ** params.gamma
+        assert inv == pytest.approx(inv0, rel=1e-9)
+
+
+def _ramp_weight_to(
+    s: PlantState, p: PlantParams, inputs: PlantInputs, delta_w_n: float, ramp_s: float
+) -> tuple[PlantState, PlantInputs]:
+    ramp = replace(
+        inputs, weight_rate_n_s=delta_w_n / ramp_s, weight_target_n=s.weight_n + delta_w_n
+    )
+    s, _ = run(s, ramp, ramp_s + 0.2, p)
+    assert s.weight_n == pytest.approx(ramp.weight_target_n, rel=1e-12)
+    return s, ramp
+
+
+@pytest.mark.parametrize("weight_lb", [41_500, 100_000])
+def test_sealed_static_deflection_B6(params: PlantParams, weight_lb: float) -> None:
+    """+1,000 lb on the sealed spring: Δh = −ΔW/(k_s + k_l) (B6) within 5 %, and the exact
+    nonlinear statics A(h) (K (M/V(h))^γ − p_atm) = W + ΔW within 1e-3."""
+    w = weight_lb * LB_N
+    dw = 1000 * LB_N
+    lin = linear(params, w)
+    s0 = sealed_state(params, w)
+    s, ramp = _ramp_weight_to(s0, params, sealed(params), dw, 2.0)
+    # Average over an integer number of damped periods to remove the residual bounce.
+    period = 2 * math.pi / lin.omega_d
+    n_per = 20
+    _, traj = run(s, ramp, n_per * period, params, dt_s=period / 200)
+    mean_dh = sum(dh_m(x, params) for x in traj) / len(traj)
+    b6 = -dw / (lin.k_s + lin.k_l)
+    assert mean_dh == pytest.approx(b6, rel=0.05)
+    k_gas = s0.pressure_abs_pa * (volume_m3(s0.height_m, params) / s0.air_mass_kg) ** params.gamma
+
+    def residual(dh: float) -> float:
+        h = params.design_height_m + dh
+        p = k_gas * (s0.air_mass_kg / volume_m3(h, params)) ** params.gamma
+        return effective_area_m2(h, params) * (p - params.atmospheric_pressure_abs_pa) - w - dw
+
+    exact = brentq(residual, 2 * b6, 0.0)
+    assert mean_dh == pytest.approx(exact, rel=1e-3)
+
+
+def _window_mean(
+    s: PlantState, inputs: PlantInputs, p: PlantParams, t_s: float, dt_s: float, win_s: float
+) -> tuple[PlantState, float]:
+    """Run for t_s, returning the mean Δh over the last win_s (kills the residual bounce)."""
+    s, _ = run(s, inputs, t_s - win_s, p, dt_s)
+    s, traj = run(s, inputs, win_s, p, dt_s)
+    return s, sum(dh_m(x, p) for x in traj) / len(traj)
+
+
+@pytest.mark.parametrize(("delta_lb", "tau_rel"), [(1000.0, 0.05), (100.0, 0.01), (-100.0, 0.01)])
+def test_constant_flow_deflection_B9_and_tau_s(
+    params: PlantParams, delta_lb: float, tau_rel: float
+) -> None:
+    """Bleed open, valve held at the opening that balanced it before a weight step: Δh settles
+    to −ΔW/k_l (B9) with the time constant τ_s = τ_N (1 + k_s/k_l) ≈ 250 s at 41,500 lb.
+
+    Extrapolated (Aitken Δ²) from window means at 100, 200 and 300 s, which is exact for one
+    exponential; with 10 ms sub-steps (the spring mode is 11 rad/s: ω dt = 0.1). The 1,000 lb step
+    checks (B9) to 5 % — (B9) is exact for the nonlinear model too, because the choked valve and
+    bleed bring p back to p̄ — and τ_s to 5 % (amplitude 0.33 in); ±100 lb checks τ_s to 1 %.
+    """
+    p = replace(params, max_step_s=0.01)
+    w = 41_500 * LB_N
+    dw = delta_lb * LB_N
+    lin = linear(p, w)
+    s = initial_state(p, w)
+    hold = default_inputs(p, s.valve_position)
+    s = replace(s, weight_n=w + dw)
+    win = 10 * 2 * math.pi / lin.omega_d
+    means = []
+    for _ in range(3):
+        s, mean = _window_mean(s, hold, p, 100.0, 0.05, win)
+        means.append(mean)
+    h1, h2, h3 = means
+    h_inf = h3 - (h3 - h2) ** 2 / ((h3 - h2) - (h2 - h1))
+    tau = -100.0 / math.log((h3 - h2) / (h2 - h1))
+    assert lin.tau_s == pytest.approx(250.0, rel=0.01)
+    assert h_inf == pytest.approx(-dw / lin.k_l, rel=0.05)
+    assert h_inf == pytest.approx(-dw / lin.k_l, rel=2e-3)  # what it really achieves
+    assert tau == pytest.approx(lin.tau_s, rel=tau_rel)
+
+
+@pytest.mark.parametrize("weight_lb", [8_000, 41_500, 100_000])
+def test_equilibrium_initial_state_stays_put(params: PlantParams, weight_lb: float) -> None:
+    """initial_state('at_height') with the balancing opening commanded: drift < 1e-6 in / 10 s."""
+    s0 = initial_state(params, weight_lb * LB_N)
+    assert spring_force_n(s0, params) == pytest.approx(weight_lb * LB_N, rel=1e-12)
+    w_c = valve_flow_kg_s(
+        s0.valve_position,
+        s0.pressure_abs_pa,
+        params.supply_pressure_rated_abs_pa,
+        params,
+    )
+    assert w_c == pytest.approx(bleed_flow_kg_s(s0.pressure_abs_pa, params), rel=1e-12)
+    s, traj = run(s0, default_inputs(params, s0.valve_position), 10.0, params)
+    assert max(abs(dh_m(x, params)) for x in traj) < 1e-6 * IN_M
+    assert s.pressure_abs_pa == pytest.approx(s0.pressure_abs_pa, rel=1e-12)
+    assert s.t_ns == 10_000_000_000
+
+
+# ---------------------------------------------------------------------------------------------
+# Stops, venting, relief
+
+
+def _velocity_peaks(traj: list[PlantState], per: int) -> list[float]:
+    return [max(abs(x.velocity_m_s) for x in traj[i : i + per]) for i in range(0, len(traj), per)]
+
+
+@pytest.mark.parametrize("weight_lb", [8_000, 100_000])
+def test_resting_on_the_stops_is_stable(params: PlantParams, weight_lb: float) -> None:
+    """Dropped onto the lower stop at 0.1 m/s (vented spring, bleed open): the bounce dies out
+    monotonically (no chatter growth) and the vehicle rests at −stop − W/k_stop; a vehicle
+    already at rest there stays exactly at rest."""
+    w = weight_lb * LB_N
+    rest = initial_state(params, w, "on_stops")
+    assert stop_force_n(rest.height_m, 0.0, params) == pytest.approx(w, rel=1e-12)
+    s, traj = run(rest, default_inputs(params, 0.0), 2.0, params)
+    assert max(abs(dh_m(x, params) - dh_m(rest, params)) for x in traj) < 1e-12
+    s, traj = run(replace(rest, velocity_m_s=-0.1), default_inputs(params, 0.0), 10.0, params)
+    peaks = _velocity_peaks(traj, 125)  # 0.5 s windows
+    assert all(b <= a for a, b in zip(peaks, peaks[1:], strict=False))
+    assert peaks[-1] < 1e-3 * peaks[0]
+    assert dh_m(s, params) == pytest.approx(dh_m(rest, params), abs=1e-4 * IN_M)
+
+
+@pytest.mark.parametrize("weight_lb", [8_000, 100_000])
+def test_vented_spring_lands_on_lower_stop_and_stays(params: PlantParams, weight_lb: float) -> None:
+    """Bleed open, valve shut: the spring vents, the vehicle lands on the lower stop within
+    ~10 s (initial rate −A_H p̄/(k_l τ_s)) and stays there once the spring is at atmospheric.
+    4 ms sub-steps (contact mode ≤ 98 rad/s: ω dt ≤ 0.4)."""
+    p = replace(params, max_step_s=DT_S)
+    w = weight_lb * LB_N
+    s = initial_state(p, w)
+    s, traj = run(s, default_inputs(p, 0.0), 300.0, p)
+    landed = next(i for i, x in enumerate(traj) if dh_m(x, p) < -p.stop_travel_m) * DT_S
+    assert 3.0 < landed < 15.0
+    late = traj[-round(50.0 / DT_S) :]
+    rest = -p.stop_travel_m - w / p.stop_stiffness_n_m
+    assert all(abs(dh_m(x, p) - rest) < 1e-4 * IN_M for x in late)
+    assert max(abs(x.velocity_m_s) for x in late) < 1e-6
+    assert s.pressure_abs_pa == pytest.approx(p.atmospheric_pressure_abs_pa, abs=1.0)
+    assert s.valve_position == 0.0
+
+
+def test_relief_valve_limits_pressure_near_setpoint(params: PlantParams) -> None:
+    """Valve stuck full open: the vehicle rides up onto the upper stop and the relief valve
+    holds the spring between its set-point and set-point + full-open overpressure; with the
+    relief disabled the pressure climbs to (almost) the supply — the check valve stops it there."""
+    s0 = initial_state(params, 41_500 * LB_N)
+    s_open, _ = run(s0, default_inputs(params, 1.0), 1.0, params)
+    assert s_open.valve_position == 1.0
+    stuck = replace(default_inputs(params, 0.0), valve_stuck=True)
+    s, traj = run(s_open, stuck, 20.0, params)
+    assert s.valve_position == 1.0
+    assert dh_m(s, params) > params.stop_travel_m
+    set_abs = params.relief_setpoint_gauge_pa + params.atmospheric_pressure_abs_pa
+    peak = max(x.pressure_abs_pa for x in traj)
+    assert peak < set_abs + params.relief_full_open_overpressure_pa
+    assert s.pressure_abs_pa == pytest.approx(set_abs, abs=2.0 * PSI_PA)
+    assert relief_flow_kg_s(s.pressure_abs_pa, params) > 0.0
+    s, _ = run(s_open, replace(stuck, relief_enabled=False), 20.0, params)
+    p_sup = params.supply_pressure_rated_abs_pa
+    assert set_abs + 50 * PSI_PA < s.pressure_abs_pa < p_sup
+
+
+def test_supply_lost_no_back_flow(params: PlantParams) -> None:
+    """Supply lost with the valve open and the bleed shut: the check valve keeps the air in."""
+    s = replace(
+        initial_state(params, 41_500 * LB_N), valve_position=1.0, valve_actuator_position=1.0
+    )
+    lost = PlantInputs(valve_command=1.0, supply_pressure_gauge_pa=0.0, bleed_open=False)
+    s2, _ = run(s, lost, 1.0, params)
+    assert s2.air_mass_kg == s.air_mass_kg
+
+
+def test_leak_fault_bleeds_the_sealed_spring(params: PlantParams) -> None:
+    s = sealed_state(params, 41_500 * LB_N)
+    leaky = replace(sealed(params), leak_coefficient_m2_s=params.bleed_coefficient_m2_s)
+    s2, _ = run(s, leaky, 1.0, params)
+    lost_kg = s.air_mass_kg - s2.air_mass_kg
+    assert lost_kg == pytest.approx(bleed_flow_kg_s(s.pressure_abs_pa, params) * 1.0, rel=0.01)
+
+
+# ---------------------------------------------------------------------------------------------
+# Flows
+
+
+def test_bleed_is_eq8_over_the_operating_range(params: PlantParams) -> None:
+    """w_N = K_N p / g exactly (choked) from 8,000 to 100,000 lb, on either stop too."""
+    for weight_lb in (8_000, 41_500, 100_000):
+        for dh in (-params.stop_travel_m, 0.0, params.stop_travel_m):
+            p_abs = (
+                weight_lb * LB_N / (params.effective_area_m2 - params.area_slope_m * dh)
+                + params.atmospheric_pressure_abs_pa
+            )
+            expected = params.bleed_coefficient_m2_s * p_abs / params.gravity_m_s2
+            assert bleed_flow_kg_s(p_abs, params) == pytest.approx(expected, rel=1e-15)
+    assert bleed_flow_kg_s(params.atmospheric_pressure_abs_pa, params) == 0.0
+    assert bleed_flow_kg_s(0.9 * params.atmospheric_pressure_abs_pa, params) < 0.0  # inflow
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    opening=st.floats(0.0, 1.0),
+    spring_psig=st.floats(0.0, 290.0),
+    characteristic=st.sampled_from(["linear", "equal_percentage"]),
+)
+def test_valve_inverse_round_trips(
+    params: PlantParams, opening: float, spring_psig: float, characteristic: str
+) -> None:
+    """valve_opening_for_flow inverts valve_flow_kg_s (choked and subsonic, both
+    characteristics)."""
+    p = replace(params, valve_characteristic=characteristic)  # type: ignore[arg-type]
+    p_spring = spring_psig * PSI_PA + p.atmospheric_pressure_abs_pa
+    p_sup = p.supply_pressure_rated_abs_pa
+    w = valve_flow_kg_s(opening, p_spring, p_sup, p)
+    back = valve_opening_for_flow(w, p_spring, p_sup, p)
+    assert back == pytest.approx(opening, abs=1e-9)
+
+
+def test_equal_percentage_shut_off_and_gain(params: PlantParams) -> None:
+    """f(0) = 0, f(1) = 1 and, away from shut-off, df/dx ≈ ln R · f (appendix C)."""
+    p = replace(params, valve_characteristic="equal_percentage")
+    p_sup = p.supply_pressure_rated_abs_pa
+    p_spring = p.atmospheric_pressure_abs_pa + 50 * PSI_PA  # choked
+    full = valve_flow_kg_s(1.0, p_spring, p_sup, p)
+    assert valve_flow_kg_s(0.0, p_spring, p_sup, p) == 0.0
+    assert full == pytest.approx(p.valve_flow_capacity_kg_s, rel=1e-12)
+    r = p.valve_rangeability
+    x, dx = 0.8, 1e-6
+    f = valve_flow_kg_s(x, p_spring, p_sup, p) / full
+    slope = (valve_flow_kg_s(x + dx, p_spring, p_sup, p) - f * full) / (dx * full)
+    assert slope == pytest.approx(math.log(r) * (f + 1.0 / (r - 1.0)), rel=1e-4)
+
+
+def test_inner_loop_flows_match_the_shared_valve_model(params: PlantParams) -> None:
+    """The RK4 right-hand side's valve flow is airspring_rt.valve's, at choked and subsonic
+    spring pressures."""
+    for characteristic in ("linear", "equal_percentage"):
+        p = replace(params, valve_characteristic=characteristic)  # type: ignore[arg-type]
+        inputs = replace(default_inputs(p, 0.3), bleed_open=False, relief_enabled=False)
+        rhs = make_derivatives(p, inputs)
+        for psig in (20.0, 150.0, 250.0, 299.0):
+            p_abs = psig * PSI_PA + p.atmospheric_pressure_abs_pa
+            s = replace(initial_state(p, 41_500 * LB_N), pressure_abs_pa=p_abs)
+            m_air = s.air_mass_kg
+            k_gas = p_abs * (volume_m3(s.height_m, p) / m_air) ** p.gamma
+            f = p.valve.characteristic_fraction(0.3)
+            _, _, mdot, _ = rhs(s.height_m, 0.0, m_air, k_gas, s.weight_n, f)
+            expected = valve_flow_kg_s(0.3, p_abs, p.supply_pressure_rated_abs_pa, p)
+            assert mdot == pytest.approx(expected, rel=1e-12)
+
+
+# ---------------------------------------------------------------------------------------------
+# Valve actuator
+
+
+def _valve_after(
+    p: PlantParams, a: float, x: float, command: float, t_s: float
+) -> tuple[float, float]:
+    s = replace(sealed_state(p, 41_500 * LB_N), valve_actuator_position=a, valve_position=x)
+    s, _ = run(s, replace(sealed(p), valve_command=command), t_s, p)
+    return s.valve_actuator_position, s.valve_position
+
+
+def test_deadband_and_hysteresis_hold_the_stem(params: PlantParams) -> None:
+    """Deadband 0.02 and backlash 0.02: the stem at 0.30 does not move until the command passes
+    0.30 + 0.01 + 0.01 going up, nor 0.30 − 0.01 − 0.01 going down."""
+    p = replace(params, valve_deadband=0.02, valve_hysteresis=0.02)
+    a0 = x0 = 0.30
+    for command in (0.305, 0.315, 0.295, 0.285):  # inside deadband, or moves only the play
+        _, x = _valve_after(p, a0, x0, command, 1.0)
+        assert x == x0, command
+    a, x = _valve_after(p, a0, x0, 0.33, 1.0)
+    assert a == pytest.approx(0.32, abs=1e-6)
+    assert x == pytest.approx(0.31, abs=1e-6)
+    # Reversal: the stem keeps its place until the actuator has crossed the play.
+    for command in (0.32, 0.30):
+        _, x2 = _valve_after(p, a, x, command, 1.0)
+        assert x2 == x, command
+    _, x3 = _valve_after(p, a, x, 0.27, 1.0)
+    assert x3 == pytest.approx(0.27 + 0.01 + 0.01, abs=1e-6)
+
+
+def test_actuator_lag_rate_limit_and_tight_shut_off(params: PlantParams) -> None:
+    """Full stroke is rate-limited (≥ 1/rate seconds); a command of 0 seats the stem exactly
+    even with a deadband; a small step follows the first-order lag."""
+    p = replace(params, valve_deadband=0.01, valve_hysteresis=0.01)
+    rate = p.valve_actuator_rate_limit_per_s
+    _, x = _valve_after(p, -0.005, 0.0, 1.0, 0.9 / rate - 0.02)
+    assert x < 0.9
+    _, x = _valve_after(p, -0.005, 0.0, 1.0, 1.0 / rate + 0.5)
+    assert x == 1.0
+    _, x = _valve_after(p, 1.005, 1.0, 0.0, 1.0 / rate + 0.5)
+    assert x == 0.0
+    lag = replace(params, valve_deadband=0.0, valve_hysteresis=0.0)
+    tau = lag.valve_actuator_time_constant_s
+    t = 12 * DT_S  # ≈ τ; a 0.01 step moves at ≤ 0.2 /s, under the rate limit
+    _, x = _valve_after(lag, 0.30, 0.30, 0.31, t)
+    assert x == pytest.approx(0.30 + 0.01 * (1.0 - math.exp(-t / tau)), abs=1e-12)
+
+
+# ---------------------------------------------------------------------------------------------
+# Weight, sub-stepping, sensors
+
+
+def test_weight_ramps_to_target_then_holds(params: PlantParams) -> None:
+    """A 670 lb/s drain to a floor: W falls linearly, holds at the target; m = W/g follows."""
+    w0 = 80_000 * LB_N
+    s = sealed_state(params, w0)
+    drain = replace(sealed(params), weight_rate_n_s=-670 * LB_N, weight_target_n=79_000 * LB_N)
+    s1, _ = run(s, drain, 1.0, params)
+    assert s1.weight_n == pytest.approx(w0 - 670 * LB_N, rel=1e-12)
+    s2, _ = run(s1, drain, 1.0, params)
+    assert s2.weight_n == 79_000 * LB_N
+
+
+def test_substepping_is_consistent(params: PlantParams) -> None:
+    """One 4 ms call equals four 1 ms calls (same sub-steps) to rounding."""
+    s = replace(initial_state(params, 41_500 * LB_N), velocity_m_s=0.02)
+    inputs = replace(default_inputs(params, 0.2), excitation_force_n=500.0)
+    a = step(s, inputs, 0.004, params)
+    b = s
+    for _ in range(4):
+        b = step(b, inputs, 0.001, params)
+    assert a.height_m == pytest.approx(b.height_m, abs=1e-14)
+    assert a.pressure_abs_pa == pytest.approx(b.pressure_abs_pa, rel=1e-13)
+    assert a.air_mass_kg == pytest.approx(b.air_mass_kg, rel=1e-13)
+    assert a.valve_position == pytest.approx(b.valve_position, abs=1e-15)
+
+
+def test_temperature_follows_eq4(params: PlantParams) -> None:
+    """eq. (4) is isentropic for the gas that stays: T = T̄ (p/p̄)^((γ−1)/γ)."""
+    s0 = initial_state(params, 41_500 * LB_N)
+    assert air_temperature_k(s0, params) == pytest.approx(params.air_temperature_k, rel=1e-12)
+    s, _ = run(s0, default_inputs(params, 0.5), 2.0, params)
+    expected = params.air_temperature_k * (s.pressure_abs_pa / s0.pressure_abs_pa) ** (
+        (params.gamma - 1.0) / params.gamma
+    )
+    assert air_temperature_k(s, params) == pytest.approx(expected, rel=1e-9)
+    assert s.pressure_abs_pa > 1.1 * s0.pressure_abs_pa
+
+
+def test_heat_transfer_option_relaxes_temperature(params: PlantParams) -> None:
+    p = replace(params, heat_transfer_time_constant_s=5.0)
+    s, _ = run(initial_state(p, 41_500 * LB_N), default_inputs(p, 0.5), 2.0, p)
+    hot = air_temperature_k(s, p)
+    s, _ = run(s, sealed(p), 40.0, p)
+    assert abs(air_temperature_k(s, p) - p.air_temperature_k) < 1e-3 * (hot - p.air_temperature_k)
+
+
+def test_measure_quantises_clips_and_is_deterministic(params: PlantParams) -> None:
+    s = initial_state(params, 41_500 * LB_N)
+    clean = measure(s, params)
+    lsb_v = params.pot_adc_full_scale_v / 2**params.pot_adc_bits
+    assert clean.height_voltage_v == pytest.approx(params.pot_voltage_at_design_height_v, abs=lsb_v)
+    assert clean.height_voltage_v == clean.height_adc_code * lsb_v
+    lsb_p = params.spring_sensor_range_gauge_pa / 2**params.spring_sensor_adc_bits
+    p_g = s.pressure_abs_pa - params.atmospheric_pressure_abs_pa
+    assert abs(clean.spring_pressure_gauge_pa - p_g) <= 0.5 * lsb_p
+    assert clean.supply_pressure_gauge_pa == pytest.approx(
+        params.supply_pressure_rated_gauge_pa,
+        abs=params.supply_sensor_range_gauge_pa / 2**params.supply_sensor_adc_bits,
+    )
+    # 1 in up: E_H + G_f * 0.0254
+    up = measure(replace(s, height_m=s.height_m + IN_M), params)
+    assert up.height_voltage_v == pytest.approx(
+        params.pot_voltage_at_design_height_v + params.pot_gain_v_per_m * IN_M, abs=lsb_v
+    )
+    # Far out of range: clipped to the supply / ADC, never beyond the last code.
+    top = measure(replace(s, height_m=s.height_m + 1.0, pressure_abs_pa=1e8), params)
+    assert top.height_adc_code == 2**params.pot_adc_bits - 1
+    assert top.spring_pressure_adc_code == 2**params.spring_sensor_adc_bits - 1
+    vac = measure(replace(s, height_m=s.height_m - 1.0, pressure_abs_pa=1.0), params)
+    assert vac.height_adc_code == 0 and vac.spring_pressure_adc_code == 0
+    # Noise: seeded runs repeat; spread matches the configured rms.
+    a = [measure(s, params, np.random.default_rng(7)) for _ in range(3)]
+    b = [measure(s, params, np.random.default_rng(7)) for _ in range(3)]
+    assert a == b
+    rng = np.random.default_rng(1)
+    volts = np.array([measure(s, params, rng).height_voltage_v for _ in range(4000)])
+    assert volts.std() == pytest.approx(
+        math.hypot(params.pot_noise_rms_v, lsb_v / 12**0.5), rel=0.1
+    )
+
+
+def test_balancing_opening_and_config_round_trip(params: PlantParams, sim_cfg: StandConfig) -> None:
+    assert params.volume_design_m3 == pytest.approx(4350 * IN_M**3, rel=1e-9)
+    assert params.volume_slope_m2 == pytest.approx(600 * IN_M**2, rel=1e-9)
+    assert params.max_step_s == sim_cfg.sim.max_step_s if sim_cfg.sim else True
+    p_abs = 41_500 * LB_N / params.effective_area_m2 + params.atmospheric_pressure_abs_pa
+    x = balancing_valve_opening(params, p_abs)
+    assert valve_flow_kg_s(x, p_abs, params.supply_pressure_rated_abs_pa, params) == pytest.approx(
+        params.bleed_coefficient_m2_s * p_abs / params.gravity_m_s2, rel=1e-12
+    )
