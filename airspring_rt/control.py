@@ -115,6 +115,7 @@ class ControllerParams:
     feedforward: bool
     ff_mass_per_weight_kg_per_n: float  # V_H / (A_H γ R T): air mass to lose per N of weight
     area_m2: float
+    isentropic_exponent: float  # (γ-1)/γ
     setpoint_slew_v_s: float  # 0: off
     start_slew_v_s: float
     integrator_limit_v: float
@@ -165,6 +166,7 @@ class ControllerParams:
             ff_mass_per_weight_kg_per_n=s.volume_design_m3
             / (s.effective_area_m2 * s.gamma * cfg.air.rt_m2_s2),
             area_m2=s.effective_area_m2,
+            isentropic_exponent=(s.gamma - 1.0) / s.gamma,
             setpoint_slew_v_s=c.setpoint_slew_m_s * gf,
             start_slew_v_s=c.start_slew_m_s * gf,
             integrator_limit_v=c.integrator_limit_v,
@@ -186,6 +188,7 @@ class ControllerState:
     bias_kg_s: float  # w_bias
     schedule_pressure_pa: float  # filtered gauge pressure for gain compensation
     ff_pressure_offset_pa: float  # ∫Ẇ dt / A_H since control started (feed-forward)
+    entry_pressure_abs_pa: float  # where control started: reference of the gas-temperature estimate
 
 
 @dataclass(frozen=True, slots=True)
@@ -236,6 +239,7 @@ def enter(
         bias_kg_s=bias,
         schedule_pressure_pa=max(meas.spring_pressure_gauge_pa, 0.0),
         ff_pressure_offset_pa=0.0,
+        entry_pressure_abs_pa=max(meas.spring_pressure_gauge_pa, 0.0) + p.atmospheric_pressure_abs_pa,
     )
 
 
@@ -314,10 +318,14 @@ def step(
     ff_offset = s.ff_pressure_offset_pa
     if p.feedforward:
         ff_offset += meas.weight_rate_n_s * dt_s / p.area_m2
-        ff = (
-            p.ff_mass_per_weight_kg_per_n * meas.weight_rate_n_s
-            + p.bleed_coefficient_kg_s_per_pa * ff_offset
-        )
+        # eq. (4) is adiabatic: as the spring empties the remaining air expands and cools,
+        # T/T_0 = (p/p_0)^((γ-1)/γ), and each pascal of pressure drop then needs more mass
+        # out (Ṁ = V ṗ / (γ R T)). The temperature estimate uses the slow filtered pressure.
+        if meas.weight_rate_n_s != 0.0:
+            p_abs = sched_p + p.atmospheric_pressure_abs_pa
+            t_ratio = (p_abs / s.entry_pressure_abs_pa) ** p.isentropic_exponent
+            ff = p.ff_mass_per_weight_kg_per_n * meas.weight_rate_n_s / t_ratio
+        ff += p.bleed_coefficient_kg_s_per_pa * ff_offset
     # the output uses the filter state reached so far (its input u is held over this period)
     w = s.bias_kg_s + k * s.lag2 + ff
     w_cmd = min(max(w, 0.0), meas.flow_limit_kg_s)
@@ -342,6 +350,7 @@ def step(
         bias_kg_s=s.bias_kg_s,
         schedule_pressure_pa=sched_p,
         ff_pressure_offset_pa=ff_offset,
+        entry_pressure_abs_pa=s.entry_pressure_abs_pa,
     )
     out = ControlOutput(
         flow_command_kg_s=w_cmd,

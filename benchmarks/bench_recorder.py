@@ -14,6 +14,7 @@ to run on a shared VM (FACTS.md: 5-35 ms hypervisor stalls): compare them within
 from __future__ import annotations
 
 import argparse
+import gc
 import math
 import random
 import statistics
@@ -177,11 +178,14 @@ def offer_cost(msgs: list[dict[str, Any]], directory: Path) -> None:
     rec = McapRecorder(directory / "offer.mcap", overwrite=True)
     rec.register("/cycle", "airspring.CycleReport", SCHEMA)
     thread = RecorderThread(rec, queue_size=len(msgs) + 1)
-    durations = []
+    durations = [0] * len(msgs)
+    gc.collect()
+    gc.freeze()  # as the daemon does after configure: no gen-2 pass over the reports
     for i, msg in enumerate(msgs):  # the thread is not started: measures offer alone
         t0 = time.perf_counter_ns()
         thread.offer("/cycle", i * PERIOD_NS, msg)
-        durations.append(time.perf_counter_ns() - t0)
+        durations[i] = time.perf_counter_ns() - t0
+    gc.unfreeze()
     start = time.perf_counter()
     thread.stop()  # starts the thread, drains the queue, closes
     drain = time.perf_counter() - start

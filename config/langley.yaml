@@ -61,8 +61,10 @@ supply:
     rangeability: 50                # equal-percentage valves only
     flow_capacity: "0.25 lb/s"      # (assumed) choked flow full open at rated supply; bleed needs <= 0.03
     critical_pressure_ratio: 0.528  # air
-    actuator_time_constant: "50 ms" # (assumed) positioner lag, well above the 2 Hz spring mode
-    actuator_rate_limit: "5 1/s"    # (assumed) full stroke in 0.2 s (fraction of travel per second)
+    # (assumed) positioner lag. The paper's linear model has none; each 10 ms here costs the type 0
+    # step about 0.03 of damping (50 ms: 0.59, outside the paper's 0.6-0.8 band; 20 ms: 0.67).
+    actuator_time_constant: "20 ms"
+    actuator_rate_limit: "10 1/s"   # (assumed) full stroke in 0.1 s (fraction of travel per second)
     deadband: 0.0                   # ideal positioner; the figure-10 scenario sets a deadband
     hysteresis: 0.0
 

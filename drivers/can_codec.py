@@ -407,10 +407,7 @@ def _analyse_signal(msg: Message, sig: Signal) -> _Field:
 
 def _byte_slot(f: _Field, length_bytes: int) -> tuple[int, int] | None:
     """(byte index, shift) if the field lies inside one byte, else None."""
-    if f.big_endian:
-        byte = length_bytes - 1 - f.lsb // 8
-    else:
-        byte = f.lsb // 8
+    byte = length_bytes - 1 - f.lsb // 8 if f.big_endian else f.lsb // 8
     shift = f.lsb % 8
     if shift + f.info.length > 8:
         return None
@@ -420,10 +417,13 @@ def _byte_slot(f: _Field, length_bytes: int) -> tuple[int, int] | None:
 # --------------------------------------------------------------------------- code generation
 
 
+RxResult: TypeAlias = tuple[FrameError | None, Values | None]
+"""``(error, values)`` of :meth:`RxChecker.decode_checked`."""
+
 _PackFn: TypeAlias = Callable[[Mapping[str, float]], int]
 _FrameFn: TypeAlias = Callable[[Mapping[str, float], int], bytes]
 _DecodeFn: TypeAlias = Callable[[FrameData], Values]
-_CheckFn: TypeAlias = Callable[[FrameData], Values | FrameError]
+_RxFn: TypeAlias = Callable[[FrameData, dict[int, int]], RxResult]
 _CrcFn: TypeAlias = Callable[[FrameData], int]
 
 _F32 = struct.Struct("<f")
@@ -448,59 +448,96 @@ def _f64_to_bits(value: float) -> int:
     return cast(int, _U64.unpack(_F64.pack(value))[0])
 
 
-class _Generator:
-    """Builds the specialised functions of one message."""
+# Results that carry no values are shared, never rebuilt per frame.
+_RESULT_BAD_CHECKSUM: Final[RxResult] = (FrameError.BAD_CHECKSUM, None)
+_RESULT_OUT_OF_RANGE: Final[RxResult] = (FrameError.OUT_OF_RANGE, None)
+_RESULT_ALIVE_REPEAT: Final[RxResult] = (FrameError.ALIVE_REPEAT, None)
+_RESULT_UNKNOWN_ID: Final[RxResult] = (FrameError.UNKNOWN_ID, None)
+_RESULT_WRONG_DLC: Final[RxResult] = (FrameError.WRONG_DLC, None)
 
-    def __init__(self, msg_name: str, frame_id: int, is_extended_id: bool, length: int) -> None:
+
+class _Generator:
+    """Writes and compiles the specialised functions of one message.
+
+    Constants enter the source as literals only when they are ints, finite floats or strs
+    (whose ``repr`` is an exact literal); anything else goes through the namespace.
+    """
+
+    def __init__(
+        self, msg_name: str, frame_id: int, is_extended_id: bool, length: int, fields: list[_Field]
+    ) -> None:
         self.msg_name = msg_name
+        self.frame_id = frame_id
         self.length = length
+        self.fields = fields
         self.crc_seed = _crc_seed(frame_id, is_extended_id)
         self.ns: dict[str, Any] = {
+            "__builtins__": {"int": int, "round": round, "divmod": divmod},
             "_T": _CRC8_TABLE,
             "_f32_from_bits": _f32_from_bits,
             "_f64_from_bits": _f64_from_bits,
             "_f32_to_bits": _f32_to_bits,
             "_f64_to_bits": _f64_to_bits,
-            "_BAD_CHECKSUM": FrameError.BAD_CHECKSUM,
-            "_OUT_OF_RANGE": FrameError.OUT_OF_RANGE,
+            "_BAD": _RESULT_BAD_CHECKSUM,
+            "_OOR": _RESULT_OUT_OF_RANGE,
+            "_REPEAT": _RESULT_ALIVE_REPEAT,
+            "_SKIP": FrameError.ALIVE_SKIP,
             "_range_error": self._range_error,
             "_value_error": self._value_error,
             "_missing": self._missing,
+            "KeyError": KeyError,
+            "_CONVERSION_ERRORS": (TypeError, ValueError, ArithmeticError, struct.error),
         }
+        self._n_consts = 0
 
-    def _range_error(self, sig: str, value: object, lo: float, hi: float) -> EncodeError:
+    # ---- helpers
+
+    def _range_error(self, sig: str, value: object) -> EncodeError:
+        f = next(f for f in self.fields if f.info.name == sig)
         return EncodeError(
-            f"{self.msg_name}.{sig}: {value!r} is outside the encodable range "
-            f"(raw {lo}..{hi} of the DBC range)"
+            f"{self.msg_name}.{sig}: {value!r} is outside the DBC range "
+            f"[{f.info.minimum}, {f.info.maximum}] (raw {f.raw_lo}..{f.raw_hi})"
         )
 
     def _value_error(self, exc: BaseException) -> EncodeError:
-        return EncodeError(f"{self.msg_name}: a value cannot be encoded ({exc})")
+        return EncodeError(f"{self.msg_name}: a value cannot be encoded ({exc!r})")
 
     def _missing(self, exc: KeyError) -> EncodeError:
         return EncodeError(f"{self.msg_name}: missing signal {exc}")
 
+    def lit(self, value: object) -> str:
+        if type(value) is int:
+            return f"({value})"
+        if type(value) is float and math.isfinite(value):
+            return f"({value!r})"
+        if type(value) is str:
+            return repr(value)
+        self._n_consts += 1
+        key = f"_C{self._n_consts}"
+        self.ns[key] = value
+        return key
+
     def _compile(self, fn_name: str, lines: list[str]) -> Any:
-        src = "\n".join(lines)
+        src = "\n".join(lines) + "\n"
         code = compile(src, f"<can_codec {self.msg_name}.{fn_name}>", "exec")
         exec(code, self.ns)
         return self.ns[fn_name]
 
-    def _const(self, i: int, f: _Field) -> None:
-        self.ns[f"N{i}"] = f.info.name
-        self.ns[f"S{i}"] = f.scale
-        self.ns[f"O{i}"] = f.offset
-        self.ns[f"LO{i}"] = f.raw_lo
-        self.ns[f"HI{i}"] = f.raw_hi
-
     # ---- decode
+
+    def _read_payload(self, fields: list[_Field]) -> list[str]:
+        lines = []
+        if any(not f.big_endian for f in fields):
+            lines.append("    x = int.from_bytes(d, 'little')")
+        if any(f.big_endian for f in fields):
+            lines.append("    b = int.from_bytes(d, 'big')")
+        return lines
 
     def _extract(self, i: int, f: _Field) -> list[str]:
         src = "b" if f.big_endian else "x"
-        total = 8 * self.length
         if f.lsb == 0:
-            expr = f"{src} & {f.mask}" if f.info.length < total else src
-        elif f.lsb + f.info.length >= total:
+            expr = f"{src} & {f.mask}" if f.info.length < 8 * self.length else src
+        elif f.lsb + f.info.length >= 8 * self.length:
             expr = f"{src} >> {f.lsb}"
         else:
             expr = f"{src} >> {f.lsb} & {f.mask}"
@@ -513,64 +550,72 @@ class _Generator:
         return lines
 
     def _physical(self, i: int, f: _Field) -> str:
+        # The same arithmetic as cantools' raw_to_scaled: raw * scale + offset.
+        # "+ 0" changes nothing but the sign of a zero, which only a negative scale makes.
         if f.kind == "identity":
             return f"r{i}"
-        return f"r{i} * S{i} + O{i}"
-
-    def _read_payload(self, fields: list[_Field]) -> list[str]:
-        lines = []
-        if any(not f.big_endian for f in fields):
-            lines.append("    x = int.from_bytes(d, 'little')")
-        if any(f.big_endian for f in fields):
-            lines.append("    b = int.from_bytes(d, 'big')")
-        return lines
+        product = f"r{i} * {self.lit(f.scale)}"
+        if f.offset == 0 and not (f.scale < 0 and f.kind == "linear"):
+            return product
+        return f"{product} + {self.lit(f.offset)}"
 
     def _range_test(self, i: int, f: _Field) -> str | None:
+        lo, hi = self.lit(f.raw_lo), self.lit(f.raw_hi)
         if f.info.is_float:
-            return f"not (LO{i} <= r{i} <= HI{i})"
+            return f"not {lo} <= r{i} <= {hi}"  # also rejects NaN
         parts = []
         if f.raw_lo > f.field_lo:
-            parts.append(f"r{i} < LO{i}")
+            parts.append(f"r{i} < {lo}")
         if f.raw_hi < f.field_hi:
-            parts.append(f"r{i} > HI{i}")
+            parts.append(f"r{i} > {hi}")
         return " or ".join(parts) if parts else None
 
     def _dict_literal(self, fields: list[_Field]) -> str:
-        items = ", ".join(f"N{i}: {self._physical(i, f)}" for i, f in enumerate(fields))
+        items = ", ".join(f"{f.info.name!r}: {self._physical(i, f)}" for i, f in enumerate(fields))
         return "{" + items + "}"
 
-    def decoder(self, fields: list[_Field]) -> _DecodeFn:
-        for i, f in enumerate(fields):
-            self._const(i, f)
+    def _crc_lines(self, crc_byte: int, source: str) -> list[str]:
+        lines = []
+        state = str(self.crc_seed)
+        for k in range(self.length):
+            if k != crc_byte:
+                lines.append(f"    c = _T[{state} ^ {source}[{k}]]")
+                state = "c"
+        lines.append(f"    c = {state} ^ {_CRC8_XOROUT}")
+        return lines
+
+    def decoder(self) -> _DecodeFn:
+        fields = self.fields
         lines = ["def decode(d):", *self._read_payload(fields)]
         for i, f in enumerate(fields):
             lines += self._extract(i, f)
         lines.append(f"    return {self._dict_literal(fields)}")
         return cast(_DecodeFn, self._compile("decode", lines))
 
-    def _crc_lines(self, crc_byte: int, target: str) -> list[str]:
-        lines = []
-        state = str(self.crc_seed)
-        for k in range(self.length):
-            if k == crc_byte:
-                continue
-            lines.append(f"    c = _T[{state} ^ d[{k}]]")
-            state = "c"
-        lines.append(f"    {target} = {state} ^ {_CRC8_XOROUT}")
-        return lines
-
     def crc(self, crc_byte: int) -> _CrcFn:
-        lines = ["def crc(d):", *self._crc_lines(crc_byte, "c"), "    return c"]
+        lines = ["def crc(d, _T=_T):", *self._crc_lines(crc_byte, "d"), "    return c"]
         return cast(_CrcFn, self._compile("crc", lines))
 
-    def checked_decoder(self, fields: list[_Field], crc_byte: int | None) -> _CheckFn:
-        """CRC, then range, then decode: returns the values or a FrameError."""
-        for i, f in enumerate(fields):
-            self._const(i, f)
-        lines = ["def check_decode(d):"]
+    def receiver(self, crc_byte: int | None, alive: tuple[int, int, int] | None) -> _RxFn:
+        """CRC → alive counter read (state updated) → extraction and range → counter verdict.
+
+        ``alive`` is (byte index, shift, mask). ``last`` maps frame ID to the last counter.
+        """
+        fields = self.fields
+        lines = ["def rx(d, last, _T=_T):"]
         if crc_byte is not None:
-            lines += self._crc_lines(crc_byte, "c")
-            lines += [f"    if c != d[{crc_byte}]:", "        return _BAD_CHECKSUM"]
+            lines += self._crc_lines(crc_byte, "d")
+            lines += [f"    if c != d[{crc_byte}]:", "        return _BAD"]
+        if alive is not None:
+            byte, shift, mask = alive
+            read = f"d[{byte}] >> {shift}" if shift else f"d[{byte}]"
+            if shift + mask.bit_length() < 8:
+                read += f" & {mask}"
+            lines += [
+                f"    a = {read}",
+                f"    p = last.get({self.frame_id})",
+                f"    last[{self.frame_id}] = a",
+            ]
         lines += self._read_payload(fields)
         tests = []
         for i, f in enumerate(fields):
@@ -579,41 +624,87 @@ class _Generator:
             if test is not None:
                 tests.append(test)
         if tests:
-            lines += ["    if " + " or ".join(tests) + ":", "        return _OUT_OF_RANGE"]
-        lines.append(f"    return {self._dict_literal(fields)}")
-        return cast(_CheckFn, self._compile("check_decode", lines))
+            lines += ["    if " + " or ".join(tests) + ":", "        return _OOR"]
+        values = self._dict_literal(fields)
+        if alive is not None:
+            mask = alive[2]
+            lines += [
+                f"    if p is not None and a != (p + 1) & {mask}:",
+                "        if a == p:",
+                "            return _REPEAT",
+                f"        return (_SKIP, {values})",
+            ]
+        lines.append(f"    return (None, {values})")
+        return cast(_RxFn, self._compile("rx", lines))
 
     # ---- encode
 
     def _encode_one(self, i: int, f: _Field) -> list[str]:
+        name = f.info.name
         is_float = f.info.is_float
-        lines = [f"        v = values[N{i}]"]
+        lo, hi = self.lit(f.raw_lo), self.lit(f.raw_hi)
+        target = "b" if f.big_endian else "x"
+        shift = f" << {f.lsb}" if f.lsb else ""
+        fail = f"raise _range_error({name!r}, v)"
+        lines = [f"        v = values[{name!r}]"]
+        if (
+            f.kind == "identity"
+            and not is_float
+            and f.info.length == 1
+            and (f.raw_lo, f.raw_hi)
+            == (
+                0,
+                1,
+            )
+        ):
+            # A flag: 0 and 1 (and True/False, 0.0/1.0) straight through, anything else
+            # through cantools' rounding and the range check.
+            return [
+                *lines,
+                "        if v == 1:",
+                f"            {target} |= {1 << f.lsb}",
+                "        elif v != 0:",
+                "            r = round(v)",
+                "            if r == 1:",
+                f"                {target} |= {1 << f.lsb}",
+                "            elif r != 0:",
+                f"                {fail}",
+            ]
         if f.kind == "identity":
-            lines.append("        r = v" if is_float else "        r = round(v)")
+            if is_float:
+                lines.append("        r = v")
+            else:
+                lines += ["        r = v if v.__class__ is int else round(v)"]
         elif f.kind == "linear_int":
+            scale = self.lit(f.scale)
+            t = "v"
+            if f.offset != 0:
+                lines.append(f"        t = v - {self.lit(f.offset)}")
+                t = "t"
             lines += [
-                f"        t = v - O{i}",
-                f"        q, m = divmod(t, S{i})",
-                f"        r = round(q) if m == 0 else round(t / S{i})",
+                f"        q, m = divmod({t}, {scale})",
+                f"        r = round(q) if m == 0 else round({t} / {scale})",
             ]
         else:
-            expr = f"(v - O{i}) / S{i}"
+            offset = "v" if f.offset == 0 else f"(v - {self.lit(f.offset)})"
+            expr = f"{offset} / {self.lit(f.scale)}"
             lines.append(f"        r = {expr}" if is_float else f"        r = round({expr})")
-        # Both bounds always: a raw value outside the field would be silently masked.
-        test = f"not (LO{i} <= r <= HI{i})" if is_float else f"r < LO{i} or r > HI{i}"
-        lines += [f"        if {test}:", f"            raise _range_error(N{i}, v, LO{i}, HI{i})"]
+        # Both bounds always, for floats (NaN fails the chain) and ints alike: a raw value
+        # outside the field would otherwise be masked silently.
+        lines += [f"        if not {lo} <= r <= {hi}:", f"            {fail}"]
         if is_float:
             conv = "_f32_to_bits" if f.info.length == 32 else "_f64_to_bits"
             lines.append(f"        r = {conv}(r)")
-        target = "b" if f.big_endian else "x"
-        placed = f"(r & {f.mask})" if f.info.is_signed or is_float else "r"
-        lines.append(
-            f"        {target} |= {placed} << {f.lsb}" if f.lsb else f"        {target} |= {placed}"
-        )
+        placed = f"(r & {f.mask})" if f.info.is_signed else "r"
+        lines.append(f"        {target} |= {placed}{shift}")
         return lines
 
-    def _encode_body(self, fields: list[_Field]) -> list[str]:
-        lines = ["    x = 0", "    b = 0", "    try:"]
+    def _encode_body(self, fields: list[_Field], start: str) -> list[str]:
+        lines = [f"    x = {start}"]
+        big = any(f.big_endian for f in fields)
+        if big:
+            lines.append("    b = 0")
+        lines.append("    try:")
         for i, f in enumerate(fields):
             lines += self._encode_one(i, f)
         if not fields:
@@ -621,37 +712,28 @@ class _Generator:
         lines += [
             "    except KeyError as e:",
             "        raise _missing(e) from None",
-            "    except (TypeError, ValueError, OverflowError, ArithmeticError) as e:",
+            "    except _CONVERSION_ERRORS as e:",
             "        raise _value_error(e) from None",
         ]
-        if any(f.big_endian for f in fields):
+        if big:
             lines.append(f"    x |= int.from_bytes(b.to_bytes({self.length}, 'big'), 'little')")
         return lines
 
-    def packer(self, fields: list[_Field]) -> _PackFn:
-        """All signals (cantools-equivalent layout packing), as the little-endian integer."""
-        for i, f in enumerate(fields):
-            self._const(i, f)
-        lines = ["def pack(values):", *self._encode_body(fields), "    return x"]
+    def packer(self) -> _PackFn:
+        """Every signal, laid out as cantools does; the little-endian payload integer."""
+        lines = ["def pack(values):", *self._encode_body(self.fields, "0"), "    return x"]
         return cast(_PackFn, self._compile("pack", lines))
 
-    def framer(
-        self,
-        fields: list[_Field],
-        alive_pos: int | None,
-        crc_byte: int | None,
-    ) -> _FrameFn:
-        """All signals but the alive counter and CRC; those are filled in here."""
-        for i, f in enumerate(fields):
-            self._const(i, f)
-        lines = ["def frame(values, alive):", *self._encode_body(fields)]
-        if alive_pos is not None:
-            lines.append(f"    x |= alive << {alive_pos}")
-        lines.append(f"    d = x.to_bytes({self.length}, 'little')")
-        if crc_byte is not None:
-            lines += self._crc_lines(crc_byte, "c")
-            lines.append(f"    d = (x | c << {8 * crc_byte}).to_bytes({self.length}, 'little')")
-        lines.append("    return d")
+    def framer(self, framed: list[_Field], alive_pos: int | None, crc_byte: int | None) -> _FrameFn:
+        """The framed signals, the given alive counter, the CRC computed: the frame bytes."""
+        start = f"alive << {alive_pos}" if alive_pos is not None else "0"
+        lines = ["def frame(values, alive, _T=_T):", *self._encode_body(framed, start)]
+        if crc_byte is None:
+            lines.append(f"    return x.to_bytes({self.length}, 'little')")
+        else:
+            lines.append(f"    d = x.to_bytes({self.length}, 'little')")
+            lines += self._crc_lines(crc_byte, "d")
+            lines.append(f"    return (x | c << {8 * crc_byte}).to_bytes({self.length}, 'little')")
         return cast(_FrameFn, self._compile("frame", lines))
 
 
@@ -667,17 +749,13 @@ class _MessageCodec:
     pack: _PackFn
     frame: _FrameFn
     decode: _DecodeFn
-    check_decode: _CheckFn
+    rx: _RxFn
     crc: _CrcFn | None
-    crc_byte: int
-    """Index of the CRC byte, -1 without CRC."""
-    alive_byte: int
-    """Index of the byte holding the alive counter, -1 without one."""
-    alive_shift: int
     alive_mask: int
+    """0 for a message without alive counter (the counter then stays 0)."""
     all_names: frozenset[str]
-    framed_names: frozenset[str]
-    """Signals the caller supplies to :meth:`FrameCodec.encode` (all but the CRC)."""
+    user_names: frozenset[str]
+    """Signals a :class:`TxSequencer` caller supplies: all but the alive counter and CRC."""
 
 
 def _build_message(msg: Message) -> _MessageCodec:
@@ -694,7 +772,7 @@ def _build_message(msg: Message) -> _MessageCodec:
         raise DbcError(f"{msg.name}: duplicate signal names")
 
     alive = by_name.get(ALIVE_SIGNAL)
-    alive_byte, alive_shift, alive_pos = -1, 0, None
+    alive_slot: tuple[int, int, int] | None = None
     if alive is not None:
         slot = _byte_slot(alive, msg.length)
         if (
@@ -709,10 +787,9 @@ def _build_message(msg: Message) -> _MessageCodec:
                 f"{msg.name}.{ALIVE_SIGNAL}: must be an unsigned, unscaled counter over its "
                 "whole raw range inside one byte"
             )
-        alive_byte, alive_shift = slot
-        alive_pos = 8 * alive_byte + alive_shift
+        alive_slot = (slot[0], slot[1], alive.mask)
     crc = by_name.get(CHECKSUM_SIGNAL)
-    crc_byte = -1
+    crc_byte: int | None = None
     if crc is not None:
         slot = _byte_slot(crc, msg.length)
         if (
@@ -721,14 +798,13 @@ def _build_message(msg: Message) -> _MessageCodec:
             or crc.info.length != 8
             or crc.kind != "identity"
             or crc.info.is_signed
+            or crc.info.is_float
             or crc.raw_lo != 0
             or crc.raw_hi != 255
         ):
             raise DbcError(f"{msg.name}.{CHECKSUM_SIGNAL}: must be one whole unsigned byte")
         crc_byte = slot[0]
 
-    framed = [f for f in fields if f is not alive and f is not crc]
-    all_names = frozenset(by_name)
     info = MessageInfo(
         name=msg.name,
         frame_id=msg.frame_id,
@@ -743,23 +819,23 @@ def _build_message(msg: Message) -> _MessageCodec:
         alive_signal=ALIVE_SIGNAL if alive is not None else None,
         checksum_signal=CHECKSUM_SIGNAL if crc is not None else None,
     )
-    gen = _Generator(msg.name, msg.frame_id, info.is_extended_id, msg.length)
+    gen = _Generator(msg.name, msg.frame_id, info.is_extended_id, msg.length, fields)
+    framed = [f for f in fields if f is not alive and f is not crc]
+    alive_pos = None if alive_slot is None else 8 * alive_slot[0] + alive_slot[1]
+    all_names = frozenset(by_name)
     return _MessageCodec(
         info=info,
         frame_id=msg.frame_id,
         is_extended_id=info.is_extended_id,
         length=msg.length,
-        pack=gen.packer(fields),
-        frame=gen.framer(framed, alive_pos, crc_byte if crc is not None else None),
-        decode=gen.decoder(fields),
-        check_decode=gen.checked_decoder(fields, crc_byte if crc is not None else None),
-        crc=gen.crc(crc_byte) if crc is not None else None,
-        crc_byte=crc_byte,
-        alive_byte=alive_byte,
-        alive_shift=alive_shift,
+        pack=gen.packer(),
+        frame=gen.framer(framed, alive_pos, crc_byte),
+        decode=gen.decoder(),
+        rx=gen.receiver(crc_byte, alive_slot),
+        crc=gen.crc(crc_byte) if crc_byte is not None else None,
         alive_mask=alive.mask if alive is not None else 0,
         all_names=all_names,
-        framed_names=all_names - {CHECKSUM_SIGNAL},
+        user_names=all_names - {ALIVE_SIGNAL, CHECKSUM_SIGNAL},
     )
 
 
@@ -772,6 +848,8 @@ class FrameCodec:
     Values are plain numbers in the DBC's physical units (ints where the DBC scaling is
     integral, floats otherwise, exactly as cantools returns them with
     ``decode_choices=False``); value tables are metadata (:attr:`SignalInfo.choices`).
+    Encoding accepts numbers only (no choice names) and checks every value against its DBC
+    range after rounding to the signal's resolution.
     """
 
     __slots__ = ("_by_id", "_by_name", "_database", "_messages")
@@ -791,7 +869,7 @@ class FrameCodec:
 
     @classmethod
     def from_dbc(cls, path: str | os.PathLike[str]) -> FrameCodec:
-        """Load a DBC file (with cantools, strict layout checks) and build the codec."""
+        """Load a DBC file (cantools, strict layout checks) and build the codec."""
         try:
             database = cantools.database.load_file(os.fspath(path), database_format="dbc")
         except (OSError, CantoolsError) as exc:
@@ -840,55 +918,35 @@ class FrameCodec:
     # ---- encode
 
     def pack(self, name: str, values: Mapping[str, float]) -> bytes:
-        """Lay out every signal, the alive counter and CRC included, exactly as cantools'
-        ``encode_message`` does. No CRC is computed: this is the layout primitive.
+        """Lay out every signal (alive counter and CRC included, as given) exactly as
+        cantools' ``encode_message`` does. No CRC is computed: this is the layout primitive.
 
         Raises :class:`EncodeError` for a missing, unknown, non-numeric or out-of-range value.
         """
         c = self._codec(name)
         if len(values) != len(c.all_names):
-            self._unknown(c, values, c.all_names)
+            _wrong_keys(c, values, c.all_names)
         return c.pack(values).to_bytes(c.length, "little")
 
     def encode(self, name: str, values: Mapping[str, float]) -> bytes:
-        """A complete frame: the caller's signals (``AliveCounter`` included), CRC computed.
+        """A complete frame from the caller's signals, ``AliveCounter`` included; the CRC is
+        computed (a ``Crc8`` in ``values`` is ignored).
 
-        ``values`` may omit ``Crc8`` (if given it is ignored). For the sending side that owns
-        the counter, :class:`TxSequencer` supplies ``AliveCounter`` itself.
+        The sending side that owns the counter uses :class:`TxSequencer` instead.
         """
         c = self._codec(name)
-        n = len(values)
-        if n != len(c.framed_names) and not (
-            n == len(c.all_names) and CHECKSUM_SIGNAL in values
-        ):
-            self._unknown(c, values, c.all_names)
         alive = 0
-        if c.alive_byte >= 0:
-            alive = self._alive_value(c, values.get(ALIVE_SIGNAL))
+        if c.alive_mask:
+            value = values.get(ALIVE_SIGNAL)
+            if type(value) is not int or not 0 <= value <= c.alive_mask:
+                raise EncodeError(
+                    f"{name}.{ALIVE_SIGNAL}: {value!r} is not an integer 0..{c.alive_mask}"
+                )
+            alive = value
+        n = len(values) - (ALIVE_SIGNAL in values) - (CHECKSUM_SIGNAL in values)
+        if n != len(c.user_names):
+            _wrong_keys(c, values, c.all_names)
         return c.frame(values, alive)
-
-    def _frame(self, c: _MessageCodec, values: Mapping[str, float], alive: int) -> bytes:
-        if len(values) != len(c.framed_names) - (1 if c.alive_byte >= 0 else 0):
-            self._unknown(c, values, c.framed_names - {ALIVE_SIGNAL})
-        return c.frame(values, alive)
-
-    @staticmethod
-    def _alive_value(c: _MessageCodec, value: object) -> int:
-        if value is None:
-            raise EncodeError(f"{c.info.name}: missing signal '{ALIVE_SIGNAL}'")
-        if not isinstance(value, int) or not 0 <= value <= c.alive_mask:
-            raise EncodeError(
-                f"{c.info.name}.{ALIVE_SIGNAL}: {value!r} is not an integer 0..{c.alive_mask}"
-            )
-        return value
-
-    @staticmethod
-    def _unknown(c: _MessageCodec, values: Mapping[str, float], allowed: frozenset[str]) -> None:
-        unknown = sorted(set(values) - allowed)
-        if unknown:
-            raise EncodeError(f"{c.info.name}: unknown signal(s) {', '.join(unknown)}")
-        missing = sorted(allowed - set(values))
-        raise EncodeError(f"{c.info.name}: missing signal(s) {', '.join(missing)}")
 
     # ---- decode
 
@@ -896,8 +954,8 @@ class FrameCodec:
         """Every signal of the frame, unchecked (no CRC, range or counter check), exactly as
         cantools' ``decode_message(..., decode_choices=False)``.
 
-        Raises :class:`DecodeError` for an unknown ID or a wrong length. For frames from the
-        bus use :meth:`RxChecker.decode_checked`, which never raises.
+        Raises :class:`DecodeError` for an unknown ID or a wrong length. Frames from the bus
+        go through :meth:`RxChecker.decode_checked`, which never raises.
         """
         c = self._by_id.get(frame_id)
         if c is None:
@@ -921,41 +979,53 @@ class FrameCodec:
     def check_static(
         self, frame_id: int, data: FrameData, is_extended_id: bool = False
     ) -> FrameError | None:
-        """The stateless checks (ID, DLC, CRC, range); no alive counter. Never raises."""
+        """The stateless checks (ID, DLC, CRC, range), no alive counter. Never raises."""
         c = self._by_id.get(frame_id)
         if c is None or c.is_extended_id != is_extended_id:
             return FrameError.UNKNOWN_ID
         if len(data) != c.length:
             return FrameError.WRONG_DLC
-        result = c.check_decode(data)
-        return result if isinstance(result, FrameError) else None
+        return c.rx(data, {})[0]
+
+
+def _wrong_keys(c: _MessageCodec, values: Mapping[str, object], allowed: frozenset[str]) -> None:
+    unknown = sorted(set(values) - allowed)
+    if unknown:
+        raise EncodeError(f"{c.info.name}: unknown signal(s) {', '.join(unknown)}")
+    missing = sorted(allowed - set(values))
+    raise EncodeError(f"{c.info.name}: missing signal(s) {', '.join(missing)}")
 
 
 class TxSequencer:
     """The sending side of one node: owns each message's alive counter.
 
-    ``encode(name, values)`` takes every signal except ``AliveCounter`` and ``Crc8`` and
-    returns the complete frame; the counter starts at 0 and advances by one per frame.
+    :meth:`encode` takes every signal except ``AliveCounter`` and ``Crc8`` and returns the
+    complete frame; each message's counter starts at 0 and advances by one per frame.
     """
 
-    __slots__ = ("_codec", "_counters")
+    __slots__ = ("_by_name", "_counters")
 
     def __init__(self, codec: FrameCodec) -> None:
-        self._codec = codec
+        self._by_name = codec._by_name
         self._counters: dict[str, int] = {}
 
     def encode(self, name: str, values: Mapping[str, float]) -> bytes:
-        codec = self._codec
-        c = codec._codec(name)
+        """The next frame of ``name``. Raises :class:`EncodeError` for a missing, unknown,
+        non-numeric or out-of-range value (the counter then does not advance)."""
+        c = self._by_name.get(name)
+        if c is None:
+            raise KeyError(f"no message named {name!r}")
+        if len(values) != len(c.user_names):
+            _wrong_keys(c, values, c.user_names)
         alive = self._counters.get(name, 0)
-        data = codec._frame(c, values, alive)
-        if c.alive_byte >= 0:
-            self._counters[name] = (alive + 1) & c.alive_mask
+        data = c.frame(values, alive)
+        self._counters[name] = (alive + 1) & c.alive_mask
         return data
 
     def next_counter(self, name: str) -> int:
         """The alive counter the next frame of ``name`` will carry."""
-        self._codec._codec(name)
+        if name not in self._by_name:
+            raise KeyError(f"no message named {name!r}")
         return self._counters.get(name, 0)
 
     def reset(self, name: str | None = None) -> None:
@@ -970,10 +1040,10 @@ class RxChecker:
     """The receiving side: classifies each frame, tracking one alive counter per ID.
 
     Check order: unknown ID (or wrong standard/extended format) → wrong DLC → bad CRC →
-    out of range → alive counter. The counter state is updated by every frame whose CRC is
-    good (an out-of-range frame too), so one lost frame costs one ``ALIVE_SKIP``, not a
-    stream of them. The first frame after construction or :meth:`reset` is accepted
-    whatever its counter.
+    out of range → alive counter. Every frame whose CRC is good updates the counter state
+    (an out-of-range one too), so one lost frame costs one ``ALIVE_SKIP``, not a stream of
+    them. The first frame after construction or :meth:`reset` is accepted whatever its
+    counter.
     """
 
     __slots__ = ("_by_id", "_last")
@@ -984,7 +1054,7 @@ class RxChecker:
 
     def decode_checked(
         self, frame_id: int, data: FrameData, is_extended_id: bool = False
-    ) -> tuple[FrameError | None, Values | None]:
+    ) -> RxResult:
         """``(error, values)``; never raises, for any ID and any payload bytes.
 
         ``values`` is not None exactly when the payload itself is trustworthy: known ID,
@@ -994,29 +1064,10 @@ class RxChecker:
         """
         c = self._by_id.get(frame_id)
         if c is None or c.is_extended_id != is_extended_id:
-            return FrameError.UNKNOWN_ID, None
+            return _RESULT_UNKNOWN_ID
         if len(data) != c.length:
-            return FrameError.WRONG_DLC, None
-        result = c.check_decode(data)
-        if result is FrameError.BAD_CHECKSUM:
-            return result, None
-        if c.alive_byte < 0:
-            if isinstance(result, FrameError):
-                return result, None
-            return None, result
-        alive = data[c.alive_byte] >> c.alive_shift & c.alive_mask
-        last = self._last.get(frame_id)
-        self._last[frame_id] = alive
-        if isinstance(result, FrameError):
-            return result, None
-        if last is None:
-            return None, result
-        delta = (alive - last) & c.alive_mask
-        if delta == 1:
-            return None, result
-        if delta == 0:
-            return FrameError.ALIVE_REPEAT, None
-        return FrameError.ALIVE_SKIP, result
+            return _RESULT_WRONG_DLC
+        return c.rx(data, self._last)
 
     def check_frame(
         self, frame_id: int, data: FrameData, is_extended_id: bool = False

@@ -47,6 +47,8 @@ import queue
 import struct
 import threading
 import time
+import types
+import typing
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
 from types import TracebackType
@@ -170,10 +172,17 @@ FieldSpec = type | Mapping[str, Any] | Any
 def _field_schema(spec: FieldSpec) -> dict[str, Any]:
     if isinstance(spec, Mapping):
         return dict(spec)  # a ready JSON schema, e.g. another schema_for_fields() result
+    args = typing.get_args(spec)
+    if typing.get_origin(spec) in (typing.Union, types.UnionType):
+        others = [arg for arg in args if arg is not type(None)]
+        if len(others) == 1:  # Optional[X]: None is recorded as null, the schema names X
+            return _field_schema(others[0])
+        raise TypeError(f"no JSON schema for a union of several types: {spec!r}")
     origin = getattr(spec, "__origin__", None)
     if origin in (list, tuple):
-        args = getattr(spec, "__args__", ())
-        return {"type": "array", "items": _field_schema(args[0]) if args else {}}
+        if not args:  # Foxglove rejects an array schema without an item type
+            raise TypeError(f"give the item type of {spec!r}, e.g. list[float]")
+        return {"type": "array", "items": _field_schema(args[0])}
     if isinstance(spec, type) and issubclass(spec, enum.Enum):
         members = list(cast("Iterable[enum.Enum]", spec))
         if issubclass(spec, int):
@@ -182,7 +191,7 @@ def _field_schema(spec: FieldSpec) -> dict[str, Any]:
                 "oneOf": [{"title": m.name, "const": int(cast(int, m))} for m in members],
             }
         if issubclass(spec, str):
-            return {"type": "string", "enum": [str(cast(str, m)) for m in members]}
+            return {"type": "string", "enum": [m.value for m in members]}  # encoded as value
         return {"type": "string", "enum": [m.name for m in members]}
     if spec is bool:
         return {"type": "boolean"}
@@ -207,7 +216,8 @@ def schema_for_fields(
     """A JSON Schema (object) for a flat mapping of field name to Python type.
 
     ``int``→integer, ``float``→number, ``str``→string, ``bool``→boolean,
-    ``bytes``→base64 string, ``list[float]``→array of number, an ``IntEnum``→integer constants
+    ``bytes``→base64 string, ``list[float]`` or ``tuple[float, ...]``→array of number,
+    ``X | None``→as ``X`` (None is recorded as null), an ``IntEnum``→integer constants
     (``oneOf``/``const``, shown by name in Foxglove), other ``Enum``→string with its member names
     (matching :func:`encode_json`), a mapping→taken as a ready (nested) schema.
 
@@ -765,8 +775,9 @@ def recover(
     """Rewrite ``src`` (crashed or complete) into a complete, indexed MCAP file ``dst``.
 
     Keeps the header, schemas, channels (any encoding), messages with their times and sequence
-    numbers, metadata and attachments up to the torn tail. ``dst`` appears atomically (written
-    beside it, then renamed). Returns the number of messages recovered.
+    numbers, metadata and attachments up to the torn tail, and adds an ``airspring.recovery``
+    metadata record naming the source. ``dst`` appears atomically (written beside it, then
+    renamed). Returns the number of messages recovered.
     """
     src_path, dst_path = Path(src), Path(dst)
     if dst_path.exists() and src_path.resolve() == dst_path.resolve():
@@ -828,6 +839,9 @@ def recover(
                     )
             if not started:
                 writer.start()
+            writer.add_metadata(
+                "airspring.recovery", {"source": os.fspath(src_path), "messages": str(count)}
+            )
             finish: Callable[[], None] = writer.finish  # unannotated in mcap
             finish()
             out.flush()

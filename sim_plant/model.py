@@ -515,9 +515,7 @@ def make_derivatives(params: PlantParams, inputs: PlantInputs) -> Derivatives:
         h: float, v: float, m_air: float, k_gas: float, weight_n: float, f_valve: float
     ) -> tuple[float, float, float, float]:
         dh = h - H
-        vol = V_H + A_W * dh
-        if vol < v_min:
-            vol = v_min
+        vol = max(V_H + A_W * dh, v_min)
         p = k_gas * (m_air / vol) ** gam
         force = (A_H - ell * dh) * (p - patm) + fe - weight_n - lam * v
         pen = dh - s_stop

@@ -8,6 +8,7 @@ coefficient, PAPER_NOTES 2), τ_s = τ_N (1 + k_s/k_l). Virtual time only.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, replace
 
@@ -190,10 +191,10 @@ def test_sealed_static_deflection_B6(params: PlantParams, weight_lb: float) -> N
 
     def residual(dh: float) -> float:
         h = params.design_height_m + dh
-        p = k_gas * (s0.air_mass_kg / volume_m3(h, params)) ** params.gamma
+        p: float = k_gas * (s0.air_mass_kg / volume_m3(h, params)) ** params.gamma
         return effective_area_m2(h, params) * (p - params.atmospheric_pressure_abs_pa) - w - dw
 
-    exact = brentq(residual, 2 * b6, 0.0)
+    exact = float(brentq(residual, 2 * b6, 0.0))
     assert mean_dh == pytest.approx(exact, rel=1e-3)
 
 
@@ -277,7 +278,7 @@ def test_resting_on_the_stops_is_stable(params: PlantParams, weight_lb: float) -
     assert max(abs(dh_m(x, params) - dh_m(rest, params)) for x in traj) < 1e-12
     s, traj = run(replace(rest, velocity_m_s=-0.1), default_inputs(params, 0.0), 10.0, params)
     peaks = _velocity_peaks(traj, 125)  # 0.5 s windows
-    assert all(b <= a for a, b in zip(peaks, peaks[1:], strict=False))
+    assert all(b <= a for a, b in itertools.pairwise(peaks))
     assert peaks[-1] < 1e-3 * peaks[0]
     assert dh_m(s, params) == pytest.approx(dh_m(rest, params), abs=1e-4 * IN_M)
 
@@ -396,7 +397,7 @@ def test_inner_loop_flows_match_the_shared_valve_model(params: PlantParams) -> N
     """The RK4 right-hand side's valve flow is airspring_rt.valve's, at choked and subsonic
     spring pressures."""
     for characteristic in ("linear", "equal_percentage"):
-        p = replace(params, valve_characteristic=characteristic)  # type: ignore[arg-type]
+        p = replace(params, valve_characteristic=characteristic)
         inputs = replace(default_inputs(p, 0.3), bleed_open=False, relief_enabled=False)
         rhs = make_derivatives(p, inputs)
         for psig in (20.0, 150.0, 250.0, 299.0):

@@ -14,7 +14,7 @@ import sys
 import threading
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import mcap.writer
 import numpy as np
@@ -87,6 +87,11 @@ class Colour(enum.StrEnum):
     RED = "red"
 
 
+class Point(NamedTuple):
+    x_m: float
+    y_m: float
+
+
 @dataclasses.dataclass(frozen=True)
 class Inner:
     x_m: float
@@ -131,6 +136,9 @@ def test_encode_json_conventions() -> None:
     assert encode_json(plain) == json.dumps(plain, separators=(",", ":")).encode()
     with pytest.raises(TypeError):
         encode_json({"x": object()})
+    # A NamedTuple message is an object; nested tuples stay arrays, as in the stdlib.
+    assert json.loads(encode_json(Point(1.0, float("nan")))) == {"x_m": 1.0, "y_m": None}
+    assert json.loads(encode_json({"p": Point(1.0, 2.0)})) == {"p": [1.0, 2.0]}
 
 
 def test_schema_for_fields() -> None:
@@ -158,8 +166,12 @@ def test_schema_for_fields() -> None:
             "raw": bytes,
             "v": list[float],
             "inner": schema_for_fields({"x_m": float}),
+            "maybe": float | None,
+            "names": tuple[str, ...],
         }
     )["properties"]
+    assert more["maybe"] == {"type": "number"}
+    assert more["names"] == {"type": "array", "items": {"type": "string"}}
     assert more["mode"] == {"type": "string", "enum": ["HOLD", "VENT"]}
     assert more["level"] == {"oneOf": [{"title": "LOW", "const": 1}, {"title": "HIGH", "const": 2}]}
     assert more["colour"] == {"type": "string", "enum": ["red"]}
@@ -168,6 +180,16 @@ def test_schema_for_fields() -> None:
     assert more["inner"] == {"type": "object", "properties": {"x_m": {"type": "number"}}}
     with pytest.raises(TypeError):
         schema_for_fields({"x": complex})
+    with pytest.raises(TypeError):
+        schema_for_fields({"x": int | str})
+    with pytest.raises(TypeError):
+        schema_for_fields({"x": list})
+
+    class Legacy(str, enum.Enum):  # noqa: UP042  (the pre-StrEnum idiom, on purpose)
+        A = "a"
+
+    assert schema_for_fields({"x": Legacy})["properties"]["x"]["enum"] == ["a"]
+    assert json.loads(encode_json({"x": Legacy.A})) == {"x": "a"}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -250,6 +272,17 @@ def test_recorder_misuse(tmp_path: Path) -> None:
         McapRecorder(tmp_path / "b.mcap", compression="gzip")  # type: ignore[arg-type]
     assert unique_path(path) == tmp_path / "a.1.mcap"
     assert unique_path(tmp_path / "fresh.mcap") == tmp_path / "fresh.mcap"
+
+
+def test_failed_open_leaves_no_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    def full_disk(fd: int) -> None:
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(os, "fsync", full_disk)
+    path = tmp_path / "never.mcap"
+    with pytest.raises(OSError, match="No space left"):
+        McapRecorder(path)
+    assert not path.exists()  # a retry loop on a full disk does not litter empty files
 
 
 def test_identical_schemas_are_stored_once(tmp_path: Path) -> None:
@@ -374,7 +407,9 @@ def test_any_truncation_reads_a_prefix_and_recovers(
     assert list(read_messages(dst)) == partial
     with open(dst, "rb") as stream:
         reader = make_reader(stream)
-        assert [m.name for m in reader.iter_metadata()] == ["run"]
+        metadata = {m.name: m.metadata for m in reader.iter_metadata()}
+        assert metadata["run"] == {"id": "42"}
+        assert metadata["airspring.recovery"]["messages"] == str(len(partial))
         assert reader.get_header().library == "airspring-rt"
 
 

@@ -32,7 +32,7 @@ class Located:
                 return self.lines[p]
             cut = max(p.rfind("."), p.rfind("["))
             p = p[:cut] if cut > 0 else ""
-        return None
+        return self.lines.get("")  # the document itself
 
     def error(self, path: str, problem: str, **kw: Any) -> ConfigError:
         return ConfigError(self.file, path, problem, line=self.line(path), **kw)
