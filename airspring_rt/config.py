@@ -307,7 +307,11 @@ class ControlConfig:
         "setpoint_slew", "m/s", "0 in/s", "10 in/s", "limit on operator set-point changes (0: off)"
     )
     start_slew_m_s: float = q(
-        "start_slew", "m/s", "0.001 in/s", "10 in/s", "set-point ramp from the measured height at arm"
+        "start_slew",
+        "m/s",
+        "0.001 in/s",
+        "10 in/s",
+        "set-point ramp from the measured height at arm",
     )
     feedforward: bool = plain("feedforward", "feed a known weight rate forward into the flow")
     integrator_limit_v: float = q(

@@ -65,10 +65,14 @@ def _expm3(a: list[list[float]]) -> list[list[float]]:
     result = [[1.0 if i == j else 0.0 for j in range(3)] for i in range(3)]
     term = [row[:] for row in result]
     for k in range(1, 21):
-        term = [[sum(term[i][n] * m[n][j] for n in range(3)) / k for j in range(3)] for i in range(3)]
+        term = [
+            [sum(term[i][n] * m[n][j] for n in range(3)) / k for j in range(3)] for i in range(3)
+        ]
         result = [[result[i][j] + term[i][j] for j in range(3)] for i in range(3)]
     for _ in range(squarings):
-        result = [[sum(result[i][n] * result[n][j] for n in range(3)) for j in range(3)] for i in range(3)]
+        result = [
+            [sum(result[i][n] * result[n][j] for n in range(3)) for j in range(3)] for i in range(3)
+        ]
     return result
 
 
@@ -171,7 +175,8 @@ class ControllerParams:
             start_slew_v_s=c.start_slew_m_s * gf,
             integrator_limit_v=c.integrator_limit_v,
             lags=tuple(
-                LagDiscretisation.exact(ta, tb, k * period) for k in range(1, _MAX_CACHED_PERIODS + 1)
+                LagDiscretisation.exact(ta, tb, k * period)
+                for k in range(1, _MAX_CACHED_PERIODS + 1)
             ),
         )
 
@@ -239,7 +244,8 @@ def enter(
         bias_kg_s=bias,
         schedule_pressure_pa=max(meas.spring_pressure_gauge_pa, 0.0),
         ff_pressure_offset_pa=0.0,
-        entry_pressure_abs_pa=max(meas.spring_pressure_gauge_pa, 0.0) + p.atmospheric_pressure_abs_pa,
+        entry_pressure_abs_pa=max(meas.spring_pressure_gauge_pa, 0.0)
+        + p.atmospheric_pressure_abs_pa,
     )
 
 
@@ -275,7 +281,12 @@ def switch_mode(
     d = e0 - s.setpoint_v
     k = p.flow_gain_kg_s_per_v * _gain_scale(p, s.schedule_pressure_pa)
     return replace(
-        s, mode=mode, lag1=s.lag1 + d, lag2=s.lag2 + d, bias_kg_s=s.bias_kg_s + k * d, integral_vs=0.0
+        s,
+        mode=mode,
+        lag1=s.lag1 + d,
+        lag2=s.lag2 + d,
+        bias_kg_s=s.bias_kg_s + k * d,
+        integral_vs=0.0,
     )
 
 
@@ -303,10 +314,7 @@ def step(
             sp = s.target_v if abs(d) <= lim else sp + math.copysign(lim, d)
     v = meas.height_v
     e1 = sp - v
-    if s.mode == "type1":
-        e0_cmd = p.G_i * (e1 + s.integral_vs / p.tau_i_s)
-    else:
-        e0_cmd = sp
+    e0_cmd = p.G_i * (e1 + s.integral_vs / p.tau_i_s) if s.mode == "type1" else sp
     u = e0_cmd - v
     # gain compensation from the filtered pressure
     a = min(1.0, dt_s * p.compensation_alpha_per_s)

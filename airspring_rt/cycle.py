@@ -49,6 +49,10 @@ class CommandKind(enum.StrEnum):
     RESET = "reset"
 
 
+def _ctl_mode(mode: Mode) -> ctl.ControlMode:
+    return "type0" if mode is Mode.TYPE0 else "type1"
+
+
 @dataclass(frozen=True, slots=True)
 class Command:
     kind: CommandKind
@@ -124,6 +128,7 @@ class ControlCycle:
     _last_t_ns: int | None = field(init=False, default=None)
     _seq: int = field(init=False, default=0)
     _last_outputs: Outputs = field(init=False, default_factory=Outputs.safe)
+    write_failures: int = field(init=False, default=0)
 
     def __post_init__(self) -> None:
         self.params = ctl.ControllerParams.from_config(self.cfg)
@@ -146,7 +151,9 @@ class ControlCycle:
         return self._h_design_m + (v - p.voltage_at_design_height_v) / p.gain_v_per_m
 
     def _target_v(self) -> float:
-        return ctl.volts_for_height(self.params, self._h_design_m + self._target_m, self._h_design_m)
+        return ctl.volts_for_height(
+            self.params, self._h_design_m + self._target_m, self._h_design_m
+        )
 
     def _control_input(self, m: Measurements) -> ctl.ControlInput:
         limit = self.valve.max_flow_kg_s(
@@ -189,7 +196,10 @@ class ControlCycle:
             if sup.state is State.ARMED and self._controlling(old) and self._controlling(cmd.mode):
                 if self._ctl is not None:
                     self._ctl = ctl.switch_mode(
-                        self.params, self._ctl, cmd.mode.value, self._control_input(m)  # type: ignore[arg-type]
+                        self.params,
+                        self._ctl,
+                        _ctl_mode(cmd.mode),
+                        self._control_input(m),
                     )
             elif not self._controlling(cmd.mode):
                 self._ctl = None
@@ -199,7 +209,9 @@ class ControlCycle:
             stop = self.cfg.limits.stop_travel_m
             if not math.isfinite(new) or abs(new) >= stop:
                 return CommandResult(
-                    cmd, False, f"height command {new * 1e3:.2f} mm outside the stops ±{stop * 1e3:.1f} mm"
+                    cmd,
+                    False,
+                    f"height command {new * 1e3:.2f} mm outside the stops ±{stop * 1e3:.1f} mm",
                 )
             self._target_m = new
             if self._ctl is not None:
@@ -237,7 +249,9 @@ class ControlCycle:
         try:
             m = self.io.read(now_ns)
         except Exception as exc:  # a port must not raise; if it does, fail safe
-            return self._failed(now_ns, dt_ns, t0, f"io.read: {type(exc).__name__}: {exc}", commands)
+            return self._failed(
+                now_ns, dt_ns, t0, f"io.read: {type(exc).__name__}: {exc}", commands
+            )
         results = tuple(self._apply(c, m) for c in commands)
         sup = self._sup
         cin = self._control_input(m)
@@ -246,7 +260,7 @@ class ControlCycle:
         if sup.state is State.ARMED:
             if self._controlling(sup.mode):
                 if self._ctl is None:
-                    self._ctl = ctl.enter(self.params, sup.mode.value, cin, self._target_v())  # type: ignore[arg-type]
+                    self._ctl = ctl.enter(self.params, _ctl_mode(sup.mode), cin, self._target_v())
                 self._ctl, out = ctl.step(self.params, self._ctl, cin, dt_s)
                 opening = self.valve.opening_for_flow(
                     out.flow_command_kg_s,
@@ -271,6 +285,7 @@ class ControlCycle:
         try:
             self.io.write(outputs, now_ns)
         except Exception as exc:
+            self.write_failures += 1
             faults = (f"io.write: {type(exc).__name__}: {exc}",)
         self._last_outputs = outputs
         return self._report(now_ns, dt_ns, m, cin, out, outputs, faults, results, t0)
@@ -335,8 +350,8 @@ class ControlCycle:
         self._ctl = None
         try:
             self.io.write(Outputs.safe(), now_ns)
-        except Exception:  # noqa: S110 - nothing more can be done from here; the nodes' watchdogs will
-            pass
+        except Exception:  # the nodes' own watchdogs bring the outputs safe when writes fail
+            self.write_failures += 1
         results = tuple(CommandResult(c, False, "cycle faulted") for c in commands)
         self._seq += 1
         nan = math.nan

@@ -248,6 +248,23 @@ def minimum_nozzle_coefficient_m2_s(
     )
 
 
+def minimum_nozzle_coefficient_adiabatic_m2_s(
+    cfg: StandConfig, weight_rate_n_s: float, weight_n: float, weight_start_n: float
+) -> float:
+    """(A1) for a spring that follows eq. (4) adiabatically through a drain that started at
+    ``weight_start_n``: the air left has expanded isentropically and cooled to
+    T = T_0 (p/p_0)^((γ−1)/γ), so each pascal of pressure drop needs more mass out and the
+    nozzle must be larger by T_0/T (≈1.39 from 80,000 to 20,000 lb on the Langley stand).
+    The paper's (A1) takes T constant; the real spring lies between the two (heat exchange
+    with the bellows over a 90 s drain).
+    """
+    s, a = cfg.spring, cfg.air
+    p0 = weight_start_n / s.effective_area_m2 + a.atmospheric_pressure_abs_pa
+    p = weight_n / s.effective_area_m2 + a.atmospheric_pressure_abs_pa
+    t_ratio = (p / p0) ** ((s.gamma - 1.0) / s.gamma)
+    return minimum_nozzle_coefficient_m2_s(cfg, weight_rate_n_s, weight_n) / t_ratio
+
+
 def max_followable_drain_rate_n_s(cfg: StandConfig, weight_n: float) -> float:
     """Inverse of (A1): the fastest drain the configured nozzle can follow at ``weight_n``."""
     s, a = cfg.spring, cfg.air

@@ -52,7 +52,7 @@ class ValveModel:
         if self.characteristic == "linear":
             return x
         r = self.rangeability
-        return (r**x - 1.0) / (r - 1.0)
+        return float((r**x - 1.0) / (r - 1.0))
 
     def opening_for_fraction(self, fraction: float) -> float:
         """x = f⁻¹(fraction), clipped to 0..1."""
@@ -87,7 +87,9 @@ class ValveModel:
             spring_abs_pa, supply_abs_pa
         )
 
-    def opening_for_flow(self, flow_kg_s: float, spring_abs_pa: float, supply_abs_pa: float) -> float:
+    def opening_for_flow(
+        self, flow_kg_s: float, spring_abs_pa: float, supply_abs_pa: float
+    ) -> float:
         """The inverse: the opening that passes ``flow_kg_s`` at these pressures (clipped 0..1;
         1 when the pressures allow no flow and flow is asked for)."""
         if flow_kg_s <= 0.0:

@@ -240,7 +240,9 @@ def main() -> None:
 
     results: list[Result] = []
     for ms in (0.25, 1.0, 2.0, 4.0):
-        results.append(run_step(replace(p, max_step_s=ms * 1e-3), T, "plant.step RK4", f"{ms:g} ms"))
+        results.append(
+            run_step(replace(p, max_step_s=ms * 1e-3), T, "plant.step RK4", f"{ms:g} ms")
+        )
     results.append(run_semi_implicit_euler(p, T, 4))
     results.append(run_semi_implicit_euler(p, T, 40))
     ours = next(r for r in results if r.substep == "1 ms")
@@ -265,7 +267,9 @@ def main() -> None:
         del rr_err
 
     print()
-    hdr = f"{'method':<38} {'step / tol':>14} {'max |Δh| err':>14} {'wall s':>8} {'sim s/wall s':>13}"
+    hdr = (
+        f"{'method':<38} {'step / tol':>14} {'max |Δh| err':>14} {'wall s':>8} {'sim s/wall s':>13}"
+    )
     print(hdr)
     print("-" * len(hdr))
     for r in results:
@@ -276,12 +280,16 @@ def main() -> None:
             f"{r.sim_s / r.wall_s:>13.0f}"
         )
     print()
-    print(f"plant.step at 1 ms sub-steps: max height error {err_ours:.2e} m "
-          f"({err_ours / IN_M:.2e} in), {ours.sim_s / ours.wall_s:.0f}x real time")
+    print(
+        f"plant.step at 1 ms sub-steps: max height error {err_ours:.2e} m "
+        f"({err_ours / IN_M:.2e} in), {ours.sim_s / ours.wall_s:.0f}x real time"
+    )
     for method, r in matched.items():
         ratio = (ours.sim_s / ours.wall_s) / (r.sim_s / r.wall_s)
-        print(f"  vs solve_ivp {method:<16} at {r.substep:<12} (error ≤ ours): plant.step is "
-              f"{ratio:.1f}x faster")
+        print(
+            f"  vs solve_ivp {method:<16} at {r.substep:<12} (error ≤ ours): plant.step is "
+            f"{ratio:.1f}x faster"
+        )
     for method in ("RK45", "LSODA"):
         if method not in matched:
             print(f"  solve_ivp {method}: no rtol down to 1e-11 reached our error")

@@ -68,7 +68,9 @@ def _fit_third_order(t: np.ndarray, y: np.ndarray) -> tuple[float, float, float]
         return np.asarray(out)
 
     res = optimize.least_squares(
-        lambda x: model(x) - y, x0=[0.5, 2.0, 0.7, 1.0], bounds=([1e-3, 0.1, 0.05, 0.5], [10, 20, 2, 1.5])
+        lambda x: model(x) - y,
+        x0=[0.5, 2.0, 0.7, 1.0],
+        bounds=([1e-3, 0.1, 0.05, 0.5], [10, 20, 2, 1.5]),
     )
     tau, w, z, _ = res.x
     return float(tau), float(w), float(z)
@@ -161,6 +163,8 @@ def test_drain_feedforward_holds_within_10_mil() -> None:
     assert d0 > 0.01 * IN_M and a0 > 0.04 * IN_M
 
 
+_HEAD = "config: ../../config/sim.yaml\nduration: '4 s'\n"
+
 # -- scenario files ------------------------------------------------------------------------------
 
 
@@ -172,7 +176,10 @@ def test_example_scenario_runs_and_records(tmp_path: Path) -> None:
     from drivers.recorder import read_messages
 
     out = tmp_path / "run"
-    assert main(["scenario", "run", str(SCENARIOS / "example.yaml"), "--out", str(out), "--quiet"]) == 0
+    assert (
+        main(["scenario", "run", str(SCENARIOS / "example.yaml"), "--out", str(out), "--quiet"])
+        == 0
+    )
     summary = json.loads((out / "summary.json").read_text())
     for key in ("duration_s", "loop_rate_hz", "io", "metrics", "events", "commands", "final"):
         assert key in summary
@@ -194,19 +201,23 @@ def test_example_scenario_runs_and_records(tmp_path: Path) -> None:
     ("text", "key", "problem"),
     [
         ("duration: '4 s'\ntimeline: []\n", "config", "missing key"),
-        ("config: ../../config/sim.yaml\nduration: '4 kg'\ntimeline: []\n", "duration", "wrong dimension"),
         (
-            "config: ../../config/sim.yaml\nduration: '4 s'\ntimeline:\n  - {at: '1 s', do: jump}\n",
+            "config: ../../config/sim.yaml\nduration: '4 kg'\ntimeline: []\n",
+            "duration",
+            "wrong dimension",
+        ),
+        (
+            _HEAD + "timeline:\n  - {at: '1 s', do: jump}\n",
             "timeline[0].do",
             "unknown action",
         ),
         (
-            "config: ../../config/sim.yaml\nduration: '4 s'\ntimeline:\n  - {at: '9 s', do: arm}\n",
+            _HEAD + "timeline:\n  - {at: '9 s', do: arm}\n",
             "timeline[0].at",
             "outside the scenario's duration",
         ),
         (
-            "config: ../../config/sim.yaml\nduration: '4 s'\ntimeline:\n  - {at: '1 s', do: step}\n",
+            _HEAD + "timeline:\n  - {at: '1 s', do: step}\n",
             "timeline[0].value",
             "missing argument",
         ),
@@ -223,14 +234,18 @@ def test_example_scenario_runs_and_records(tmp_path: Path) -> None:
         ),
     ],
 )
-def test_malformed_scenario_refused_with_line(tmp_path: Path, text: str, key: str, problem: str) -> None:
+def test_malformed_scenario_refused_with_line(
+    tmp_path: Path, text: str, key: str, problem: str
+) -> None:
     from airspring_rt.errors import ConfigError
 
     d = tmp_path / "a" / "b"
     d.mkdir(parents=True)
     (tmp_path / "config").mkdir()
     (tmp_path / "config" / "sim.yaml").write_text((ROOT / "config" / "sim.yaml").read_text())
-    (tmp_path / "config" / "langley.yaml").write_text((ROOT / "config" / "langley.yaml").read_text())
+    (tmp_path / "config" / "langley.yaml").write_text(
+        (ROOT / "config" / "langley.yaml").read_text()
+    )
     p = d / "bad.yaml"
     p.write_text(text)
     with pytest.raises(ConfigError) as e:

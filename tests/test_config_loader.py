@@ -107,7 +107,7 @@ def test_bad_choice(tmp_path: Path) -> None:
 
 def test_cross_check(tmp_path: Path) -> None:
     p = _write(tmp_path, _replace('weight_min: "8000 lb"', 'weight_min: "200000 lb"'))
-    with pytest.raises(ConfigError, match="below vehicle.weight_max"):
+    with pytest.raises(ConfigError, match=r"below vehicle\.weight_max"):
         load_config(p)
 
 

@@ -41,7 +41,7 @@ def test_tau_N_is_60_s(langley: StandConfig) -> None:
 def test_G0_at_figure10_weight(langley: StandConfig) -> None:
     """G_0 = 0.224 tau_s/tau_a - 1 ≈ 427 at 41,500 lb with tau_a = √2 tau_n."""
     t = ph.tuning(langley, 41_500 * LB_N)
-    assert t.G_0 == pytest.approx(427, abs=2)
+    assert pytest.approx(427, abs=2) == t.G_0
     assert t.G_i == pytest.approx((t.G_0 + 1) / (10 * math.sqrt(2) * t.G_0))
     op = ph.operating_point(langley, 41_500 * LB_N)
     assert t.tau_a_s == pytest.approx(math.sqrt(2) * op.tau_n_s) and t.tau_i_s == op.tau_n_s
@@ -171,7 +171,7 @@ def test_design_cli_json(capsys: pytest.CaptureFixture[str]) -> None:
     assert ops[0]["f_n_hz"] == pytest.approx(2.125, abs=0.002)
 
 
-def test_design_cli_passes_with_A1_nozzle(
+def test_design_cli_passes_with_adiabatic_A1_nozzle(
     tmp_path: object, capsys: pytest.CaptureFixture[str]
 ) -> None:
     from pathlib import Path
@@ -192,3 +192,14 @@ def test_design_cli_bad_config_exit_2(tmp_path: object, capsys: pytest.CaptureFi
     p.write_text("stand_id: x\n")
     assert cli_main(["design", str(p)]) == 2
     assert "missing key" in capsys.readouterr().err
+
+
+def test_adiabatic_drain_needs_a_larger_nozzle(langley: StandConfig) -> None:
+    """Eq. (4) is adiabatic: from 80,000 to 20,000 lb the air cools to (p/p_0)^(0.4/1.4) ≈ 0.72
+    of T_0, and (A1) (constant T) undersizes the nozzle by 1/0.72 (tests/test_closed_loop)."""
+    iso = ph.minimum_nozzle_coefficient_m2_s(langley, 670 * LB_N, 20_000 * LB_N)
+    adi = ph.minimum_nozzle_coefficient_adiabatic_m2_s(
+        langley, 670 * LB_N, 20_000 * LB_N, 80_000 * LB_N
+    )
+    assert adi / iso == pytest.approx(1 / 0.72, rel=0.01)
+    assert 2.68e-4 * IN_M**2 < adi < 3.2e-4 * IN_M**2

@@ -10,6 +10,7 @@ decrement of successive peaks.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -89,7 +90,7 @@ def free_decay(t_s: np.ndarray, y: np.ndarray) -> DecayMetrics:
     tc = t_s[idx] - z[idx] * (t_s[idx + 1] - t_s[idx]) / (z[idx + 1] - z[idx])
     half_periods = np.diff(tc)
     f_d = 1.0 / (2.0 * float(np.mean(half_periods)))
-    peaks = [float(np.max(np.abs(z[a : b + 1]))) for a, b in zip(idx[:-1], idx[1:], strict=True)]
+    peaks = [float(np.max(np.abs(z[a : b + 1]))) for a, b in itertools.pairwise(idx)]
     peaks_arr = np.asarray(peaks)
     good = peaks_arr > 0
     zeta = math.nan
@@ -119,6 +120,8 @@ def run_metrics(cols: dict[str, np.ndarray], design_height_m: float) -> dict[str
         "max_height_m": float(np.nanmax(cols["height_m"])),
         "exec_p50_ns": float(np.percentile(cols["exec_ns"], 50)),
         "exec_p99_ns": float(np.percentile(cols["exec_ns"], 99)),
-        "armed_time_s": float(armed.sum() * (cols["t_s"][1] - cols["t_s"][0])) if len(armed) > 1 else 0.0,
+        "armed_time_s": float(armed.sum() * (cols["t_s"][1] - cols["t_s"][0]))
+        if len(armed) > 1
+        else 0.0,
     }
     return out

@@ -117,6 +117,19 @@ def design_checks(cfg: StandConfig) -> list[Check]:
             blocking=False,
         )
     )
+    w_drain_hi = v.drain_weight_max_fraction * v.weight_max_n
+    kn_adiabatic = ph.minimum_nozzle_coefficient_adiabatic_m2_s(
+        cfg, v.max_drain_rate_n_s, w_drain_lo, w_drain_hi
+    )
+    checks.append(
+        Check(
+            "bleed_nozzle_capacity_adiabatic",
+            kn >= kn_adiabatic,
+            f"a drain from {lb(w_drain_hi)} cools the air (eq. 4, isentropic): (A1) then needs "
+            f">= {_in2s(kn_adiabatic):.3g} in^2/s at {lb(w_drain_lo)}",
+            blocking=False,
+        )
+    )
     stop = lim.stop_travel_m
     p_upper = ph.pressure_gauge_at_height_pa(cfg, v.weight_max_n, stop)
     relief = lim.relief.setpoint_gauge_pa
@@ -301,7 +314,7 @@ def render_text(cfg: StandConfig, rows: list[dict[str, float]], checks: list[Che
     ]
     for c in checks:
         tag = "PASS" if c.ok else ("FAIL" if c.blocking else "FAIL (advisory)")
-        lines.append(f"  {tag:<15} {c.name:<28} {c.detail}")
+        lines.append(f"  {tag:<15} {c.name:<32} {c.detail}")
     return "\n".join(lines)
 
 

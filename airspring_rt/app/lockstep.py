@@ -174,7 +174,11 @@ class LockstepRunner:
         elif do == "exciter":
             st.set_exciter(args["force"], args["frequency"])
             if args.get("request", True):
-                kind = CommandKind.EXCITER_REQUEST if args["force"] > 0 else CommandKind.EXCITER_RELEASE
+                kind = (
+                    CommandKind.EXCITER_REQUEST
+                    if args["force"] > 0
+                    else CommandKind.EXCITER_RELEASE
+                )
                 out.append((self._command(kind), do))
             detail = f"exciter {args['force']:.1f} N at {args['frequency']:.2f} Hz"
         elif do == "force_pulse":
@@ -239,7 +243,12 @@ class LockstepRunner:
                     {"t_s": t * 1e-9, "do": label, "accepted": res.accepted, "reason": res.reason,
                      "line": line}
                 )  # fmt: skip
-                self._event(t, "command", label, ("accepted: " if res.accepted else "refused: ") + res.reason)
+                self._event(
+                    t,
+                    "command",
+                    label,
+                    ("accepted: " if res.accepted else "refused: ") + res.reason,
+                )
             if r.state is not last_state:
                 self._event(t, "state", r.state.value, f"state {r.state.value}")
                 last_state = r.state

@@ -8,6 +8,7 @@ after a force pulse, the step metrics for each height step, and redraws the plot
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 from pathlib import Path
@@ -107,7 +108,9 @@ def plot_run(cols: dict[str, np.ndarray], path: Path, title: str, design_height_
     plt.close(fig)
 
 
-def analyse(cols: dict[str, np.ndarray], events: list[dict[str, Any]], design_height_m: float) -> dict[str, Any]:
+def analyse(
+    cols: dict[str, np.ndarray], events: list[dict[str, Any]], design_height_m: float
+) -> dict[str, Any]:
     out: dict[str, Any] = {"metrics": analysis.run_metrics(cols, design_height_m)}
     t = cols["t_s"]
     # step responses: each jump of the target while armed
@@ -158,10 +161,8 @@ def report_command(path: Path, *, plot: bool = True, as_json: bool = False) -> i
     design_height_m = 7.25 * IN_M
     summary_path = mcap.parent / "summary.json"
     if summary_path.is_file():
-        try:
+        with contextlib.suppress(KeyError, ValueError, TypeError):
             design_height_m = float(json.loads(summary_path.read_text())["design_height_m"])
-        except (KeyError, ValueError):
-            pass
     cols, events = columns_from_mcap(mcap)
     result = analyse(cols, events, design_height_m)
     if plot:

@@ -13,10 +13,11 @@ Timeline actions (``at`` is the time from the start)::
     {at: "5 s", do: step, value: "0.1 in"}    # change of the height command
     {at: "9 s", do: set_height, value: "0 in"}  # height command relative to H
     {at: "20 s", do: weight_ramp, rate: "670 lb/s", to: "20000 lb"}   # inform: true|false
-    {at: "30 s", do: exciter, force: "500 lbf", frequency: "12 Hz"}    # 0 lbf stops it
+    {at: "30 s", do: exciter, force: "500 lbf", frequency: "12 Hz"}  # 0 lbf stops
     {at: "32 s", do: force_pulse, force: "5000 lbf", duration: "0.05 s"}
     {at: "33 s", do: exciter_request}         {at: "34 s", do: exciter_release}
-    {at: "35 s", do: input, name: estop, value: pressed}   # pressed|released; personnel_zone: breached|clear
+    {at: "35 s", do: input, name: estop, value: pressed}   # pressed | released
+    {at: "35 s", do: input, name: personnel_zone, value: breached}   # breached | clear
     {at: "36 s", do: supply, pressure: "0 psig"}           # supply pressure (0: supply lost)
     {at: "37 s", do: reset}
 
@@ -35,7 +36,6 @@ from airspring_rt.app.config_loader import load_config
 from airspring_rt.app.units import QuantityError, parse_quantity
 from airspring_rt.app.yamlsrc import Located, load_yaml
 from airspring_rt.config import StandConfig
-from airspring_rt.errors import ConfigError
 
 _TOP_KEYS = {"config", "set", "io", "plant", "duration", "timeline", "description", "expect"}
 
@@ -136,10 +136,14 @@ def load_scenario(path: str | Path) -> Scenario:
     else:
         raise doc.error("plant.weight", "missing key (the config has no sim section)")
     if not cfg.vehicle.weight_min_n * 0.5 <= weight <= cfg.vehicle.weight_max_n * 1.2:
-        raise doc.error("plant.weight", "outside the configured vehicle weight range", found=plant["weight"])
+        raise doc.error(
+            "plant.weight", "outside the configured vehicle weight range", found=plant["weight"]
+        )
     start = plant.get("start", sim.start if sim else "at_height")
     if start not in ("at_height", "on_stops"):
-        raise doc.error("plant.start", "not an allowed choice", found=start, allowed="at_height | on_stops")
+        raise doc.error(
+            "plant.start", "not an allowed choice", found=start, allowed="at_height | on_stops"
+        )
     duration = _q(doc, "duration", d["duration"], "s")
     if not 0 < duration <= 24 * 3600:
         raise doc.error("duration", "out of range", found=d["duration"], allowed="0 s .. 24 h")
@@ -166,7 +170,9 @@ def load_scenario(path: str | Path) -> Scenario:
                 continue
             if key not in spec:
                 allowed = ", ".join(spec) or "no arguments"
-                raise doc.error(f"{base}.{key}", f"unknown argument of {do}", found=key, allowed=allowed)
+                raise doc.error(
+                    f"{base}.{key}", f"unknown argument of {do}", found=key, allowed=allowed
+                )
             unit, _ = spec[key]
             if unit is None:
                 words = _WORDS.get((do, key))
@@ -176,7 +182,12 @@ def load_scenario(path: str | Path) -> Scenario:
                     if not isinstance(value, bool):
                         raise doc.error(f"{base}.{key}", "must be true or false", found=value)
                 elif words is not None and value not in words:
-                    raise doc.error(f"{base}.{key}", "not an allowed choice", found=value, allowed=" | ".join(words))
+                    raise doc.error(
+                        f"{base}.{key}",
+                        "not an allowed choice",
+                        found=value,
+                        allowed=" | ".join(words),
+                    )
                 args[key] = value
             else:
                 args[key] = _q(doc, f"{base}.{key}", value, unit, weight=(do, key) in _WEIGHT_KEYS)
@@ -184,7 +195,9 @@ def load_scenario(path: str | Path) -> Scenario:
             if required and key not in args:
                 raise doc.error(f"{base}.{key}", f"missing argument of {do}")
         if do == "weight_ramp" and args["rate"] <= 0:
-            raise doc.error(f"{base}.rate", "a ramp rate is a positive magnitude", found=raw["rate"])
+            raise doc.error(
+                f"{base}.rate", "a ramp rate is a positive magnitude", found=raw["rate"]
+            )
         if do == "force_pulse" and args["duration"] <= 0:
             raise doc.error(f"{base}.duration", "must be positive", found=raw["duration"])
         actions.append(Action(round(t_s * 1e9), do, args, doc.line(f"{base}.do")))

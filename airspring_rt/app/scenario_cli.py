@@ -61,9 +61,13 @@ def run_scenario_command(file: Path, out: Path, *, quiet: bool = False) -> int:
     out.mkdir(parents=True, exist_ok=True)
     result = run_scenario(scn, out)
     summary = summary_of(result)
-    (out / "summary.json").write_text(json.dumps(json_safe(summary), indent=2, allow_nan=False, default=str))
+    (out / "summary.json").write_text(
+        json.dumps(json_safe(summary), indent=2, allow_nan=False, default=str)
+    )
     cols = dict(result.columns)
-    plot_run(cols, out / "plot.png", f"{file.name}: {scn.description}", scn.cfg.spring.design_height_m)
+    plot_run(
+        cols, out / "plot.png", f"{file.name}: {scn.description}", scn.cfg.spring.design_height_m
+    )
     if quiet:
         print(out / "summary.json")
         return 0
@@ -75,8 +79,10 @@ def run_scenario_command(file: Path, out: Path, *, quiet: bool = False) -> int:
           f"{m['final_height_error_m'] / in_m:+.5f} in, max pressure "
           f"{m['max_pressure_gauge_pa'] / 6894.757:.1f} psig")  # fmt: skip
     for s in summary["steps"]:
-        print(f"  step {s['size_m'] / in_m:+.3f} in at {s['t_step_s']:.2f} s: overshoot "
-              f"{s['overshoot_percent']:.1f} %, settling 5 % {s['settling_5pct_s']:.2f} s")
+        print(
+            f"  step {s['size_m'] / in_m:+.3f} in at {s['t_step_s']:.2f} s: overshoot "
+            f"{s['overshoot_percent']:.1f} %, settling 5 % {s['settling_5pct_s']:.2f} s"
+        )
     refused = [c for c in result.commands if not c["accepted"]]
     for c in refused:
         print(f"  refused at {c['t_s']:.3f} s: {c['do']}: {c['reason']}")
