@@ -178,7 +178,7 @@ def test_design_cli_passes_with_adiabatic_A1_nozzle(
 
     d = Path(str(tmp_path))
     (d / "big.yaml").write_text(
-        f'base: {ROOT / "config" / "langley.yaml"}\nbleed:\n  nozzle_coefficient: "2.7e-4 in^2/s"\n'
+        f'base: {ROOT / "config" / "langley.yaml"}\nbleed:\n  nozzle_coefficient: "3.2e-4 in^2/s"\n'
     )
     assert cli_main(["design", str(d / "big.yaml")]) == 0
     text = capsys.readouterr().out
