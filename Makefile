@@ -13,9 +13,11 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
-## Run the daemon against the simulated stand (embedded default: no hardware, no root).
+## The best available main job on the simulated stand (the daemon is issue 6): the design
+## table and checks, then the example test sequence rehearsed in lockstep virtual time.
 run: $(STAMP)
-	$(BIN)/airspringd --config $(CONFIG)
+	-$(BIN)/airspringctl design $(CONFIG)
+	$(BIN)/airspringctl scenario run tests/scenarios/example.yaml --out runs/example
 
 ## Lint, type-check, architecture contracts, tests.
 test: lint typecheck contracts pytest
@@ -31,7 +33,7 @@ contracts: $(STAMP)
 	$(BIN)/lint-imports
 
 pytest: $(STAMP)
-	$(BIN)/pytest
+	$(BIN)/pytest -q
 
 design: $(STAMP)
 	$(BIN)/airspringctl design $(CONFIG)
