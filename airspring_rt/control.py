@@ -123,6 +123,9 @@ class ControllerParams:
     setpoint_slew_v_s: float  # 0: off
     start_slew_v_s: float
     integrator_limit_v: float
+    on_stop_below_v: float  # measured height below this: the vehicle rests on the lower stop
+    start_lead_v: float  # how far the start ramp may lead the measured height
+    lift_flow_kg_s: float  # fill flow while lifting the vehicle off its stops
     lags: tuple[LagDiscretisation, ...]  # index k-1: k whole periods
 
     def lag_for(self, dt_s: float) -> LagDiscretisation:
@@ -174,6 +177,10 @@ class ControllerParams:
             setpoint_slew_v_s=c.setpoint_slew_m_s * gf,
             start_slew_v_s=c.start_slew_m_s * gf,
             integrator_limit_v=c.integrator_limit_v,
+            on_stop_below_v=cfg.sensors.potentiometer.voltage_at_design_height_v
+            - gf * (cfg.limits.stop_travel_m - 0.05 * 0.0254),
+            start_lead_v=gf * 0.05 * 0.0254,
+            lift_flow_kg_s=0.4 * cfg.supply.valve.flow_capacity_kg_s,
             lags=tuple(
                 LagDiscretisation.exact(ta, tb, k * period)
                 for k in range(1, _MAX_CACHED_PERIODS + 1)
@@ -194,6 +201,7 @@ class ControllerState:
     schedule_pressure_pa: float  # filtered gauge pressure for gain compensation
     ff_pressure_offset_pa: float  # ∫Ẇ dt / A_H since control started (feed-forward)
     entry_pressure_abs_pa: float  # where control started: reference of the gas-temperature estimate
+    lifting: bool = False  # on the lower stop, filling at lift flow until the vehicle lifts off
 
 
 @dataclass(frozen=True, slots=True)
@@ -246,6 +254,7 @@ def enter(
         ff_pressure_offset_pa=0.0,
         entry_pressure_abs_pa=max(meas.spring_pressure_gauge_pa, 0.0)
         + p.atmospheric_pressure_abs_pa,
+        lifting=v < p.on_stop_below_v and target_v > v,
     )
 
 
@@ -283,8 +292,8 @@ def switch_mode(
     return replace(
         s,
         mode=mode,
-        lag1=s.lag1 + d,
-        lag2=s.lag2 + d,
+        lag1=s.lag1 - d,
+        lag2=s.lag2 - d,
         bias_kg_s=s.bias_kg_s + k * d,
         integral_vs=0.0,
     )
@@ -293,18 +302,35 @@ def switch_mode(
 def _gain_scale(p: ControllerParams, pressure_gauge_pa: float) -> float:
     if p.compensation == "none":
         return 1.0
-    pg = max(pressure_gauge_pa, 0.01 * p.reference_pressure_gauge_pa)
+    # bounded: a vented spring (vehicle on its stops) must still get a usable gain to fill
+    pg = max(pressure_gauge_pa, 0.2 * p.reference_pressure_gauge_pa)
     if p.compensation == "pressure":
-        return pg / p.reference_pressure_gauge_pa
-    return (pg + p.atmospheric_pressure_abs_pa) / p.reference_pressure_abs_pa
+        return min(pg / p.reference_pressure_gauge_pa, 5.0)
+    return min((pg + p.atmospheric_pressure_abs_pa) / p.reference_pressure_abs_pa, 5.0)
 
 
 def step(
     p: ControllerParams, s: ControllerState, meas: ControlInput, dt_s: float
 ) -> tuple[ControllerState, ControlOutput]:
-    """Advance the controller by one (measured) period. Pure: no clock, no I/O."""
+    """Advance the controller by one (measured) period. Pure: no clock, no I/O.
+
+    Lift-off: armed with the vehicle on its lower stop, the loop has no height to act on
+    (the stop carries the weight) and any integral or filter state built up while the spring
+    fills would throw the vehicle at the upper stop when it lifts. So the valve passes a fixed
+    fill flow (40 % of capacity) until the vehicle leaves the stop, and the controller then
+    starts bumplessly from there (:func:`enter`): set-point at the measured height, bias at
+    the bleed flow of the pressure that now carries the vehicle, ramp to the target.
+    """
+    if s.lifting:
+        if meas.height_v < p.on_stop_below_v:
+            w = min(p.lift_flow_kg_s, meas.flow_limit_kg_s)
+            out = ControlOutput(w, p.lift_flow_kg_s, 0.0, s.target_v - meas.height_v,
+                                meas.height_v, 1.0, 0.0, w != p.lift_flow_kg_s)  # fmt: skip
+            return s, out
+        s = enter(p, s.mode, meas, s.target_v)
     # the active set-point moves toward the target
     sp = s.setpoint_v
+    v = meas.height_v
     if sp != s.target_v:
         if s.slew_v_s <= 0.0:
             sp = s.target_v
@@ -312,7 +338,12 @@ def step(
             d = s.target_v - sp
             lim = s.slew_v_s * dt_s
             sp = s.target_v if abs(d) <= lim else sp + math.copysign(lim, d)
-    v = meas.height_v
+            if s.slew_v_s == p.start_slew_v_s:
+                # the start ramp never leads the vehicle by more than start_lead: a vehicle
+                # still on its stops (the spring filling) is not asked to jump to height
+                sp = (
+                    min(max(sp, v - p.start_lead_v), v + p.start_lead_v) if sp != s.target_v else sp
+                )
     e1 = sp - v
     e0_cmd = p.G_i * (e1 + s.integral_vs / p.tau_i_s) if s.mode == "type1" else sp
     u = e0_cmd - v
@@ -345,7 +376,10 @@ def step(
     if s.mode == "type1":
         # conditional integration: hold while clamped and e_1 pushes further into the clamp
         pushes_up = e1 > 0.0
-        if not saturated or (w > w_cmd and not pushes_up) or (w < w_cmd and pushes_up):
+        resting = v < p.on_stop_below_v  # no height response on the stop: don't integrate
+        if resting:
+            pass
+        elif not saturated or (w > w_cmd and not pushes_up) or (w < w_cmd and pushes_up):
             integral = _clamp_integral(p, integral + e1 * dt_s)
     new = ControllerState(
         mode=s.mode,
@@ -359,6 +393,7 @@ def step(
         schedule_pressure_pa=sched_p,
         ff_pressure_offset_pa=ff_offset,
         entry_pressure_abs_pa=s.entry_pressure_abs_pa,
+        lifting=False,
     )
     out = ControlOutput(
         flow_command_kg_s=w_cmd,

@@ -77,20 +77,26 @@ def run(number: int, repeat: int) -> dict[str, dict[str, float]]:
         framed = {k: v for k, v in full.items() if k not in (ALIVE_SIGNAL, CHECKSUM_SIGNAL)}
         tx, rx = TxSequencer(codec), RxChecker(codec)
 
-        def cantools_default(name: str = name, fid: int = frame_id, v: dict = full) -> object:
+        def cantools_default(
+            name: str = name, fid: int = frame_id, v: dict[str, int | float] = full
+        ) -> object:
             return db.decode_message(fid, db.encode_message(name, v))
 
-        def cantools_lean(name: str = name, fid: int = frame_id, v: dict = full) -> object:
+        def cantools_lean(
+            name: str = name, fid: int = frame_id, v: dict[str, int | float] = full
+        ) -> object:
             data = db.encode_message(name, v, strict=False)
             return db.decode_message(fid, data, decode_choices=False)
 
-        def fast_layout(name: str = name, fid: int = frame_id, v: dict = full) -> object:
+        def fast_layout(
+            name: str = name, fid: int = frame_id, v: dict[str, int | float] = full
+        ) -> object:
             return codec.decode(fid, codec.pack(name, v))
 
         def fast_framed(
             name: str = name,
             fid: int = frame_id,
-            v: dict = framed,
+            v: dict[str, int | float] = framed,
             tx: TxSequencer = tx,
             rx: RxChecker = rx,
         ) -> object:

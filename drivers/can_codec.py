@@ -10,10 +10,11 @@ is written by hand per message: the generator is tested byte-for-byte against ca
 our map and over randomly generated layouts (``tests/test_can_codec.py``).
 
 Why generated source rather than a loop over a signal table: the loop costs ≈0.15 µs per
-signal in interpreter overhead; the generated function has none. The generated text embeds
-only integers and names of our own; every DBC-derived object (names, scales, offsets) enters
-through the function's namespace, never through the source, so nothing from the DBC is ever
-evaluated as code.
+signal in interpreter overhead; the generated function has none. DBC-derived constants enter
+the generated text only as literals that Python itself writes — ``repr`` of an int, a finite
+float or a str, each of which evaluates back to exactly the same value — and anything else
+through the function's namespace; so no DBC text is ever evaluated as code. The generated
+functions see only the few builtins they use.
 
 Framing rules (end-to-end protection on top of CAN's own CRC-15; see ``docs/CAN.md``):
 
@@ -60,6 +61,7 @@ __all__ = [
     "FrameError",
     "MessageInfo",
     "RxChecker",
+    "RxResult",
     "SignalInfo",
     "TxSequencer",
     "alive_delta",
@@ -350,18 +352,25 @@ def _analyse_signal(msg: Message, sig: Signal) -> _Field:
     else:
         field_lo, field_hi = 0, (1 << sig.length) - 1
 
-    # The raw range a valid frame may carry: the raw values that encoding a physical value
-    # inside [minimum, maximum] can produce (cantools' tolerance of |scale| * 1e-6 included).
+    # The raw range a valid frame may carry: exactly the raw values that encoding a physical
+    # value inside [minimum, maximum] produces (rounding is monotonic, so the rounded bounds).
     # Encoding and the receive check both compare raw values against it, so whatever we
-    # encode passes our own check, exactly.
-    tolerance = abs(scale) * 1e-6
+    # encode passes our own check, and a received value off the DBC range by more than half a
+    # resolution step is rejected.
     raw_a: float = field_lo if scale > 0 else field_hi
     raw_b: float = field_hi if scale > 0 else field_lo
     if sig.minimum is not None:
-        raw_a = _to_raw(kind, scale, offset, is_float, sig.minimum - tolerance)
+        raw_a = _to_raw(kind, scale, offset, is_float, sig.minimum)
     if sig.maximum is not None:
-        raw_b = _to_raw(kind, scale, offset, is_float, sig.maximum + tolerance)
+        raw_b = _to_raw(kind, scale, offset, is_float, sig.maximum)
     raw_lo, raw_hi = min(raw_a, raw_b), max(raw_a, raw_b)
+    # A range written at the field's limit may land a hair outside it after the decimal text
+    # went through float arithmetic (fields wider than 53 bits): clamp that, refuse the rest.
+    slack = 1e-9 * max(abs(raw_lo), abs(raw_hi), 1.0)
+    if field_lo - slack <= raw_lo < field_lo:
+        raw_lo = field_lo
+    if field_hi < raw_hi <= field_hi + slack:
+        raw_hi = field_hi
     if raw_lo < field_lo or raw_hi > field_hi:
         raise DbcError(
             f"{where}: range [{sig.minimum}, {sig.maximum}] needs raw values "

@@ -13,6 +13,7 @@ import math
 import re
 from collections.abc import Mapping
 from pathlib import Path
+from typing import cast
 
 import can
 import cantools
@@ -100,6 +101,8 @@ def signal_value(s: SignalInfo) -> st.SearchStrategy[float]:
     lo_p, hi_p = sorted((raw_to_phys(s, lo), raw_to_phys(s, hi)))
     if s.minimum is not None and s.maximum is not None:
         lo_p, hi_p = s.minimum, s.maximum
+    if float(lo_p) != lo_p or float(hi_p) != hi_p:  # integers beyond 2**53
+        return grid
     return st.one_of(grid, st.floats(lo_p, hi_p, allow_nan=False))
 
 
@@ -152,6 +155,21 @@ def raw_frame(name: str, raw: Mapping[str, int]) -> bytes:
     values = {s.name: raw.get(s.name, 0) for s in m.signals}
     data = m.encode(values, scaling=False, strict=False)
     return with_crc(m.frame_id, data)
+
+
+def load_dbc_text(text: str, strict: bool = True) -> Database:
+    database = cantools.database.load_string(text, database_format="dbc", strict=strict)
+    assert isinstance(database, Database)
+    return database
+
+
+def ct_decode(
+    database: Database, frame_id: int, data: bytes, scaling: bool = True
+) -> dict[str, float]:
+    """cantools' decode, numbers only (no value-table names)."""
+    decoded = database.decode_message(frame_id, data, decode_choices=False, scaling=scaling)
+    assert isinstance(decoded, dict)
+    return cast(dict[str, float], decoded)
 
 
 def stuffed_bits(dlc: int) -> int:
@@ -296,7 +314,9 @@ def test_scaling_covers_the_sensor_spans() -> None:
         TxSequencer(c).encode("ADC_Measurement", {**adc, "SpringPressureGauge": 301 * PSI_PA})
     # The valve fraction is binary-exact: 1.0 and 0.5 survive a round trip exactly.
     for opening in (0.0, 0.5, 1.0, 2**-15):
-        data = TxSequencer(c).encode("Valve_Command", {"ValveOpeningCmd": opening, "ValveEnable": 1})
+        data = TxSequencer(c).encode(
+            "Valve_Command", {"ValveOpeningCmd": opening, "ValveEnable": 1}
+        )
         assert c.decode(0x30, data)["ValveOpeningCmd"] == opening
     hb = TxSequencer(c).encode("ADC_Heartbeat", {"NodeState": 1, "PotSupplyVoltage": 100.0})
     assert c.decode(0x110, hb)["PotSupplyVoltage"] == pytest.approx(100.0, abs=1e-3)
@@ -304,7 +324,7 @@ def test_scaling_covers_the_sensor_spans() -> None:
 
 def test_custom_timeout_attribute_round_trips_through_cantools() -> None:
     text = db().as_dbc_string()
-    again = FrameCodec.from_database(cantools.database.load_string(text, database_format="dbc"))
+    again = FrameCodec.from_database(load_dbc_text(text))
     for a, b in zip(codec().messages, again.messages, strict=True):
         assert (a.name, a.frame_id, a.cycle_time_ms, a.timeout_ms) == (
             b.name,
@@ -378,7 +398,7 @@ def test_pack_matches_cantools_byte_for_byte(data: st.DataObject, name: str) -> 
 def test_decode_matches_cantools_value_for_value(data: st.DataObject, name: str) -> None:
     info = codec().message(name)
     payload = data.draw(st.binary(min_size=info.length, max_size=info.length))
-    expected = db().decode_message(info.frame_id, payload, decode_choices=False)
+    expected = ct_decode(db(), info.frame_id, payload)
     assert same(codec().decode(info.frame_id, payload), expected)
 
 
@@ -445,8 +465,12 @@ def random_layouts(draw: st.DrawFn) -> str:
         signed = kind == "int" and draw(st.booleans())
         scale = draw(st.sampled_from(_SCALES))
         offset = draw(st.sampled_from(_OFFSETS))
+        if kind == "int" and bits > 52:  # fractional scaling of > 52-bit integers is lossy
+            scale, offset = int(abs(scale)) or 1, int(offset)
         if kind == "int":
-            lo_f, hi_f = (-(1 << (bits - 1)), (1 << (bits - 1)) - 1) if signed else (0, (1 << bits) - 1)
+            lo_f, hi_f = (
+                (-(1 << (bits - 1)), (1 << (bits - 1)) - 1) if signed else (0, (1 << bits) - 1)
+            )
         else:
             lo_f, hi_f = -(10**6), 10**6
         rng = "0|0"
@@ -481,21 +505,19 @@ def random_layouts(draw: st.DrawFn) -> str:
 @FAST
 @given(text=random_layouts(), data=st.data())
 def test_random_layouts_match_cantools(text: str, data: st.DataObject) -> None:
-    database = cantools.database.load_string(text, database_format="dbc")
-    assert isinstance(database, Database)
+    database = load_dbc_text(text)
     fast = FrameCodec.from_database(database)
     info = fast.message("M")
     values = data.draw(message_values(info))
     assert fast.pack("M", values) == database.encode_message("M", values), values
     payload = data.draw(st.binary(min_size=info.length, max_size=info.length))
-    expected = database.decode_message(100, payload, decode_choices=False)
+    expected = ct_decode(database, 100, payload)
     assert same(fast.decode(100, payload), expected)
     # The checked path accepts exactly the frames whose raw values are in range.
     in_range = all(
         s.raw_minimum <= r <= s.raw_maximum
         for s, r in (
-            (s, database.decode_message(100, payload, scaling=False, decode_choices=False)[s.name])
-            for s in info.signals
+            (s, ct_decode(database, 100, payload, scaling=False)[s.name]) for s in info.signals
         )
     )
     error, decoded = RxChecker(fast).decode_checked(100, payload)
@@ -671,7 +693,7 @@ def test_fuzz_frames_with_good_crc_follow_the_reference_model(
     last: int | None = None
     for p in payloads:
         frame = with_crc(info.frame_id, p[: info.length])
-        raw = db().decode_message(info.frame_id, frame, scaling=False, decode_choices=False)
+        raw = ct_decode(db(), info.frame_id, frame, scaling=False)
         alive = int(raw[ALIVE_SIGNAL])
         in_range = all(s.raw_minimum <= raw[s.name] <= s.raw_maximum for s in info.signals)
         if not in_range:
@@ -770,8 +792,7 @@ def _one_message(signals: str, length: int = 8, extra: str = "") -> str:
     ],
 )
 def test_unsupported_or_inconsistent_dbc_is_refused(text: str, match: str) -> None:
-    database = cantools.database.load_string(text, database_format="dbc", strict=False)
-    assert isinstance(database, Database)
+    database = load_dbc_text(text, strict=False)
     with pytest.raises(DbcError, match=match):
         FrameCodec.from_database(database)
 
@@ -791,22 +812,29 @@ def test_missing_dbc_file_is_a_dbc_error(tmp_path: Path) -> None:
 def test_round_trip_of_every_message_through_a_python_can_virtual_bus() -> None:
     c = codec()
     tx, rx = TxSequencer(c), RxChecker(c)
-    kwargs = {"interface": "virtual", "channel": "test-codec", "ignore_config": True}
-    sender = can.Bus(receive_own_messages=False, **kwargs)
-    receiver = can.Bus(receive_own_messages=False, **kwargs)
+
+    def bus() -> can.BusABC:
+        return can.Bus(
+            interface="virtual",
+            channel="test-codec",
+            ignore_config=True,
+            receive_own_messages=False,
+        )
+
+    sender, receiver = bus(), bus()
     try:
         for _ in range(3):
             for info in c.messages:
                 values = mid_values(info)
                 data = tx.encode(info.name, values)
-                sender.send(can.Message(arbitration_id=info.frame_id, data=data, is_extended_id=False))
+                sender.send(
+                    can.Message(arbitration_id=info.frame_id, data=data, is_extended_id=False)
+                )
                 msg = receiver.recv(timeout=2.0)
                 assert msg is not None, info.name
                 assert sender.recv(timeout=0) is None  # receive_own_messages=False holds
                 assert msg.arbitration_id == info.frame_id and bytes(msg.data) == data
-                error, decoded = rx.decode_checked(
-                    msg.arbitration_id, msg.data, msg.is_extended_id
-                )
+                error, decoded = rx.decode_checked(msg.arbitration_id, msg.data, msg.is_extended_id)
                 assert error is None, (info.name, error)
                 assert decoded is not None
                 for k, v in values.items():

@@ -259,3 +259,66 @@ def test_lockstep_is_deterministic() -> None:
     b = _run("step_type1.yaml")
     assert np.array_equal(a.columns["height_m"], b.columns["height_m"])
     assert math.isfinite(float(a.columns["height_m"][-1]))
+
+
+# -- figure 9, bumpless starts and mode changes ------------------------------------------------
+
+
+def test_sealed_bounce_frequency_matches_eq9() -> None:
+    """Figure 9's method on the simulated stand: armed, mode sealed, a force pulse; the damped
+    frequency read from the trace is within 1 % of eq. (9) and the damping is ζ_W's 0.3 %."""
+    from airspring_rt.app.analysis import free_decay
+
+    r = _run("bounce_sealed.yaml")
+    t = r.columns["t_s"]
+    sel = t > 1.8
+    dm = free_decay(t[sel], r.columns["height_m"][sel])
+    op = ph.operating_point(r.scenario.cfg, 41_500 * LB_N)
+    assert dm.damped_frequency_hz == pytest.approx(
+        op.f_n_hz * math.sqrt(1 - op.zeta_w**2), rel=0.01
+    )
+    assert dm.damping_ratio == pytest.approx(op.zeta_w, rel=0.3)
+    assert r.columns["bleed_open"][sel].max() == 0.0  # sealed: bleed closed
+
+
+def test_lift_from_stops_at_max_weight() -> None:
+    """Armed with 100,000 lb resting on the lower stop: the valve fills at a fixed flow until
+    the vehicle lifts off, then control starts bumplessly and ramps to H; the vehicle never
+    comes near the upper stop and the spring stays below the relief set-point."""
+    r = _run("lift_from_stops.yaml")
+    cfg = r.scenario.cfg
+    dh = _dh(r)
+    t = r.columns["t_s"]
+    assert dh[t < 1.0].max() < -cfg.limits.stop_travel_m  # it really started on the stop
+    assert dh.max() < 0.05 * IN_M  # no overshoot toward the upper stop (+0.5 in)
+    assert abs(float(np.mean(dh[t > 35.0]))) < 0.001 * IN_M
+    assert float(r.columns["true_pressure_gauge_pa"].max()) < cfg.limits.relief.setpoint_gauge_pa
+
+
+@pytest.mark.parametrize("mode", ["type0", "type1"])
+def test_arming_at_height_does_not_kick(mode: str) -> None:
+    """Arming with the vehicle at height: |Δh| stays inside one ADC count's worth of noise."""
+    r = _run("weight_change.yaml", mode=mode)
+    t, dh = r.columns["t_s"], _dh(r)
+    assert float(np.max(np.abs(dh[t < 2.0]))) < 0.001 * IN_M
+
+
+def test_bumpless_mode_changes() -> None:
+    """type 0 → type 1 → type 0 while holding height: the flow command is continuous (no jump
+    beyond the cycle-to-cycle noise) and the height does not move."""
+    scn = load_scenario(SCENARIOS / "step_type0.yaml")
+    from airspring_rt.app.scenario import Action
+
+    tl = (
+        Action(0, "mode", {"value": "type0"}, None),
+        Action(0, "arm", {}, None),
+        Action(3_000_000_000, "mode", {"value": "type1"}, None),
+        Action(6_000_000_000, "mode", {"value": "type0"}, None),
+    )
+    r = run_scenario(dataclasses.replace(scn, timeline=tl, duration_s=9.0))
+    t, w = r.columns["t_s"], r.columns["flow_command_kg_s"]
+    noise = float(np.std(np.diff(w[(t > 1.0) & (t < 2.9)])))
+    for ts in (3.0, 6.0):
+        k = int(np.searchsorted(t, ts))
+        assert abs(w[k] - w[k - 1]) < 5 * noise + 1e-6
+    assert float(np.max(np.abs(_dh(r)))) < 0.001 * IN_M
