@@ -262,7 +262,7 @@ def minimum_nozzle_coefficient_adiabatic_m2_s(
     p0 = weight_start_n / s.effective_area_m2 + a.atmospheric_pressure_abs_pa
     p = weight_n / s.effective_area_m2 + a.atmospheric_pressure_abs_pa
     t_ratio = (p / p0) ** ((s.gamma - 1.0) / s.gamma)
-    return minimum_nozzle_coefficient_m2_s(cfg, weight_rate_n_s, weight_n) / t_ratio
+    return float(minimum_nozzle_coefficient_m2_s(cfg, weight_rate_n_s, weight_n) / t_ratio)
 
 
 def max_followable_drain_rate_n_s(cfg: StandConfig, weight_n: float) -> float:
