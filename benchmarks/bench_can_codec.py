@@ -24,8 +24,10 @@ import gc
 import statistics
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
+
+import cantools
 
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
@@ -53,18 +55,36 @@ def _mid_values(info: MessageInfo) -> dict[str, int | float]:
     return values
 
 
-def _time_per_call_us(fn: Callable[[], object], number: int, repeat: int) -> float:
-    """Median over ``repeat`` runs of the mean time of one call, in µs."""
-    runs = []
-    for _ in range(repeat):
-        gc.disable()
+def _user(values: Mapping[str, int | float]) -> dict[str, int | float]:
+    """The signals a sender supplies: all but the alive counter and the CRC."""
+    return {k: v for k, v in values.items() if k not in (ALIVE_SIGNAL, CHECKSUM_SIGNAL)}
+
+
+def _time_per_call_us(fn: Callable[[], object], number: int) -> float:
+    """Mean time of one call over ``number`` calls, in µs (GC off while timing)."""
+    gc.disable()
+    try:
         t0 = time.perf_counter_ns()
         for _ in range(number):
             fn()
         t1 = time.perf_counter_ns()
+    finally:
         gc.enable()
-        runs.append((t1 - t0) / number / 1000.0)
-    return statistics.median(runs)
+    return (t1 - t0) / number / 1000.0
+
+
+def _best(variants: dict[str, Callable[[], object]], number: int, repeat: int) -> dict[str, float]:
+    """Minimum over ``repeat`` rounds, the variants interleaved within each round so that a
+    slow spell of the machine hits all of them alike. The minimum is the figure least
+    disturbed by the hypervisor; noise only ever adds time."""
+    runs: dict[str, list[float]] = {k: [] for k in variants}
+    for _ in range(repeat):
+        for k, fn in variants.items():
+            runs[k].append(_time_per_call_us(fn, number))
+    return {k: min(v) for k, v in runs.items()}
+
+
+VARIANTS = ("cantools", "cantools lean", "fast layout", "fast framed")
 
 
 def run(number: int, repeat: int) -> dict[str, dict[str, float]]:
@@ -74,7 +94,7 @@ def run(number: int, repeat: int) -> dict[str, dict[str, float]]:
     for info in codec.messages:
         name, frame_id = info.name, info.frame_id
         full = _mid_values(info)
-        framed = {k: v for k, v in full.items() if k not in (ALIVE_SIGNAL, CHECKSUM_SIGNAL)}
+        framed = _user(full)
         tx, rx = TxSequencer(codec), RxChecker(codec)
 
         def cantools_default(
@@ -109,39 +129,88 @@ def run(number: int, repeat: int) -> dict[str, dict[str, float]]:
         assert codec.pack(name, full) == db.encode_message(name, full)
         assert fast_layout() == cantools_lean()
 
-        results[name] = {
-            "cantools": _time_per_call_us(cantools_default, number, repeat),
-            "cantools lean": _time_per_call_us(cantools_lean, number, repeat),
-            "fast layout": _time_per_call_us(fast_layout, number, repeat),
-            "fast framed": _time_per_call_us(fast_framed, number, repeat),
+        fns: dict[str, Callable[[], object]] = {
+            "cantools": cantools_default,
+            "cantools lean": cantools_lean,
+            "fast layout": fast_layout,
+            "fast framed": fast_framed,
         }
+        results[name] = _best(fns, number, repeat)
     return results
 
 
+def run_cycle(number: int, repeat: int) -> dict[str, float]:
+    """The controller's CAN work in one 4 ms cycle: send Valve_Command and IO_Command,
+    receive ADC_Measurement, Valve_Feedback and IO_Status (heartbeats, at 10 Hz, left out)."""
+    codec = FrameCodec.from_dbc(DBC)
+    db = codec.database
+    sent = ("Valve_Command", "IO_Command")
+    received = ("ADC_Measurement", "Valve_Feedback", "IO_Status")
+    values = {n: _mid_values(codec.message(n)) for n in sent + received}
+    user = {n: _user(values[n]) for n in sent}
+    # 16 consecutive frames per received message, so the counters run as on the bus.
+    node = TxSequencer(codec)
+    frames = {n: [node.encode(n, _user(values[n])) for _ in range(16)] for n in received}
+    ids = {n: codec.frame_id(n) for n in received}
+    tx, rx = TxSequencer(codec), RxChecker(codec)
+    state = {"fast": 0, "lean": 0}  # each variant walks its own frame sequence
+
+    def fast() -> object:
+        i = state["fast"] = (state["fast"] + 1) & 15
+        for n in sent:
+            tx.encode(n, user[n])
+        for n in received:
+            error, _ = rx.decode_checked(ids[n], frames[n][i])
+            if error is not None:
+                raise AssertionError(error)
+        return None
+
+    def lean() -> object:
+        i = state["lean"] = (state["lean"] + 1) & 15
+        for n in sent:
+            db.encode_message(n, values[n], strict=False)
+        for n in received:
+            db.decode_message(ids[n], frames[n][i], decode_choices=False)
+        return None
+
+    return _best({"cantools lean": lean, "fast framed": fast}, number, repeat)
+
+
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--number", type=int, default=20000, help="calls per timing run")
-    parser.add_argument("--repeat", type=int, default=7, help="timing runs (median taken)")
+    parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
+    parser.add_argument("--number", type=int, default=10000, help="calls per timing run")
+    parser.add_argument("--repeat", type=int, default=7, help="timing rounds (minimum taken)")
     args = parser.parse_args(argv)
 
     results = run(args.number, args.repeat)
-    variants = ["cantools", "cantools lean", "fast layout", "fast framed"]
-    print(f"CAN codec, µs per frame (encode + decode), median of {args.repeat} x {args.number}")
-    print(f"python {sys.version.split()[0]}")
-    header = f"{'message':<18}" + "".join(f"{v:>15}" for v in variants)
-    print(header + f"{'cantools/layout':>17}{'lean/layout':>13}{'lean/framed':>13}")
+    print(f"CAN codec: µs per frame, encode + decode; best of {args.repeat} x {args.number}")
+    print(f"python {sys.version.split()[0]}, cantools {cantools.__version__}")
+    ratios = ("cantools/layout", "lean/layout", "lean/framed")
+    print(
+        f"{'message':<16}"
+        + "".join(f"{v:>14}" for v in VARIANTS)
+        + "".join(f"{v:>17}" for v in ratios)
+    )
+
+    def row(label: str, r: Mapping[str, float]) -> str:
+        out = f"{label:<16}" + "".join(f"{r[v]:>14.2f}" for v in VARIANTS)
+        out += f"{r['cantools'] / r['fast layout']:>16.1f}x"
+        out += f"{r['cantools lean'] / r['fast layout']:>16.1f}x"
+        out += f"{r['cantools lean'] / r['fast framed']:>16.1f}x"
+        return out
+
     for name, r in results.items():
-        row = f"{name:<18}" + "".join(f"{r[v]:>15.2f}" for v in variants)
-        row += f"{r['cantools'] / r['fast layout']:>16.1f}x"
-        row += f"{r['cantools lean'] / r['fast layout']:>12.1f}x"
-        row += f"{r['cantools lean'] / r['fast framed']:>12.1f}x"
-        print(row)
-    mean = {v: statistics.fmean(r[v] for r in results.values()) for v in variants}
-    row = f"{'mean':<18}" + "".join(f"{mean[v]:>15.2f}" for v in variants)
-    row += f"{mean['cantools'] / mean['fast layout']:>16.1f}x"
-    row += f"{mean['cantools lean'] / mean['fast layout']:>12.1f}x"
-    row += f"{mean['cantools lean'] / mean['fast framed']:>12.1f}x"
-    print(row)
+        print(row(name, r))
+    print(row("mean", {v: statistics.fmean(r[v] for r in results.values()) for v in VARIANTS}))
+
+    cycle = run_cycle(args.number // 4, args.repeat)
+    print()
+    print("one control cycle (2 frames sent, 3 received), µs:")
+    print(
+        f"  cantools lean {cycle['cantools lean']:.2f}   fast framed {cycle['fast framed']:.2f}"
+        f"   ratio {cycle['cantools lean'] / cycle['fast framed']:.1f}x"
+        f"   ({100 * cycle['fast framed'] / 4000:.2f} % of the 4 ms period)"
+    )
 
 
 if __name__ == "__main__":

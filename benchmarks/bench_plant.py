@@ -20,6 +20,7 @@ restarted every 4 ms ("per-period restarts").
 from __future__ import annotations
 
 import argparse
+import itertools
 import math
 import time
 from collections.abc import Callable
@@ -190,7 +191,7 @@ def run_ivp(
 
 
 def itertools_pairwise(xs: list[int]) -> list[tuple[int, int]]:
-    return list(zip(xs[:-1], xs[1:], strict=True))
+    return list(itertools.pairwise(xs))
 
 
 def per_call_cost_us(p: PlantParams, n: int = 20_000) -> dict[str, float]:
@@ -203,7 +204,8 @@ def per_call_cost_us(p: PlantParams, n: int = 20_000) -> dict[str, float]:
     rest = replace(initial_state(p, WEIGHT_N, "on_stops"), velocity_m_s=-0.05)
     cases["on the lower stop, vented"] = (rest, default_inputs(p))
     costs = {}
-    for name, (state, inp) in cases.items():
+    for name, (state0, inp) in cases.items():
+        state = state0
         t0 = time.perf_counter()
         for _ in range(n):
             state = step(state, inp, DT_S, p)

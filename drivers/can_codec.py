@@ -5,7 +5,9 @@ ranges, rates and timeouts. :meth:`FrameCodec.from_dbc` loads it with cantools o
 and derives from each message's signal layout (start bit, length, byte order, signedness,
 IEEE-float flag, scale, offset, range) a small set of Python functions specialised to that
 layout: plain integer shifts and masks, the scale and offset as constants. cantools' generic
-path costs ≈10 µs per frame (encode + decode); the specialised functions ≈1 µs. Nothing in them
+path costs ≈10 µs per frame (encode + decode; ≈5 µs with ``strict=False,
+decode_choices=False``); the specialised functions ≈1 µs, ≈1.7 µs with the CRC, alive counter
+and range checks (``benchmarks/bench_can_codec.py``). Nothing in them
 is written by hand per message: the generator is tested byte-for-byte against cantools over
 our map and over randomly generated layouts (``tests/test_can_codec.py``).
 

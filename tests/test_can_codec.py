@@ -125,10 +125,6 @@ def same(a: Mapping[str, object], b: Mapping[str, object]) -> bool:
     return True
 
 
-def user_values(info: MessageInfo, values: Mapping[str, float]) -> dict[str, float]:
-    return {k: v for k, v in values.items() if k not in (ALIVE_SIGNAL, CHECKSUM_SIGNAL)}
-
-
 def mid_values(info: MessageInfo) -> dict[str, float]:
     out: dict[str, float] = {}
     for s in info.signals:
@@ -475,6 +471,8 @@ def random_layouts(draw: st.DrawFn) -> str:
             lo_f, hi_f = -(10**6), 10**6
         rng = "0|0"
         if draw(st.booleans()):
+            # Ranges within ±2**50: cantools' own range check is float arithmetic.
+            lo_f, hi_f = max(lo_f, -(2**50)), min(hi_f, 2**50)
             a = draw(st.integers(lo_f, hi_f - 1))
             b = draw(st.integers(a + 1, hi_f))
             p, q = sorted((a * scale + offset, b * scale + offset))
