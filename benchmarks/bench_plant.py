@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import math
+import platform
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -39,6 +40,7 @@ from sim_plant.model import (
     default_inputs,
     initial_state,
     make_derivatives,
+    plant_params_from_config,
     step,
     volume_m3,
 )
@@ -168,7 +170,7 @@ def run_ivp(
         bounds = [(i, i + 1) for i in range(n)]
     else:
         cuts = [0] + [round(e / DT_S) for e in EVENTS_S if e < seconds] + [n]
-        bounds = list(itertools_pairwise(cuts))
+        bounds = list(itertools.pairwise(cuts))
     t0 = time.perf_counter()
     for i0, i1 in bounds:
         inp = scenario_inputs(i0 * DT_S, base, balance)
@@ -186,7 +188,9 @@ def run_ivp(
         out[i0 + 1 : i1 + 1] = sol.y[0]
         y = sol.y[:, -1]
     wall = time.perf_counter() - t0
-    label = f"solve_ivp {method}" + (" per-period restarts" if restart_every_period else "")
+    label = f"solve_ivp {method}" + (
+        f" 4 ms restarts, {seconds:g} s" if restart_every_period else ""
+    )
     return Result(label, f"rtol {rtol:g}", out, wall, seconds)
 
 
@@ -224,9 +228,10 @@ def main() -> None:
     )
     args = ap.parse_args()
     cfg = load_config(ROOT / "config" / "sim.yaml")
-    p = replace(_params(cfg), max_step_s=1e-3)
+    p = replace(plant_params_from_config(cfg), max_step_s=1e-3)
     T = args.seconds
 
+    print(f"python {platform.python_version()} on {platform.machine()} ({platform.processor()})")
     print(f"scenario: {T:g} s at dt = {DT_S * 1e3:g} ms, 41,500 lb, bounce + drain + vent")
     ref = run_ivp(p, T, "DOP853", 1e-12)
     fine = run_step(replace(p, max_step_s=1e-3 / 64), T, "plant.step RK4", "1/64 ms")
@@ -262,11 +267,8 @@ def main() -> None:
         rtol = float(r.substep.split()[-1])
         Tr = min(args.restart_seconds, T)
         rr = run_ivp(p, Tr, method, rtol, restart_every_period=True)
-        n = len(rr.heights_m)
-        rr_err = float(np.max(np.abs(rr.heights_m - ref.heights_m[:n])))
         results.append(rr)
         matched[method + " restarts"] = rr
-        del rr_err
 
     print()
     hdr = (
@@ -289,8 +291,8 @@ def main() -> None:
     for method, r in matched.items():
         ratio = (ours.sim_s / ours.wall_s) / (r.sim_s / r.wall_s)
         print(
-            f"  vs solve_ivp {method:<16} at {r.substep:<12} (error ≤ ours): plant.step is "
-            f"{ratio:.1f}x faster"
+            f"  speed ratio plant.step / solve_ivp {method:<15} at {r.substep:<11} "
+            f"(first rtol whose error ≤ ours): {ratio:.1f}"
         )
     for method in ("RK45", "LSODA"):
         if method not in matched:
@@ -299,14 +301,6 @@ def main() -> None:
     print("one step(dt = 4 ms) call, 1 ms sub-steps:")
     for name, us in per_call_cost_us(p).items():
         print(f"  {name:<40} {us:7.1f} us  ({DT_S * 1e6 / us:5.0f}x real time)")
-
-
-def _params(cfg: object) -> PlantParams:
-    from airspring_rt.config import StandConfig
-    from sim_plant.model import plant_params_from_config
-
-    assert isinstance(cfg, StandConfig)
-    return plant_params_from_config(cfg)
 
 
 if __name__ == "__main__":

@@ -19,16 +19,17 @@ volume of eq. (2), V(h) = V_H + A_W Δh::
     ṗ = γ p Ṁ/M − γ p V̇/V,    Ṁ = w_c − w_N − w_relief − w_leak         (eqs. (4), (7))
 
 Eq. (4) integrates exactly: d ln p = γ d ln M − γ d ln V, so ``p = K (M/V)^γ`` with K constant
-for the whole run — whatever the flows. The model therefore integrates (h, ḣ, M) and evaluates p
-algebraically from K, which it recovers from the state at the start of every call
-(K = p (V/M)^γ). A sealed spring (Ṁ = 0) then keeps M bit-exact and p V^γ = K M^γ constant to
-rounding. Eq. (5), pV = M R T, defines the temperature T = pV/(MR) that eq. (4) implies: it is
-the configured T at an ``initial_state`` and moves isentropically with the density afterwards.
-(Consequence worth knowing: filling the spring from atmospheric, a start ``on_stops``, heats the
-air as an adiabatic compression would — T rises ≈ (p/p_atm)^((γ−1)/γ), ≈1.6× at 41,500 lb — and
-τ_N = V g/(K_N γ R T) shortens by that factor. Eq. (4) has no heat transfer; the opt-in
-``PlantParams.heat_transfer_time_constant_s`` relaxes T towards the configured temperature at
-constant density, default ∞ = the paper.)
+for the whole run — whatever the flows. The model therefore integrates (h, ḣ, M, K) with K̇ = 0
+(≠ 0 only with the opt-in heat transfer below) and evaluates p algebraically; it recovers K
+from the state at the start of every call (K = p (V/M)^γ). A sealed spring (Ṁ = 0) then keeps
+M bit-exact and p V^γ = K M^γ constant to rounding. Eq. (5), pV = M R T, defines the
+temperature T = pV/(MR) that eq. (4) implies: it is the configured T at an ``initial_state``
+and moves isentropically with the density afterwards. (Consequences worth knowing: filling the
+spring from atmospheric — a start ``on_stops`` — heats the air as an adiabatic compression
+would, T ∝ p^((γ−1)/γ), ≈1.7× at 41,500 lb, so τ_N = V g/(K_N γ R T) is shorter by that factor
+for good, since eq. (4) has no heat transfer; venting cools it the same way (≈143 K after
+venting 100,000 lb). The opt-in ``PlantParams.heat_transfer_time_constant_s`` relaxes T
+towards the configured temperature at constant density; default ∞ = the paper.)
 
 Flows (mass, kg/s):
 
@@ -55,17 +56,37 @@ actuator travel is [−hys/2, 1 + hys/2] so that the stem can seat; a command �
 shut-off* (full open): the positioner drives the actuator onto its end at the lag/rate limit,
 ignoring the deadband, so "closed" closes exactly. ``valve_stuck`` freezes both.
 
-Stops: one-sided Kelvin–Voigt contacts at Δh = ±stop_travel, F = k δ + c δ̇ clipped to push
-only (no sticky pull when separating), so the vehicle can rest on either stop.
+Stops: one-sided contacts at Δh = ±stop_travel, F = k δ + c(δ) δ̇ clipped to push only (no
+sticky pull when separating), so the vehicle can rest on either stop. The damping builds up
+linearly over the first ``stop_damping_ramp_m`` (0.1 mm) of penetration, c(δ) = c min(1,
+δ/0.1 mm), so that the contact force is continuous at touch-down (Kelvin–Voigt would jump by c·v).
+With the config's 2e5 lbf/in the contact mode is √(k/m) = 98 rad/s (15.6 Hz) on 8,000 lb and
+28 rad/s on 100,000 lb, and 400 lbf·s/in is ζ ≈ 0.10 and 0.03 of critical there; the static
+penetration W/k is 0.04 in at 8,000 lb and 0.5 in at 100,000 lb.
 
 Integrator (chosen on evidence, ``benchmarks/bench_plant.py``)
 -------------------------------------------------------------
-Classical fixed-step RK4 on (h, ḣ, M [, K]), sub-stepping each call into n equal steps of
-≤ ``max_step_s`` (config ``sim.max_step``, 1 ms) and ≤ 0.5/(√(k_stop/m) + c_stop/m + λ_W/m +
-λ_relief) — the fastest contact / relief mode, so a stiffer stop in the config cannot make the
-step unstable. The weight is evaluated in closed form at the stage times, the valve stem is
+Classical fixed-step RK4 on (h, ḣ, M, K), sub-stepping each call into n equal steps of
+≤ ``max_step_s`` (config ``sim.max_step``, 1 ms) and ≤ 0.5/(√(k_stop/m) + (c_stop + λ_W)/m +
+λ_relief) — the fastest contact / relief rate, so a stiffer stop in the config cannot make the
+step unstable. The weight is evaluated in closed form at the stage times; the valve stem is
 advanced once per sub-step (exact exponential of the lag, then the rate limit and backlash) and
-interpolated linearly across the RK4 stages. TBD-MEASURED
+its flow fraction f(x) interpolated linearly across the stages. A sub-step that crosses an edge
+of the contact law (touch-down/lift-off, end of the damping ramp) is redone in pieces that end
+on the edge (crossing time from the cubic Hermite of h, ḣ), so the kinks of the stop force fall
+on step boundaries: without that the stops made RK4 first-order (3.6e-5 m error at 1 ms).
+
+Measured (benchmark scenario: 41,500 lb, bleed open, a 5,000 lbf pulse that bounces the vehicle
+into the upper stop, a 20 s drain at 670 lb/s onto the upper stop, valve shut at 30 s and the
+spring vented until the vehicle lies on the lower stop; 60 s at dt = 4 ms; reference DOP853 at
+rtol 1e-12, which RK4 at 1/64 ms matches to 2e-10 m), largest height error:
+
+    RK4  4 ms 7.1e-6 m | 2 ms 2.6e-6 m | 1 ms 1.3e-7 m | 0.25 ms 2.8e-8 m
+    semi-implicit (symplectic) Euler  1 ms 8.6e-5 m | 0.1 ms 7.5e-6 m
+
+so 1 ms RK4 is 30× below the potentiometer ADC step (16 bit, 0.00015 in = 3.8e-6 m) and 600×
+more accurate than semi-implicit Euler at the same step for 1.4× its cost. A step(dt = 4 ms)
+call costs ≈ 16–20 µs (≈ 200× real time); bounce frequency vs eq. (9) within 2e-5.
 """
 
 from __future__ import annotations
@@ -151,6 +172,9 @@ class PlantParams:
     max_step_s: float
     weight_floor_n: float
     heat_transfer_time_constant_s: float = math.inf  # ∞: adiabatic, eq. (4) as printed
+    # Penetration over which the stop's damping builds up from 0 to stop_damping (keeps the
+    # contact force continuous at touch-down, which the fixed-step integrator needs).
+    stop_damping_ramp_m: float = 1e-4
 
     # Derived (recomputed on every construction, also by dataclasses.replace)
     valve: ValveModel = field(init=False, repr=False, compare=False)
@@ -311,13 +335,19 @@ def spring_force_n(state: PlantState, params: PlantParams) -> float:
 def stop_force_n(height_m: float, velocity_m_s: float, params: PlantParams) -> float:
     """Force of the mechanical stops on the vehicle (up positive): one-sided, push-only."""
     dh = height_m - params.design_height_m
-    k, c = params.stop_stiffness_n_m, params.stop_damping_n_s_per_m
+    k, c, ramp = (
+        params.stop_stiffness_n_m,
+        params.stop_damping_n_s_per_m,
+        params.stop_damping_ramp_m,
+    )
     pen = dh - params.stop_travel_m
     if pen > 0.0:
-        return -max(0.0, k * pen + c * velocity_m_s)
+        c_eff = c * min(1.0, pen / ramp) if ramp > 0.0 else c
+        return -max(0.0, k * pen + c_eff * velocity_m_s)
     pen = -params.stop_travel_m - dh
     if pen > 0.0:
-        return max(0.0, k * pen - c * velocity_m_s)
+        c_eff = c * min(1.0, pen / ramp) if ramp > 0.0 else c
+        return max(0.0, k * pen - c_eff * velocity_m_s)
     return 0.0
 
 
@@ -427,9 +457,10 @@ def initial_state(
 
     ``at_height``: h = H, ḣ = 0, p_g = W/A_H, M from pV = M R T (eq. (5), configured T), the
     valve stem (and actuator) at :func:`balancing_valve_opening` so that with the bleed open and
-    that command the state does not move. ``on_stops``: vented spring at p_atm, valve shut
-    (actuator on its closed end), the vehicle resting on the lower stop, pressed into it by
-    W/k_stop.
+    that command the state does not move (if the supply cannot pass the bleed's flow the
+    opening saturates at 1 and the state is not an equilibrium). ``on_stops``: vented spring at
+    p_atm, valve shut (actuator on its closed end), the vehicle resting on the lower stop,
+    pressed into it by W/k_stop.
     """
     if weight_n <= 0.0:
         raise ValueError(f"weight must be positive, got {weight_n} N")
@@ -487,6 +518,8 @@ def make_derivatives(params: PlantParams, inputs: PlantInputs) -> Derivatives:
     s_stop = params.stop_travel_m
     k_stop = params.stop_stiffness_n_m
     c_stop = params.stop_damping_n_s_per_m
+    ramp = params.stop_damping_ramp_m
+    c_ramp = c_stop / ramp if ramp > 0.0 else 0.0
     fe = inputs.excitation_force_n
     # Orifices to atmosphere: bleed (when open) and leak share the law; mass-flow coefficient.
     k_out = (
@@ -520,13 +553,13 @@ def make_derivatives(params: PlantParams, inputs: PlantInputs) -> Derivatives:
         force = (A_H - ell * dh) * (p - patm) + fe - weight_n - lam * v
         pen = dh - s_stop
         if pen > 0.0:
-            fs = k_stop * pen + c_stop * v
+            fs = k_stop * pen + (c_stop if pen >= ramp else c_ramp * pen) * v
             if fs > 0.0:
                 force -= fs
         else:
             pen = -s_stop - dh
             if pen > 0.0:
-                fs = k_stop * pen - c_stop * v
+                fs = k_stop * pen - (c_stop if pen >= ramp else c_ramp * pen) * v
                 if fs > 0.0:
                     force += fs
         acc = force * g / weight_n
@@ -677,6 +710,175 @@ def _ramp_weight(w0: float, change: float, target: float | None, floor: float) -
     return w
 
 
+def _rk4(
+    rhs: Derivatives,
+    h: float,
+    v: float,
+    m_air: float,
+    k_gas: float,
+    dt: float,
+    w0: float,
+    wm: float,
+    w1: float,
+    f0: float,
+    fm: float,
+    f1: float,
+) -> tuple[float, float, float, float]:
+    """One classical RK4 step of length dt; weight and valve fraction given at the stage times
+    (start, middle, end)."""
+    half = 0.5 * dt
+    d1h, d1v, d1m, d1k = rhs(h, v, m_air, k_gas, w0, f0)
+    d2h, d2v, d2m, d2k = rhs(
+        h + half * d1h, v + half * d1v, m_air + half * d1m, k_gas + half * d1k, wm, fm
+    )
+    d3h, d3v, d3m, d3k = rhs(
+        h + half * d2h, v + half * d2v, m_air + half * d2m, k_gas + half * d2k, wm, fm
+    )
+    d4h, d4v, d4m, d4k = rhs(h + dt * d3h, v + dt * d3v, m_air + dt * d3m, k_gas + dt * d3k, w1, f1)
+    sixth = dt / 6.0
+    return (
+        h + sixth * (d1h + 2.0 * (d2h + d3h) + d4h),
+        v + sixth * (d1v + 2.0 * (d2v + d3v) + d4v),
+        m_air + sixth * (d1m + 2.0 * (d2m + d3m) + d4m),
+        k_gas + sixth * (d1k + 2.0 * (d2k + d3k) + d4k),
+    )
+
+
+def _crossing_fraction(y0: float, v0: float, y1: float, v1: float, dt: float) -> float:
+    """θ in (0, 1) where the cubic Hermite through (y0, v0) and (y1, v1) over dt crosses 0
+    (y0 and y1 of opposite signs): a linear guess refined by Newton steps, kept in the bracket."""
+    theta = y0 / (y0 - y1)
+    lo, hi = 0.0, 1.0
+    for _ in range(4):
+        t2 = theta * theta
+        t3 = t2 * theta
+        y = (
+            (2 * t3 - 3 * t2 + 1) * y0
+            + (t3 - 2 * t2 + theta) * dt * v0
+            + (-2 * t3 + 3 * t2) * y1
+            + (t3 - t2) * dt * v1
+        )
+        if (y > 0.0) == (y0 > 0.0):
+            lo = theta
+        else:
+            hi = theta
+        dy = (
+            (6 * t2 - 6 * theta) * y0
+            + (3 * t2 - 4 * theta + 1) * dt * v0
+            + (-6 * t2 + 6 * theta) * y1
+            + (3 * t2 - 2 * theta) * dt * v1
+        )
+        nxt = theta - y / dy if dy != 0.0 else 0.5 * (lo + hi)
+        theta = nxt if lo < nxt < hi else 0.5 * (lo + hi)
+    return theta
+
+
+def _zone(dh: float, s_stop: float, s_ramp: float) -> int:
+    """Which piece of the contact law Δh is in: 0 free, ±1 on a stop with the damping still
+    building up, ±2 on a stop with full damping."""
+    if dh > s_stop:
+        return 1 if dh <= s_ramp else 2
+    if dh < -s_stop:
+        return -1 if dh >= -s_ramp else -2
+    return 0
+
+
+def _edge(z0: int, z1: int, s_stop: float, s_ramp: float) -> float:
+    """The first contact-law edge met going from zone z0 towards zone z1."""
+    zn = z0 + (1 if z1 > z0 else -1)
+    if z0 >= 0 and zn >= 0:
+        return s_stop if max(z0, zn) == 1 else s_ramp
+    return -s_stop if min(z0, zn) == -1 else -s_ramp
+
+
+def _split_at_contact_edges(
+    rhs: Derivatives,
+    h: float,
+    v: float,
+    m_air: float,
+    k_gas: float,
+    hs: float,
+    w_start: float,
+    rate: float,
+    target: float | None,
+    floor: float,
+    f0: float,
+    f1: float,
+    H: float,
+    s_stop: float,
+    s_ramp: float,
+) -> tuple[float, float, float, float]:
+    """Redo a sub-step that crossed an edge of the contact law (touch-down, lift-off, end of
+    the damping ramp) as pieces that end on the edges, so that the kinks of the contact force
+    fall on step boundaries and RK4 keeps its order. At most four splits."""
+
+    def w_at(t: float) -> float:
+        return _ramp_weight(w_start, rate * t, target, floor) if rate != 0.0 else w_start
+
+    def f_at(t: float) -> float:
+        return f0 + (f1 - f0) * (t / hs)
+
+    t0 = 0.0
+    for _ in range(4):
+        rest = hs - t0
+        fa = f_at(t0)
+        wa = w_at(t0)
+        y1 = _rk4(
+            rhs,
+            h,
+            v,
+            m_air,
+            k_gas,
+            rest,
+            wa,
+            w_at(t0 + 0.5 * rest),
+            w_at(hs),
+            fa,
+            0.5 * (fa + f1),
+            f1,
+        )
+        z0 = _zone(h - H, s_stop, s_ramp)
+        z1 = _zone(y1[0] - H, s_stop, s_ramp)
+        if z0 == z1:
+            return y1
+        edge = _edge(z0, z1, s_stop, s_ramp)
+        theta = _crossing_fraction(h - H - edge, v, y1[0] - H - edge, y1[1], rest)
+        if not 1e-6 < theta < 1.0 - 1e-6:
+            return y1
+        ta = theta * rest
+        h, v, m_air, k_gas = _rk4(
+            rhs,
+            h,
+            v,
+            m_air,
+            k_gas,
+            ta,
+            wa,
+            w_at(t0 + 0.5 * ta),
+            w_at(t0 + ta),
+            fa,
+            f_at(t0 + 0.5 * ta),
+            f_at(t0 + ta),
+        )
+        t0 += ta
+    rest = hs - t0
+    fa = f_at(t0)
+    return _rk4(
+        rhs,
+        h,
+        v,
+        m_air,
+        k_gas,
+        rest,
+        w_at(t0),
+        w_at(t0 + 0.5 * rest),
+        w_at(hs),
+        fa,
+        0.5 * (fa + f1),
+        f1,
+    )
+
+
 def step(state: PlantState, inputs: PlantInputs, dt_s: float, params: PlantParams) -> PlantState:
     """Advance the plant by ``dt_s`` with ``inputs`` held (eqs. (1), (2), (4), (5), (7), (8)).
 
@@ -696,7 +898,9 @@ def step(state: PlantState, inputs: PlantInputs, dt_s: float, params: PlantParam
     n = max(1, math.ceil(dt_s / dt_lim - 1e-9))
     hs = dt_s / n
     half = 0.5 * hs
-    sixth = hs / 6.0
+    H = params.design_height_m
+    s_stop = params.stop_travel_m
+    s_ramp = s_stop + params.stop_damping_ramp_m
 
     h = state.height_m
     v = state.velocity_m_s
@@ -721,35 +925,24 @@ def step(state: PlantState, inputs: PlantInputs, dt_s: float, params: PlantParam
     ramping = rate != 0.0
 
     for _ in range(n):
-        # Valve stem over this sub-step
-        fm = f1 = f0
+        # Valve stem over this sub-step; f(x) is interpolated linearly in time across it.
+        f1 = f0
         if moving_valve:
             x_old = x
             a, x = _actuator_step(a, x, u, decay, max_move, db_half, hys_half)
             if x != x_old:
                 f1 = char(x)
-                fm = char(0.5 * (x_old + x))
-        # Weight at the stage times
         if ramping:
             wm = _ramp_weight(W, rate * half, target, floor)
             w1 = _ramp_weight(W, rate * hs, target, floor)
         else:
             wm = w1 = W
-        # RK4
-        d1h, d1v, d1m, d1k = rhs(h, v, m_air, k_gas, W, f0)
-        d2h, d2v, d2m, d2k = rhs(
-            h + half * d1h, v + half * d1v, m_air + half * d1m, k_gas + half * d1k, wm, fm
-        )
-        d3h, d3v, d3m, d3k = rhs(
-            h + half * d2h, v + half * d2v, m_air + half * d2m, k_gas + half * d2k, wm, fm
-        )
-        d4h, d4v, d4m, d4k = rhs(
-            h + hs * d3h, v + hs * d3v, m_air + hs * d3m, k_gas + hs * d3k, w1, f1
-        )
-        h += sixth * (d1h + 2.0 * (d2h + d3h) + d4h)
-        v += sixth * (d1v + 2.0 * (d2v + d3v) + d4v)
-        m_air += sixth * (d1m + 2.0 * (d2m + d3m) + d4m)
-        k_gas += sixth * (d1k + 2.0 * (d2k + d3k) + d4k)
+        h1, v1, m1, k1 = _rk4(rhs, h, v, m_air, k_gas, hs, W, wm, w1, f0, 0.5 * (f0 + f1), f1)
+        if _zone(h - H, s_stop, s_ramp) != _zone(h1 - H, s_stop, s_ramp):
+            h1, v1, m1, k1 = _split_at_contact_edges(
+                rhs, h, v, m_air, k_gas, hs, W, rate, target, floor, f0, f1, H, s_stop, s_ramp
+            )
+        h, v, m_air, k_gas = h1, v1, m1, k1
         W = w1
         f0 = f1
 

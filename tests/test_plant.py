@@ -553,3 +553,24 @@ def test_balancing_opening_and_config_round_trip(params: PlantParams, sim_cfg: S
     assert valve_flow_kg_s(x, p_abs, params.supply_pressure_rated_abs_pa, params) == pytest.approx(
         params.bleed_coefficient_m2_s * p_abs / params.gravity_m_s2, rel=1e-12
     )
+
+
+def test_stop_impacts_keep_rk4_accuracy(params: PlantParams) -> None:
+    """A 5,000 lbf pulse throws 41,500 lb into the upper stop and it bounces back: at the
+    configured 1 ms sub-step the height stays within 2e-7 m (measured 5e-8 m) of a 1/32 ms run
+    (sub-steps are split at the contact-law edges; without that the error was ~1e-5 m)."""
+    s0 = initial_state(params, 41_500 * LB_N)
+    pulse = replace(default_inputs(params, s0.valve_position), excitation_force_n=5_000 * LB_N)
+    free = default_inputs(params, s0.valve_position)
+    fine_p = replace(params, max_step_s=params.max_step_s / 32)
+    worst = 0.0
+    top = 0.0
+    a = b = s0
+    for i in range(round(2.0 / DT_S)):
+        inputs = pulse if i * DT_S < 0.5 else free
+        a = step(a, inputs, DT_S, params)
+        b = step(b, inputs, DT_S, fine_p)
+        worst = max(worst, abs(a.height_m - b.height_m))
+        top = max(top, dh_m(b, params))
+    assert top > params.stop_travel_m  # it did hit the stop
+    assert worst < 2e-7
