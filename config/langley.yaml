@@ -40,8 +40,10 @@ limits:
   # 100,000 lb needs on the upper stop (A = A_H - l*0.5 in), below the rating.
   pressure_rating: "250 psig"
   pressure_margin_fraction: 0.05    # design check: max operating pressure 5 % below relief
-  stop_stiffness: "2e5 lbf/in"      # (assumed) steel stop on rubber pad: stiff against k_s ~ 2e4
-  stop_damping: "400 lbf*s/in"      # (assumed) ~ critically damps 100,000 lb on the stop pad
+  # (assumed) steel stop on a rubber pad, 100x the sealed spring's ~2e4 lbf/in: 100,000 lb sinks
+  # 0.05 in into it. Contact mode 50 Hz at 8,000 lb (the plant sub-steps resolve it).
+  stop_stiffness: "2e6 lbf/in"
+  stop_damping: "4000 lbf*s/in"     # (assumed) zeta 0.09 at 100,000 lb, 0.31 at 8,000 lb on the pad
   relief:
     setpoint: "205 psig"
     full_open_overpressure: "10 psi"

@@ -557,8 +557,10 @@ def test_balancing_opening_and_config_round_trip(params: PlantParams, sim_cfg: S
 
 def test_stop_impacts_keep_rk4_accuracy(params: PlantParams) -> None:
     """A 5,000 lbf pulse throws 41,500 lb into the upper stop and it bounces back: at the
-    configured 1 ms sub-step the height stays within 2e-7 m (measured 5e-8 m) of a 1/32 ms run
-    (sub-steps are split at the contact-law edges; without that the error was ~1e-5 m)."""
+    configured 1 ms sub-step the height stays within 1e-6 m — a quarter of one potentiometer
+    ADC step — of a 1/32 ms run (measured 8.5e-7 m with the 2e6 lbf/in stop, 5e-8 m with a
+    2e5 lbf/in one: the contact mode is 3.2x faster; sub-steps are split at the contact-law
+    edges, without that the error was ~1e-5 m)."""
     s0 = initial_state(params, 41_500 * LB_N)
     pulse = replace(default_inputs(params, s0.valve_position), excitation_force_n=5_000 * LB_N)
     free = default_inputs(params, s0.valve_position)
@@ -573,4 +575,4 @@ def test_stop_impacts_keep_rk4_accuracy(params: PlantParams) -> None:
         worst = max(worst, abs(a.height_m - b.height_m))
         top = max(top, dh_m(b, params))
     assert top > params.stop_travel_m  # it did hit the stop
-    assert worst < 2e-7
+    assert worst < 1e-6
