@@ -230,6 +230,12 @@ class ValveConfig:
     )
     deadband: float = q("deadband", "", 0.0, 0.2, "positioner deadband, fraction of travel")
     hysteresis: float = q("hysteresis", "", 0.0, 0.2, "stem friction band, fraction of travel")
+    stiction: float = q(
+        "stiction", "", 0.0, 0.2, "stick band S of the stem (stick-slip; 0: none)", default=0.0
+    )
+    slip_jump: float = q(
+        "slip_jump", "", 0.0, 0.2, "slip jump J when the stem breaks free (J <= S)", default=0.0
+    )
 
 
 @dataclass(frozen=True, kw_only=True)

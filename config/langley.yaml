@@ -69,6 +69,8 @@ supply:
     actuator_rate_limit: "10 1/s"   # (assumed) full stroke in 0.1 s (fraction of travel per second)
     deadband: 0.0                   # ideal positioner; the figure-10 scenario sets a deadband
     hysteresis: 0.0
+    stiction: 0.0                   # stick band S (stick-slip), fraction of travel; figure 10 sets it
+    slip_jump: 0.0                  # slip jump J <= S
 
 sensors:
   potentiometer:                    # rectilinear film potentiometer on a stabilised 100 V supply

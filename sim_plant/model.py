@@ -155,6 +155,8 @@ class PlantParams:
     valve_actuator_rate_limit_per_s: float
     valve_deadband: float
     valve_hysteresis: float
+    valve_stiction: float  # stick band S (Choudhury's two-parameter stiction model), fraction
+    valve_slip_jump: float  # slip jump J, fraction (0 <= J <= S)
     # Sensors
     pot_supply_v: float
     pot_gain_v_per_m: float  # G_f
@@ -244,6 +246,8 @@ def plant_params_from_config(cfg: StandConfig, max_step_s: float | None = None) 
         valve_actuator_rate_limit_per_s=v.actuator_rate_limit_per_s,
         valve_deadband=v.deadband,
         valve_hysteresis=v.hysteresis,
+        valve_stiction=v.stiction,
+        valve_slip_jump=v.slip_jump,
         pot_supply_v=pot.supply_v,
         pot_gain_v_per_m=pot.gain_v_per_m,
         pot_voltage_at_design_height_v=pot.voltage_at_design_height_v,
@@ -624,6 +628,8 @@ def actuator_step(
         params.valve_actuator_rate_limit_per_s * dt_s,
         0.5 * params.valve_deadband,
         0.5 * params.valve_hysteresis,
+        0.5 * params.valve_stiction,
+        0.5 * (params.valve_stiction - params.valve_slip_jump),
     )
 
 
@@ -635,6 +641,8 @@ def _actuator_step(
     max_move: float,
     db_half: float,
     hys_half: float,
+    stick_half: float = 0.0,
+    slip_back: float = 0.0,
 ) -> tuple[float, float]:
     a_min = -hys_half
     a_max = 1.0 + hys_half
@@ -665,7 +673,17 @@ def _actuator_step(
         return a, 0.0
     if a >= a_max:  # on its open end: the stem is fully open
         return a, 1.0
-    if x < a - hys_half:
+    if stick_half > 0.0:
+        # Stiction (Choudhury et al.'s two-parameter model): the stem sticks until the actuator
+        # has moved the stick band S/2 away from it, then slips and lands (S − J)/2 behind the
+        # actuator: a jump of J past where pure backlash would leave it. A stem that must keep
+        # moving slowly does so in slips (stick-slip): the source of figure 10's limit cycle.
+        d = a - x
+        if d > stick_half:
+            x = a - slip_back
+        elif d < -stick_half:
+            x = a + slip_back
+    elif x < a - hys_half:
         x = a - hys_half
     elif x > a + hys_half:
         x = a + hys_half
@@ -921,6 +939,8 @@ def step(state: PlantState, inputs: PlantInputs, dt_s: float, params: PlantParam
     max_move = params.valve_actuator_rate_limit_per_s * hs
     db_half = 0.5 * params.valve_deadband
     hys_half = 0.5 * params.valve_hysteresis
+    stick_half = 0.5 * params.valve_stiction
+    slip_back = 0.5 * (params.valve_stiction - params.valve_slip_jump)
     f0 = char(x)
     ramping = rate != 0.0
 
@@ -929,7 +949,9 @@ def step(state: PlantState, inputs: PlantInputs, dt_s: float, params: PlantParam
         f1 = f0
         if moving_valve:
             x_old = x
-            a, x = _actuator_step(a, x, u, decay, max_move, db_half, hys_half)
+            a, x = _actuator_step(
+                a, x, u, decay, max_move, db_half, hys_half, stick_half, slip_back
+            )
             if x != x_old:
                 f1 = char(x)
         if ramping:

@@ -322,3 +322,57 @@ def test_bumpless_mode_changes() -> None:
         k = int(np.searchsorted(t, ts))
         assert abs(w[k] - w[k - 1]) < 5 * noise + 1e-6
     assert float(np.max(np.abs(_dh(r)))) < 0.001 * IN_M
+
+
+# -- figure 10: the limit cycle from the valve actuator ------------------------------------------
+
+
+def _slips(r: RunResult, t0_s: float) -> np.ndarray:
+    t, x = r.columns["t_s"], r.columns["valve_position"]
+    sel = t >= t0_s
+    moved = np.nonzero(np.abs(np.diff(x[sel])) > 1e-6)[0]
+    return np.asarray(t[sel][moved])
+
+
+def test_figure10_limit_cycle_from_stick_slip() -> None:
+    """TESTS, figure 10: at G_0 ≈ ⅓ of the rule a small residual vibration at ω_n shows on the
+    trace and the error signal limit-cycles "because of nonlinearities in the control valve
+    actuator". With stick-slip in the stem (S = J = 0.4 % of travel) the simulated loop hunts:
+    the stem keeps slipping up and down long after the step (measured: pairs of slips every
+    ≈11.8 s, ≈5.8 mil peak-to-peak in height) and each slip rings the spring mode at ω_n.
+    With an ideal stem the same loop settles to a fraction of a mil (ADC noise only)."""
+    r = _run("figure10.yaml")
+    ideal = _run("figure10.yaml", supply__valve__stiction=0.0, supply__valve__slip_jump=0.0)
+    t = r.columns["t_s"]
+    late = t > 40.0
+    slips = _slips(r, 40.0)
+    assert len(slips) >= 4  # still hunting 40-80 s after the step
+    pairs = slips[::2]
+    periods = np.diff(pairs)
+    assert np.ptp(periods) < 0.1 * float(np.mean(periods))  # a periodic limit cycle
+    dh = _dh(r)[late]
+    dh_ideal = _dh(ideal)[late]
+    assert np.ptp(dh) > 3 * np.ptp(dh_ideal)
+    assert np.ptp(dh) < 0.02 * IN_M  # small: inside the exciter window by far
+    # residual vibration at ω_n: the height's spectrum above 1 Hz peaks at the spring mode
+    e = dh - dh.mean()
+    f = np.fft.rfftfreq(len(e), 1.0 / r.scenario.cfg.control.loop_rate_hz)
+    spec = np.abs(np.fft.rfft(e * np.hanning(len(e))))
+    band = (f > 1.0) & (f < 10.0)
+    f_peak = float(f[band][np.argmax(spec[band])])
+    f_n = ph.operating_point(r.scenario.cfg, 41_500 * LB_N).f_n_hz
+    assert f_peak == pytest.approx(f_n, rel=0.05)
+
+
+def test_figure10_needs_stick_slip() -> None:
+    """A positioner deadband and pure stem backlash of the same size do not make this loop
+    hunt: the open bleed makes the plant self-regulating (τ_s ≈ 250 s), the stem approaches
+    its final position smoothly and stays there."""
+    r = _run(
+        "figure10.yaml",
+        supply__valve__stiction=0.0,
+        supply__valve__slip_jump=0.0,
+        supply__valve__deadband=0.004,
+        supply__valve__hysteresis=0.004,
+    )
+    assert len(_slips(r, 40.0)) == 0

@@ -23,6 +23,7 @@ from sim_plant.model import (
     PlantInputs,
     PlantParams,
     PlantState,
+    actuator_step,
     air_temperature_k,
     balancing_valve_opening,
     bleed_flow_kg_s,
@@ -576,3 +577,19 @@ def test_stop_impacts_keep_rk4_accuracy(params: PlantParams) -> None:
         top = max(top, dh_m(b, params))
     assert top > params.stop_travel_m  # it did hit the stop
     assert worst < 1e-6
+
+
+def test_stiction_sticks_then_slips(params: PlantParams) -> None:
+    """Choudhury's two-parameter stiction: the stem holds while the actuator moves less than
+    S/2 from it, then slips to (S − J)/2 behind the actuator."""
+    p = replace(params, valve_stiction=0.02, valve_slip_jump=0.01, valve_hysteresis=0.0)
+    a, x = 0.5, 0.5
+    for _ in range(200):  # command 0.505: the actuator moves 0.005 < S/2 = 0.01
+        a, x = actuator_step(a, x, 0.505, 1e-3, p)
+    assert x == 0.5 and a == pytest.approx(0.505, abs=1e-6)
+    for _ in range(200):  # command 0.52: past the stick band -> slip
+        a, x = actuator_step(a, x, 0.52, 1e-3, p)
+        if x != 0.5:
+            break
+    assert x == pytest.approx(a - 0.5 * (0.02 - 0.01), abs=1e-9)
+    assert a - 0.5 > 0.01 - 1e-3  # it slipped only once the actuator had left the band

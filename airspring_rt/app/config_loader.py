@@ -266,6 +266,8 @@ def _cross_checks(cfg: StandConfig, origin: _Origin) -> None:
         raise origin.error("limits.exciter_travel", "must not exceed limits.stop_travel")
     if lim.relief.setpoint_gauge_pa >= lim.pressure_rating_gauge_pa:
         raise origin.error("limits.relief.setpoint", "must be below limits.pressure_rating")
+    if cfg.supply.valve.slip_jump > cfg.supply.valve.stiction:
+        raise origin.error("supply.valve.slip_jump", "must not exceed supply.valve.stiction")
     if cfg.supply.pressure_low_gauge_pa >= cfg.supply.pressure_gauge_pa:
         raise origin.error("supply.pressure_low", "must be below supply.pressure")
     pot = cfg.sensors.potentiometer
