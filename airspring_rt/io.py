@@ -32,14 +32,19 @@ class Measurements:
     zone_clear: bool  # personnel zone clear
     relief_open: bool  # relief-valve switch
     exciter_on: bool  # exciter amplifier enabled (feedback)
-    height_age_ns: int = 0
+    height_age_ns: int = 0  # age of the newest ADC sample (height and pressures)
     pressure_age_ns: int = 0
-    valve_age_ns: int = 0
-    io_age_ns: int = 0
-    height_valid: bool = True  # the source flagged no fault and the sample is in range
-    pressure_valid: bool = True
-    valve_fault: bool = False
-    nodes_ok: bool = True  # every node's heartbeat and alive counter in order
+    valve_age_ns: int = 0  # age of the newest valve feedback
+    io_age_ns: int = 0  # age of the newest I/O node status
+    height_valid: bool = True  # the ADC node flags no pot fault (open wire, rail, supply)
+    pressure_valid: bool = True  # the ADC node flags no spring-transducer fault
+    supply_pressure_valid: bool = True
+    valve_fault: bool = False  # the valve node reports a fault (stuck, no air, …)
+    adc_node_ok: bool = True  # heartbeat and alive counter in order, within timeout
+    valve_node_ok: bool = True
+    io_node_ok: bool = True
+    bus_ok: bool = True  # the controller's CAN interface is not bus-off
+    nodes_ok: bool = True  # all of the above node flags
     io_errors: int = 0  # frames rejected so far (wrong length, checksum, counter, unknown id)
 
 
