@@ -23,6 +23,7 @@ import numpy as np
 from airspring_rt.config import StandConfig
 from airspring_rt.io import Measurements, Outputs
 from sim_plant import model as pm
+from sim_plant.faults import Faults
 
 
 @dataclass
@@ -81,15 +82,45 @@ class SimulatedStand:
         self._avg = (self._last.height_voltage_v, self._last.spring_pressure_gauge_pa,
                      self._last.supply_pressure_gauge_pa)  # fmt: skip
         self.max_force_step_s = self.params.max_step_s
+        self.faults = Faults()
+        self.rated_supply_gauge_pa = self.params.supply_pressure_rated_gauge_pa
+        self._supply_set_gauge_pa = self.rated_supply_gauge_pa
+        self._valve_cmd = self.inputs.valve_command
+        self._bleed_open = True
+        self._frozen_v: float | None = None
 
     # -- what acts on the plant -----------------------------------------------------------
 
     def apply_outputs(self, out: Outputs) -> None:
-        """The controller's outputs as the hardware would take them: a disabled valve closes."""
-        self.valve_enabled = out.valve_enable
-        cmd = out.valve_opening if out.valve_enable else 0.0
-        self.inputs = replace(self.inputs, valve_command=cmd, bleed_open=not out.bleed_energised)
-        self.exciter_enabled = out.exciter_enable
+        """The controller's outputs as the hardware takes them (``io: direct``)."""
+        self.set_valve(out.valve_opening, out.valve_enable)
+        self.set_io(out.bleed_energised, out.exciter_enable)
+
+    def set_valve(self, opening: float, enable: bool) -> None:
+        """What the valve node drives: a disabled valve closes (air-to-open, fails closed)."""
+        self.valve_enabled = enable
+        self._valve_cmd = opening if enable else 0.0
+
+    def set_io(self, bleed_energised: bool, exciter_enable: bool) -> None:
+        """What the I/O node drives: de-energised solenoid = bleed open."""
+        self._bleed_open = not bleed_energised
+        self.exciter_enabled = exciter_enable
+
+    def _apply_faults(self) -> None:
+        f = self.faults
+        cmd = 0.0 if f.on("valve_node_silent") else self._valve_cmd
+        bleed_open = True if f.on("io_node_silent") else self._bleed_open
+        if f.on("io_node_silent"):
+            self.exciter_enabled = False
+        supply = 0.0 if f.on("supply_lost") else self._supply_set_gauge_pa
+        self.inputs = replace(
+            self.inputs,
+            valve_command=cmd,
+            bleed_open=bleed_open,
+            valve_stuck=f.on("valve_stuck"),
+            leak_coefficient_m2_s=f.value("leak"),
+            supply_pressure_gauge_pa=supply,
+        )
 
     def set_weight_ramp(self, rate_n_s: float, target_n: float | None) -> None:
         self.inputs = replace(self.inputs, weight_rate_n_s=rate_n_s, weight_target_n=target_n)
@@ -101,13 +132,7 @@ class SimulatedStand:
         self.pulses.append(ForcePulse(force_n, self.t_s, self.t_s + duration_s))
 
     def set_supply_pressure(self, gauge_pa: float) -> None:
-        self.inputs = replace(self.inputs, supply_pressure_gauge_pa=gauge_pa)
-
-    def set_leak(self, coefficient_m2_s: float) -> None:
-        self.inputs = replace(self.inputs, leak_coefficient_m2_s=coefficient_m2_s)
-
-    def set_valve_stuck(self, stuck: bool) -> None:
-        self.inputs = replace(self.inputs, valve_stuck=stuck)
+        self._supply_set_gauge_pa = gauge_pa
 
     # -- time -----------------------------------------------------------------------------
 
@@ -126,6 +151,7 @@ class SimulatedStand:
 
     def advance(self, dt_s: float) -> None:
         """Integrate over ``dt_s``; the ADC samples at every chunk and is averaged."""
+        self._apply_faults()
         n = max(1, math.ceil(dt_s / self._chunk_s() - 1e-9))
         h = dt_s / n
         acc_v = acc_p = acc_s = 0.0
@@ -162,8 +188,26 @@ class SimulatedStand:
 
     def sensed(self) -> tuple[float, float, float]:
         """(pot voltage, spring gauge pressure, supply gauge pressure) averaged over the last
-        period, as the ADC delivers them."""
-        return self._avg
+        period, as the ADC delivers them, with the sensor faults applied."""
+        v, p, sup = self._avg
+        f = self.faults
+        if f.on("height_sensor_frozen"):
+            if self._frozen_v is None:
+                self._frozen_v = v
+            v = self._frozen_v
+        else:
+            self._frozen_v = None
+        if f.on("height_sensor_open"):
+            v = 0.0
+        if f.on("pressure_sensor_open"):
+            p = 0.0
+        return v, p, sup
+
+    def sensor_flags(self) -> tuple[bool, bool, bool]:
+        """What the ADC node's own diagnostics see: (pot ok, spring transducer ok, supply
+        transducer ok). An open wire reads a rail and is flagged; a frozen reading is not."""
+        f = self.faults
+        return (not f.on("height_sensor_open"), not f.on("pressure_sensor_open"), True)
 
     def truth(self) -> dict[str, Any]:
         st = self.state
@@ -185,29 +229,68 @@ class SimulatedStand:
 
 class DirectIo:
     """``io: direct``: the cycle reads the simulated sensors and writes the simulated actuators
-    in memory. Never raises (the stand's methods do no I/O)."""
+    in memory. Never raises (the stand's methods do no I/O). A silent node's readings stop
+    updating: their age grows and, after ``node_timeout_ns``, the node is reported lost."""
 
-    def __init__(self, stand: SimulatedStand) -> None:
+    def __init__(self, stand: SimulatedStand, node_timeout_ns: int = 300_000_000) -> None:
         self.stand = stand
         self.estop_ok = True
         self.zone_clear = True
+        self.node_timeout_ns = node_timeout_ns
+        self._last: dict[str, tuple[int, tuple[float, ...]]] = {}
+
+    def _sample(
+        self, node: str, now_ns: int, values: tuple[float, ...]
+    ) -> tuple[int, tuple[float, ...]]:
+        if not self.stand.faults.on(f"{node}_node_silent") or node not in self._last:
+            self._last[node] = (now_ns, values)
+        t, vals = self._last[node]
+        return now_ns - t, vals
 
     def read(self, now_ns: int) -> Measurements:
         st = self.stand
         v, p, s = st.sensed()
+        pot_ok, p_ok, s_ok = st.sensor_flags()
         p_relief = st.params.relief_setpoint_gauge_pa
+        relief = st.state.pressure_abs_pa - st.params.atmospheric_pressure_abs_pa > p_relief
+        adc_age, (v, p, s, pot_f, p_f, s_f) = self._sample(
+            "adc", now_ns, (v, p, s, float(pot_ok), float(p_ok), float(s_ok))
+        )
+        valve_age, (x,) = self._sample("valve", now_ns, (st.state.valve_position,))
+        io_age, io_vals = self._sample(
+            "io",
+            now_ns,
+            (float(not st.inputs.bleed_open), float(self.estop_ok), float(self.zone_clear),
+             float(relief), float(st.exciter_enabled)),
+        )  # fmt: skip
+        bleed_closed, estop_ok, zone_clear, relief_open, exciter_on = (b > 0.5 for b in io_vals)
+        lim = self.node_timeout_ns
+        adc_ok, valve_ok, io_ok = adc_age <= lim, valve_age <= lim, io_age <= lim
         return Measurements(
             t_ns=now_ns,
             height_v=v,
             pot_supply_v=st.params.pot_supply_v,
             spring_pressure_gauge_pa=p,
             supply_pressure_gauge_pa=s,
-            valve_position=st.state.valve_position,
-            bleed_closed=not st.inputs.bleed_open,
-            estop_ok=self.estop_ok,
-            zone_clear=self.zone_clear,
-            relief_open=st.state.pressure_abs_pa - st.params.atmospheric_pressure_abs_pa > p_relief,
-            exciter_on=st.exciter_enabled,
+            valve_position=x,
+            bleed_closed=bleed_closed,
+            estop_ok=estop_ok,
+            zone_clear=zone_clear,
+            relief_open=relief_open,
+            exciter_on=exciter_on,
+            height_age_ns=adc_age,
+            pressure_age_ns=adc_age,
+            valve_age_ns=valve_age,
+            io_age_ns=io_age,
+            height_valid=pot_f > 0.5,
+            pressure_valid=p_f > 0.5,
+            supply_pressure_valid=s_f > 0.5,
+            valve_fault=False,
+            adc_node_ok=adc_ok,
+            valve_node_ok=valve_ok,
+            io_node_ok=io_ok,
+            bus_ok=True,
+            nodes_ok=adc_ok and valve_ok and io_ok,
         )
 
     def write(self, outputs: Outputs, now_ns: int) -> None:

@@ -187,6 +187,14 @@ class LockstepRunner:
         elif do == "supply":
             st.set_supply_pressure(args["pressure"])
             detail = f"supply pressure {args['pressure']:.0f} Pa gauge"
+        elif do == "fault":
+            st.faults.set(args["name"], args.get("value"))
+            detail = f"fault {args['name']} on" + (
+                f" ({args['value']:g})" if "value" in args else ""
+            )
+        elif do == "clear_fault":
+            st.faults.clear(args["name"])
+            detail = f"fault {args['name']} cleared"
         elif do == "input":
             io = self.io
             name, value = args["name"], args["value"]

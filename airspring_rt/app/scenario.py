@@ -20,6 +20,8 @@ Timeline actions (``at`` is the time from the start)::
     {at: "35 s", do: input, name: personnel_zone, value: breached}   # breached | clear
     {at: "36 s", do: supply, pressure: "0 psig"}           # supply pressure (0: supply lost)
     {at: "37 s", do: reset}
+    {at: "38 s", do: fault, name: leak, value: "2e-4 in^2/s"}   # see sim_plant/faults.py
+    {at: "39 s", do: clear_fault, name: leak}
 
 ``weight_ramp`` changes the plant's weight at ``rate`` toward ``to``; with ``inform: true``
 (default) the test sequence also tells the controller the rate (feed-forward) from the start
@@ -36,6 +38,7 @@ from airspring_rt.app.config_loader import load_config
 from airspring_rt.app.units import QuantityError, parse_quantity
 from airspring_rt.app.yamlsrc import Located, load_yaml
 from airspring_rt.config import StandConfig
+from sim_plant.faults import CAN_ONLY, FAULTS
 
 _TOP_KEYS = {"config", "set", "io", "plant", "duration", "timeline", "description", "expect"}
 
@@ -54,10 +57,14 @@ _ACTIONS: dict[str, dict[str, tuple[str | None, bool]]] = {
     "force_pulse": {"force": ("N", True), "duration": ("s", True)},
     "input": {"name": (None, True), "value": (None, True)},
     "supply": {"pressure": ("Pa", True)},
+    "fault": {"name": (None, True), "value": ("fault", False)},
+    "clear_fault": {"name": (None, True)},
 }
 _WORDS: dict[tuple[str, str], tuple[str, ...]] = {
     ("mode", "value"): ("type0", "type1", "sealed", "standby"),
     ("input", "name"): ("estop", "personnel_zone"),
+    ("fault", "name"): tuple(FAULTS),
+    ("clear_fault", "name"): tuple(FAULTS),
 }
 _INPUT_VALUES = {"estop": ("pressed", "released"), "personnel_zone": ("breached", "clear")}
 _WEIGHT_KEYS = {("weight_ramp", "rate"), ("weight_ramp", "to")}
@@ -174,7 +181,14 @@ def load_scenario(path: str | Path) -> Scenario:
                     f"{base}.{key}", f"unknown argument of {do}", found=key, allowed=allowed
                 )
             unit, _ = spec[key]
-            if unit is None:
+            if unit == "fault":
+                fault_unit = FAULTS.get(str(raw.get("name")))
+                if fault_unit is None:
+                    raise doc.error(
+                        f"{base}.{key}", f"fault {raw.get('name')} takes no value", found=value
+                    )
+                args[key] = _q(doc, f"{base}.{key}", value, fault_unit)
+            elif unit is None:
                 words = _WORDS.get((do, key))
                 if do == "input" and key == "value":
                     words = _INPUT_VALUES.get(str(raw.get("name")), ())
@@ -198,6 +212,13 @@ def load_scenario(path: str | Path) -> Scenario:
             raise doc.error(
                 f"{base}.rate", "a ramp rate is a positive magnitude", found=raw["rate"]
             )
+        if do == "fault":
+            if FAULTS.get(args["name"]) is not None and "value" not in args:
+                raise doc.error(f"{base}.value", f"fault {args['name']} needs a value")
+            if args["name"] in CAN_ONLY and io != "can":
+                raise doc.error(
+                    f"{base}.name", "this fault exists only with io: can", found=args["name"]
+                )
         if do == "force_pulse" and args["duration"] <= 0:
             raise doc.error(f"{base}.duration", "must be positive", found=raw["duration"])
         actions.append(Action(round(t_s * 1e9), do, args, doc.line(f"{base}.do")))
