@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 from airspring_rt.app.rt import Histogram, RealtimeRunner, prepare_realtime
 
 PERIOD = 4_000_000
@@ -34,7 +36,7 @@ def test_grid_is_absolute_and_missed_periods_are_skipped_not_bunched() -> None:
 
     r = RealtimeRunner(PERIOD, step, clock=ft.clock, sleep_until=ft.sleep_until)
     r.run(lambda: len(seen) >= 12)
-    gaps = [b - a for a, b in zip(seen, seen[1:], strict=False)]
+    gaps = [b - a for a, b in itertools.pairwise(seen)]
     # before the stall: exactly one period apart (the step's own time does not drift the grid)
     assert gaps[:4] == [PERIOD] * 4
     # the stall: one wake-up 3.5 periods late; 3 whole periods are skipped, none run back to back

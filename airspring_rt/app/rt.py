@@ -118,7 +118,7 @@ class Histogram:
     """Fixed log-spaced buckets in nanoseconds (1 µs .. ~1 s), counts only: no allocation."""
 
     EDGES_NS: tuple[int, ...] = tuple(
-        int(round(1000 * 10 ** (k / 10))) for k in range(0, 61)
+        round(1000 * 10 ** (k / 10)) for k in range(0, 61)
     )  # 1 µs · 10^(k/10): 61 edges up to 1 s
 
     def __init__(self) -> None:
@@ -136,8 +136,7 @@ class Histogram:
                 lo = mid + 1
         self.counts[lo] += 1
         self.n += 1
-        if value_ns > self.max_ns:
-            self.max_ns = value_ns
+        self.max_ns = max(self.max_ns, value_ns)
 
     def quantile_ns(self, q: float) -> int:
         """Upper edge of the bucket holding quantile ``q`` (conservative)."""
