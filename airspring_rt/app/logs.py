@@ -7,13 +7,13 @@ from __future__ import annotations
 
 import logging
 import sys
-from typing import IO, Any
+from typing import Any, TextIO
 
 import structlog
 
 
 def configure_logging(
-    *, level: str = "info", stream: IO[str] | None = None, pretty: bool | None = None
+    *, level: str = "info", stream: TextIO | None = None, pretty: bool | None = None
 ) -> Any:
     """Configure structlog once for the process; returns a bound logger."""
     out = stream if stream is not None else sys.stderr
