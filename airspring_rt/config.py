@@ -339,6 +339,55 @@ class CanConfig:
 
 
 @dataclass(frozen=True, kw_only=True)
+class MavlinkConfig:
+    """The daemon's MAVLink 2 endpoint (UDP). Loopback by default: operators reach it from
+    the stand computer itself or through an SSH tunnel."""
+
+    address: str = plain("address", "host:port the daemon listens on (127.0.0.1 / ::1)")
+    system_id: int = count("system_id", 1, 255, "MAVLink system id (QGC needs != 0)")
+    component_id: int = count("component_id", 1, 255, "MAVLink component id (QGC: 1)")
+    signing_key: str | None = plain(
+        "signing_key", "path of the 32-byte signing key (mode 0600); null: unsigned", None
+    )
+    telemetry_rate_hz: float = q("telemetry_rate", "Hz", "0.1 Hz", "100 Hz", "NAMED_VALUE rate")
+
+
+@dataclass(frozen=True, kw_only=True)
+class RecordConfig:
+    """MCAP recording of every cycle and event."""
+
+    directory: str = plain("directory", "where runs are recorded (relative: to the cwd)")
+    rotate_size_bytes: float = q("rotate_size", "byte", "1 MiB", "100 GiB", "new file past this")
+    rotate_interval_s: float = q("rotate_interval", "s", "1 min", "7 day", "new file after this")
+    flush_interval_s: float = q(
+        "flush_interval", "s", "50 ms", "10 s", "at most this much is lost on a crash"
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class RealtimeConfig:
+    """What the daemon asks of the kernel (and may insist on)."""
+
+    priority: int = count("priority", 0, 99, "SCHED_FIFO priority; 0: do not ask")
+    cpus: str = plain("cpus", "CPU affinity, e.g. '1' or '2,3'; 'all': leave it", "all")
+    lock_memory: bool = plain("lock_memory", "mlockall(MCL_CURRENT|MCL_FUTURE)", False)
+    require: str = plain(
+        "require",
+        "comma list of gc_frozen,sched_fifo,mlockall,affinity,timer_slack "
+        "that must take effect or arming is refused; 'none'",
+        "none",
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class DaemonConfig:
+    mavlink: MavlinkConfig = section("mavlink")
+    record: RecordConfig = section("record")
+    realtime: RealtimeConfig = section("realtime")
+    log_level: Literal["debug", "info", "warning", "error"] = plain("log_level", "", "info")
+
+
+@dataclass(frozen=True, kw_only=True)
 class SimConfig:
     """The simulated plant that stands in for the hardware (``config/sim.yaml``)."""
 
@@ -368,5 +417,6 @@ class StandConfig:
     sensors: SensorsConfig = section("sensors")
     control: ControlConfig = section("control")
     can: CanConfig = section("can")
+    daemon: DaemonConfig = section("daemon", "airspringd: MAVLink, recording, real-time")
     sim: SimConfig | None = section("sim", "simulated plant; absent on the real stand", None)
     source: str = field(default="<memory>", metadata={"internal": True})

@@ -106,6 +106,25 @@ control:
   feedforward: true                 # drain rate fed forward into the supply flow (beyond the paper)
   integrator_limit: "100 V"         # type 1 E_0 command stays inside the potentiometer's range
 
+daemon:
+  mavlink:
+    address: "127.0.0.1:14560"      # loopback only; reach it from elsewhere through ssh -L
+    system_id: 1
+    component_id: 1
+    signing_key: /etc/airspring-rt/mavlink.key   # 32 bytes, mode 0600; every state change must be signed
+    telemetry_rate: "10 Hz"
+  record:
+    directory: /var/lib/airspring-rt/runs   # AIRSPRING_RECORD_DIR or --record-dir override it
+    rotate_size: "512 MiB"
+    rotate_interval: "1 hour"
+    flush_interval: "0.5 s"
+  realtime:
+    priority: 70                    # SCHED_FIFO
+    cpus: "1"                       # keep the loop off CPU 0 (interrupts)
+    lock_memory: true
+    require: "gc_frozen,sched_fifo,mlockall"   # the stand refuses to arm without them
+  log_level: info
+
 can:                                # the real stand
   interface: socketcan
   channel: can0

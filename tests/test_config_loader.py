@@ -142,3 +142,17 @@ def test_overrides(tmp_path: Path) -> None:
             overrides_file="scenario.yaml",
         )
     assert e.value.file == "scenario.yaml" and e.value.problem == "unknown key"
+
+
+def test_mavlink_address_must_be_loopback(tmp_path: Path) -> None:
+    p = _write(tmp_path, _replace('address: "127.0.0.1:14560"', 'address: "192.0.2.7:14560"'))
+    with pytest.raises(ConfigError, match="loopback"):
+        load_config(p)
+
+
+def test_optional_string_may_be_null(tmp_path: Path) -> None:
+    p = _write(
+        tmp_path,
+        _replace("signing_key: /etc/airspring-rt/mavlink.key", "signing_key: null"),
+    )
+    assert load_config(p).daemon.mavlink.signing_key is None

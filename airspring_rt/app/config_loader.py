@@ -148,6 +148,8 @@ def _field_kind(tp: Any) -> tuple[str, Any]:
         args = [a for a in get_args(tp) if a is not type(None)]
         if len(args) == 1 and dataclasses.is_dataclass(args[0]):
             return ("optional_section", args[0])
+        if args == [str]:
+            return ("optional_str", None)
     if origin is Literal:
         return ("choice", get_args(tp))
     if isinstance(tp, type) and dataclasses.is_dataclass(tp):
@@ -215,6 +217,10 @@ def build(cls: type[T], data: Any, path: str, origin: _Origin) -> T:
             if not isinstance(raw, bool):
                 raise origin.error(sub, "must be true or false", found=raw)
             kwargs[f.name] = raw
+        elif kind == "optional_str":
+            if raw is not None and (not isinstance(raw, str) or not raw):
+                raise origin.error(sub, "must be a non-empty string or null", found=raw)
+            kwargs[f.name] = raw
         elif kind == "str":
             if not isinstance(raw, str) or not raw:
                 raise origin.error(sub, "must be a non-empty string", found=raw)
@@ -266,6 +272,17 @@ def _cross_checks(cfg: StandConfig, origin: _Origin) -> None:
         raise origin.error("limits.exciter_travel", "must not exceed limits.stop_travel")
     if lim.relief.setpoint_gauge_pa >= lim.pressure_rating_gauge_pa:
         raise origin.error("limits.relief.setpoint", "must be below limits.pressure_rating")
+    host, _, port = cfg.daemon.mavlink.address.rpartition(":")
+    host = host.strip("[]")
+    if not (host.startswith("127.") or host in ("::1", "localhost")) or not port.isdigit():
+        raise origin.error(
+            "daemon.mavlink.address",
+            "must be a loopback host:port",
+            found=cfg.daemon.mavlink.address,
+            allowed="127.0.0.1:PORT or [::1]:PORT (remote operators use an SSH tunnel)",
+        )
+    if not 1 <= int(port) <= 65535:
+        raise origin.error("daemon.mavlink.address", "port out of range", found=port)
     if cfg.supply.valve.slip_jump > cfg.supply.valve.stiction:
         raise origin.error("supply.valve.slip_jump", "must not exceed supply.valve.stiction")
     if cfg.supply.pressure_low_gauge_pa >= cfg.supply.pressure_gauge_pa:
