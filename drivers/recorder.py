@@ -910,6 +910,8 @@ class RecorderStats:
     last_flush_ns: int | None
     """``time.monotonic_ns()`` of the last completed flush (any file)."""
     last_error: str | None
+    rotations: int = 0
+    """Files closed because they reached the size or age limit."""
 
 
 _STOP: Final = object()
@@ -940,6 +942,8 @@ class RecorderThread:
         retry_interval_s: float = 5.0,
         idle_poll_s: float = 1.0,
         name: str = "mcap-recorder",
+        rotate_bytes: int | None = None,
+        rotate_interval_s: float | None = None,
     ) -> None:
         if queue_size < 1:
             raise RecorderError(f"queue_size must be at least 1, not {queue_size}")
@@ -966,6 +970,14 @@ class RecorderThread:
         self._files_opened = 0 if self._factory is not None else 1
         self._last_error: str | None = None
         self._flushed_ns: int | None = None
+        if (rotate_bytes is not None or rotate_interval_s is not None) and self._factory is None:
+            raise RecorderError("rotation needs a factory that opens the next file")
+        self._rotate_bytes = rotate_bytes
+        self._rotate_interval_ns = (
+            None if rotate_interval_s is None else round(rotate_interval_s * 1e9)
+        )
+        self._opened_ns = 0
+        self._rotations = 0
 
     # -- producer side (the control loop) ------------------------------------------------------
 
@@ -1024,6 +1036,7 @@ class RecorderThread:
             files_opened=self._files_opened,
             last_flush_ns=self._last_flush_ns(),
             last_error=self._last_error,
+            rotations=self._rotations,
         )
 
     def __enter__(self) -> RecorderThread:
@@ -1060,6 +1073,7 @@ class RecorderThread:
         try:
             self._recorder = self._factory()
             self._files_opened += 1
+            self._opened_ns = now
         except Exception as exc:
             self._next_open_ns = now + self._retry_interval_ns
             self._error("open", exc)
@@ -1106,6 +1120,28 @@ class RecorderThread:
             return
         self._written += 1
         self._bytes += len(data)
+        self._maybe_rotate(recorder)
+
+    def _maybe_rotate(self, recorder: RecorderLike) -> None:
+        """Close the file (complete, with its summary) once it is big or old enough; the next
+        write opens a new one through the factory. Sizes are those of the last flush, so a
+        file overshoots the limit by at most one flush interval's worth of data."""
+        big = self._rotate_bytes is not None and recorder.file_bytes >= self._rotate_bytes
+        old = (
+            self._rotate_interval_ns is not None
+            and time.monotonic_ns() - self._opened_ns >= self._rotate_interval_ns
+        )
+        if not (big or old):
+            return
+        try:
+            recorder.close()
+        except Exception as exc:
+            self._error("close on rotation", exc)
+            recorder.abort()
+        self._last_flush_ns()
+        self._recorder = None
+        self._next_open_ns = 0
+        self._rotations += 1
 
     def _idle(self) -> None:
         recorder = self._open()

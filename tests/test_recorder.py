@@ -694,3 +694,31 @@ def test_thread_reopens_a_new_file_after_a_write_failure(tmp_path: Path) -> None
     rest = [m.message["seq"] for m in read_messages(second)]
     assert rest == list(range(rest[0], 200))
     assert len(first) + len(rest) + stats.lost == 200
+
+
+def test_rotation_by_size_keeps_every_message(tmp_path: Path) -> None:
+    """Files rotate once they pass the size limit; every offered message is in exactly one
+    complete file, in order."""
+    from drivers.recorder import McapRecorder, RecorderThread, is_complete, read_messages
+    from drivers.recorder import schema_for_fields as sff
+
+    counter = iter(range(1000))
+
+    def factory() -> McapRecorder:
+        rec = McapRecorder(
+            tmp_path / f"run-{next(counter):03d}.mcap", flush_interval_s=0.0, fsync=False
+        )
+        rec.register("/t", "T", sff({"i": int, "pad": str}))
+        return rec
+
+    th = RecorderThread(factory, rotate_bytes=64 * 1024, queue_size=10_000)
+    th.start()
+    for i in range(5000):
+        assert th.offer("/t", i, {"i": i, "pad": "x" * 40})
+    th.stop()
+    st = th.stats()
+    files = sorted(tmp_path.glob("run-*.mcap"))
+    assert st.rotations >= 2 and len(files) == st.rotations + 1
+    seen = [m.message["i"] for f in files for m in read_messages(f)]
+    assert seen == list(range(5000))
+    assert all(is_complete(f) for f in files)
