@@ -336,6 +336,7 @@ class CanConfig:
     interface: Literal["socketcan", "virtual", "udp_multicast"] = plain("interface")
     channel: str = plain("channel", "socketcan: can0; virtual: any name")
     bitrate_bps: int = count("bitrate", 10_000, 1_000_000, "bus bitrate")
+    dbc: str = plain("dbc", "frame map, relative to the config file's folder", "airspring.dbc")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -1,0 +1,79 @@
+"""Composition of the simulated stand behind CAN: the plant, its three simulated nodes and the
+controller's CAN driver on one python-can ``virtual`` channel (``io: can``), so the code that
+drives the hardware is the code the closed-loop tests exercise.
+
+Used by the lockstep runner (scenarios with ``io: can``, CI) and by the daemon's embedded
+default (real time).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import random
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import can
+
+from airspring_rt.config import CanConfig, StandConfig
+from drivers.can_codec import FrameCodec
+from drivers.can_io import BusFaults, CanIo, FaultableBus, open_bus
+from sim_plant.ecus import SimulatedEcus
+from sim_plant.stand import SimulatedStand
+
+
+def dbc_path(cfg: StandConfig) -> Path:
+    """The frame map named by ``can.dbc``, relative to the config file's folder."""
+    base = Path(cfg.source).parent if cfg.source != "<memory>" else Path("config")
+    return (base / cfg.can.dbc).resolve()
+
+
+def load_codec(cfg: StandConfig) -> FrameCodec:
+    return FrameCodec.from_dbc(dbc_path(cfg))
+
+
+@dataclass
+class SimCanRig:
+    stand: SimulatedStand
+    io: CanIo
+    ecus: SimulatedEcus
+    bus_faults: BusFaults
+    channel: str
+    _sim_bus: can.BusABC
+    _fault_changes: int = field(default=-1)
+
+    def sync_faults(self) -> None:
+        """Carry the simulator's controller-side faults onto the controller's bus."""
+        f = self.stand.faults
+        if f.changes == self._fault_changes:
+            return
+        self._fault_changes = f.changes
+        self.bus_faults.bus_off = f.on("bus_off")
+        self.bus_faults.corrupt_rate = f.value("frame_corruption")
+
+    def close(self) -> None:
+        self.io.close()
+        self._sim_bus.shutdown()
+
+
+def build_sim_can(
+    cfg: StandConfig, stand: SimulatedStand, *, channel: str | None = None, seed: int = 0
+) -> SimCanRig:
+    """Both ends on a fresh ``virtual`` channel (unique per rig unless ``channel`` is given)."""
+    codec = load_codec(cfg)
+    ch = channel or f"{cfg.can.channel}-{uuid.uuid4().hex[:10]}"
+    faults = BusFaults(rng=random.Random(seed))
+    virtual = _virtual(cfg)
+
+    def ctrl_bus() -> can.BusABC:
+        return FaultableBus(open_bus(virtual, channel=ch), faults)
+
+    sim_bus = can.Bus(interface="virtual", channel=ch, ignore_config=True)
+    ecus = SimulatedEcus(stand, sim_bus, codec, period_ns=cfg.control.period_ns, seed=seed)
+    io = CanIo(ctrl_bus(), codec, cfg, bus_factory=ctrl_bus)
+    return SimCanRig(stand, io, ecus, faults, ch, sim_bus)
+
+
+def _virtual(cfg: StandConfig) -> CanConfig:
+    return dataclasses.replace(cfg.can, interface="virtual")
