@@ -1,0 +1,716 @@
+"""The simulated CAN nodes around the plant: ADC, VALVE and IO, speaking ``config/airspring.dbc``.
+
+:class:`SimulatedEcus` puts the three nodes of ``docs/CAN.md`` on one python-can bus object (the
+simulator's side of the bus) around a :class:`~sim_plant.stand.SimulatedStand`. Every frame goes
+through :class:`~drivers.can_codec.TxSequencer` (alive counter, CRC) on the way out and through
+:class:`~drivers.can_codec.RxChecker` on the way in: nothing here packs bytes by hand.
+
+Two ways to run it (the plant is advanced by whoever owns time, never by the nodes):
+
+* **Lockstep** (scenario runner, CI), each period *k* at virtual time ``t_ns``:
+  ``transmit(t_ns)`` (the frames due: the cyclic ones every period, heartbeats every 100 ms),
+  then the controller's cycle (reads them, writes its commands), then ``receive(t_ns)`` (drain
+  the bus with ``recv(timeout=0)``, apply commands, evaluate the watchdogs at ``t_ns``), then
+  the runner advances the plant by one period. Deterministic: python-can's ``virtual`` bus
+  queues a frame at once on ``send``.
+* **Real time** (the daemon's embedded default, ``airspring-sim``): :meth:`run_realtime`, a loop
+  on an absolute deadline grid that advances the stand by the measured dt and then calls
+  ``transmit``/``receive`` in the lockstep order. Whole missed periods are skipped and counted,
+  never bunched. Commands that arrive between two grid points are applied at the next one
+  (up to one period of latency on top of the controller's own).
+
+Behaviour of each node and the ``docs/CAN.md`` rule it implements:
+
+ADC node
+    One ``ADC_Measurement`` per period ("one frame per 4 ms control period, all channels sampled
+    together, boxcar-averaged over the period"). The averaging is the stand's own:
+    :meth:`SimulatedStand.advance` samples the sensors at every plant sub-step and averages
+    them over the step, and :meth:`SimulatedStand.sensed` returns that average with the sensor
+    faults applied; this node quantises it to its bits. ``PotCounts`` follows the "Scaling
+    notes": volts = counts × 100 V / 65536, rounded to the nearest count and clamped to the
+    16-bit field (whatever the configured ADC of the plant model). ``PotAtRail`` is set within
+    16 counts of either rail, ``PotWireFault`` from the node's wire test
+    (:meth:`SimulatedStand.sensor_flags`), ``PotSupplyFault`` when :attr:`pot_supply_v` is
+    outside 100 V ± 1 %. Pressures are clamped to the DBC range and the transducer's fault bit
+    is set when a clamp was needed ("a sender clamps to it and flags the sensor fault bit").
+    ``ADC_Heartbeat`` every 100 ms with ``PotSupplyVoltage`` (clamped to 0..120 V).
+VALVE node
+    Follows each good ``Valve_Command`` (``ValveEnable`` = 0: drive closed, a normal command).
+    Watchdog ("Timeouts and what each node does"): no good ``Valve_Command`` for its
+    ``RxTimeoutMs`` (20 ms) or no good ``CTRL_Heartbeat`` for 300 ms → valve closed,
+    ``WatchdogTrip`` = 1, ``NodeState`` = ``safe_state``, latched until a good ``Valve_Command``
+    with ``ValveEnable`` = 0 arrives and neither timeout is active at the end of that
+    ``receive`` (the same for the IO node). ``Valve_Feedback`` every
+    period: ``ValvePosition`` = the stem position of the plant; ``FaultStuck`` when the stem is
+    more than :attr:`stuck_tolerance` from the command and has not moved by a tenth of that for
+    ``stuck_time_ns`` (the DBC's "position error beyond tolerance for too long"; a stem that is
+    still travelling is not stuck); ``FaultNoSupply`` when the plant's supply pressure is below
+    ``instrument_air_min_gauge_pa`` (the positioner's instrument air is assumed to come from
+    the same receiver); ``FaultOvertemp`` from :attr:`valve_overtemp`. ``Valve_Heartbeat`` every
+    100 ms with ``NodeState`` and ``RxErrorCount`` (wrapping 0..255).
+IO node
+    Follows each good ``IO_Command`` (``BleedSolenoidEnergise`` 0 = bleed open, the safe state).
+    Watchdog: no good ``IO_Command`` for 20 ms or no good ``CTRL_Heartbeat`` for 300 ms →
+    de-energise (bleed open, exciter off), beacon on, ``WatchdogTrip`` = 1, ``NodeState`` =
+    ``safe_state``, latched until a good ``IO_Command`` with ``BleedSolenoidEnergise`` = 0 and
+    ``ExciterEnable`` = 0. ``IO_Status`` every period: ``EstopChainOk`` / ``PersonnelZoneClear``
+    from the settable attributes :attr:`estop_ok` / :attr:`zone_clear` (scenarios drive them),
+    ``ReliefValveOpen`` when the plant's spring pressure is above the relief set-point,
+    ``BleedClosedFb`` / ``ExciterEnabledFb`` what the plant is actually doing (so they lag a
+    command by one plant step, like a real feedback contact), ``WatchdogTrip``.
+    ``IO_Heartbeat`` every 100 ms.
+
+Start-up ("The first frame after start-up is accepted whatever its counter"): a node starts in
+``NodeState`` = ``boot`` and treats its first call (``transmit`` or ``receive``) as the instant of
+its last good frame, so a controller that never speaks trips the watchdogs after 20 ms. The
+first good command is followed whatever it says (nothing was energised before it). The nodes do
+not touch the stand before their first command: its initial condition is the state the hardware
+was left in. On every timeout the node forgets that message's alive counter (``RxChecker.reset``)
+so the first frame after a gap is not an ``ALIVE_SKIP``.
+
+Faults (names in :mod:`sim_plant.faults`): ``adc_node_silent`` / ``valve_node_silent`` /
+``io_node_silent`` → that node sends nothing and processes no command; a silent valve or IO
+node's outputs are de-energised (the stand does it physically; the node also sets the stand's
+commands to the safe state so that it comes back de-energised); when the fault clears, the node
+reboots: counters from 0, ``boot`` state, fresh watchdog references (a reset, per the table's
+"any: power loss, reset, software crash" row). ``frame_corruption`` (value: rate 0..1) → that
+fraction of the frames the nodes send get one bit flipped at a random position of the payload
+(``random.Random`` seeded from ``sim.seed``, so runs repeat). ``bus_off`` is the controller's
+interface; the nodes keep going.
+
+Receiving: the nodes accept only ``Valve_Command``, ``IO_Command`` and ``CTRL_Heartbeat`` (their
+acceptance filter, which also drops the frames they sent themselves where the interface echoes
+them, e.g. ``udp_multicast``). Other IDs of the map are counted as ``ignored``, IDs outside the
+map as ``unknown_id``, remote/error/FD frames as ``dropped``; frames of an accepted ID that fail
+a check are counted per node and error kind (``rejected``) and never used, and nothing raises:
+``recv`` and ``send`` errors of the interface are counted too.
+
+Not thread-safe: in real-time mode the loop's thread owns the stand and the nodes; other
+threads should act through the ``on_period`` hook of :meth:`run_realtime`.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import random
+import threading
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any, Final
+
+import can
+
+from drivers.can_codec import FrameCodec, FrameError, RxChecker, TxSequencer
+from sim_plant.stand import SimulatedStand
+
+__all__ = [
+    "POT_COUNTS_FULL_SCALE_V",
+    "NodeCounters",
+    "NodeState",
+    "RealtimeStats",
+    "SimulatedEcus",
+]
+
+POT_COUNTS_FULL_SCALE_V: Final = 100.0
+"""``PotCounts`` convention (docs/CAN.md, scaling notes): volts = counts × 100 V / 65536."""
+_POT_COUNTS: Final = 65536
+_POT_RAIL_COUNTS: Final = 16
+_POT_SUPPLY_NOMINAL_V: Final = 100.0
+_POT_SUPPLY_TOLERANCE: Final = 0.01
+_HEARTBEAT_DEFAULT_NS: Final = 100_000_000
+_PSI_PA: Final = 6894.757293168
+_MAX_RECV_ERRORS_PER_RECEIVE: Final = 16
+
+_ADC_MEAS = "ADC_Measurement"
+_ADC_HB = "ADC_Heartbeat"
+_VALVE_CMD = "Valve_Command"
+_VALVE_FB = "Valve_Feedback"
+_VALVE_HB = "Valve_Heartbeat"
+_IO_CMD = "IO_Command"
+_IO_STATUS = "IO_Status"
+_IO_HB = "IO_Heartbeat"
+_CTRL_HB = "CTRL_Heartbeat"
+
+
+class NodeState(enum.IntEnum):
+    """``NodeState`` of the heartbeats (DBC value table)."""
+
+    BOOT = 0
+    OPERATIONAL = 1
+    SAFE_STATE = 2
+    FAULT = 3
+
+
+@dataclass
+class NodeCounters:
+    """What one node did since start (JSON-able through :meth:`as_dict`)."""
+
+    sent: int = 0
+    received: int = 0
+    """Good frames used (``ALIVE_SKIP`` included: their data is good)."""
+    rejected: dict[str, int] = field(default_factory=dict)
+    """Per :class:`FrameError` value; ``alive_skip`` counts frames used after a gap."""
+    watchdog_trips: int = 0
+    corrupted: int = 0
+    """Frames sent with a bit flipped on purpose (``frame_corruption``)."""
+    send_errors: int = 0
+    reboots: int = 0
+
+    @property
+    def rx_errors(self) -> int:
+        """Frames this node counts in its heartbeat's ``RxErrorCount`` (unwrapped)."""
+        return sum(self.rejected.values())
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "sent": self.sent,
+            "received": self.received,
+            "rejected": dict(self.rejected),
+            "rx_errors": self.rx_errors,
+            "watchdog_trips": self.watchdog_trips,
+            "corrupted": self.corrupted,
+            "send_errors": self.send_errors,
+            "reboots": self.reboots,
+        }
+
+
+@dataclass
+class RealtimeStats:
+    """What :meth:`SimulatedEcus.run_realtime` measured."""
+
+    periods: int = 0
+    skipped_periods: int = 0
+    """Whole periods missed (overruns): the grid moved on, nothing was bunched."""
+    overruns: int = 0
+    """Iterations that woke later than one whole period after their deadline."""
+    max_late_ns: int = 0
+    max_dt_ns: int = 0
+    elapsed_ns: int = 0
+
+    def as_dict(self) -> dict[str, int]:
+        return {
+            "periods": self.periods,
+            "skipped_periods": self.skipped_periods,
+            "overruns": self.overruns,
+            "max_late_ns": self.max_late_ns,
+            "max_dt_ns": self.max_dt_ns,
+            "elapsed_ns": self.elapsed_ns,
+        }
+
+
+class _Node:
+    """What every node has: a sender, a receiver, counters, heartbeat schedule, life state."""
+
+    def __init__(self, name: str, codec: FrameCodec, fault_name: str) -> None:
+        self.name = name
+        self.fault_name = fault_name
+        self.tx = TxSequencer(codec)
+        self.rx = RxChecker(codec)
+        self.counters = NodeCounters()
+        self.state = NodeState.BOOT
+        self.silent = False
+        self.next_heartbeat_ns: int | None = None
+        self.started = False
+
+    def count_error(self, error: FrameError) -> None:
+        key = error.value
+        self.counters.rejected[key] = self.counters.rejected.get(key, 0) + 1
+
+    def reboot(self) -> None:
+        """Power-up after a silence: counters restart at 0, state boot, watchdogs re-armed."""
+        self.tx.reset()
+        self.rx.reset()
+        self.state = NodeState.BOOT
+        self.next_heartbeat_ns = None
+        self.started = False
+        self.counters.reboots += 1
+
+
+class _CommandNode(_Node):
+    """A node with a command watchdog (VALVE, IO): docs/CAN.md "Timeouts" table."""
+
+    def __init__(
+        self,
+        name: str,
+        codec: FrameCodec,
+        fault_name: str,
+        command: str,
+        command_timeout_ns: int,
+        heartbeat_timeout_ns: int,
+    ) -> None:
+        super().__init__(name, codec, fault_name)
+        self.command = command
+        self.command_id = codec.frame_id(command)
+        self.heartbeat_id = codec.frame_id(_CTRL_HB)
+        self.command_timeout_ns = command_timeout_ns
+        self.heartbeat_timeout_ns = heartbeat_timeout_ns
+        self.last_command_ns = 0
+        self.last_heartbeat_ns = 0
+        self.command_stale = False
+        self.heartbeat_stale = False
+        self.tripped = False
+        self.clear_requested = False
+        """A good all-off command arrived while tripped, in the current ``receive``."""
+
+    def start(self, t_ns: int) -> None:
+        """Start-up counts as the last good frame of both watched messages."""
+        if not self.started:
+            self.started = True
+            self.last_command_ns = t_ns
+            self.last_heartbeat_ns = t_ns
+            self.command_stale = self.heartbeat_stale = False
+
+    def reboot(self) -> None:
+        super().reboot()
+        self.tripped = False
+
+    def timed_out(self, t_ns: int) -> bool:
+        """Evaluate both timeouts at ``t_ns`` (elapsed ≥ RxTimeoutMs: the receiver acts);
+        forget a timed-out message's alive counter, once per gap."""
+        cmd_late = t_ns - self.last_command_ns >= self.command_timeout_ns
+        hb_late = t_ns - self.last_heartbeat_ns >= self.heartbeat_timeout_ns
+        if cmd_late and not self.command_stale:
+            self.rx.reset(self.command_id)
+        if hb_late and not self.heartbeat_stale:
+            self.rx.reset(self.heartbeat_id)
+        self.command_stale, self.heartbeat_stale = cmd_late, hb_late
+        return cmd_late or hb_late
+
+
+class SimulatedEcus:
+    """The ADC, VALVE and IO nodes of ``docs/CAN.md`` around ``stand``, on ``bus``.
+
+    ``period_ns``: the cyclic frames' period (the loop period, 4 ms at 250 Hz; one frame of each
+    per :meth:`transmit` call) and the grid of :meth:`run_realtime`. Timeouts and heartbeat
+    rates come from the DBC through ``codec``. ``seed`` (default: the stand config's
+    ``sim.seed``) seeds the ``frame_corruption`` generator.
+    """
+
+    def __init__(
+        self,
+        stand: SimulatedStand,
+        bus: can.BusABC,
+        codec: FrameCodec,
+        *,
+        period_ns: int,
+        seed: int | None = None,
+        stuck_tolerance: float = 0.05,
+        stuck_time_ns: int = 200_000_000,
+        instrument_air_min_gauge_pa: float = 20.0 * _PSI_PA,
+        max_frames_per_receive: int = 10_000,
+    ) -> None:
+        if period_ns <= 0:
+            raise ValueError("period_ns must be positive")
+        self.stand = stand
+        self.bus = bus
+        self.codec = codec
+        self.period_ns = period_ns
+        if seed is None:
+            sim = stand.cfg.sim
+            seed = sim.seed if sim is not None else 0
+        self._corrupt_rng = random.Random(seed)
+        self.stuck_tolerance = stuck_tolerance
+        self.stuck_time_ns = stuck_time_ns
+        self.instrument_air_min_gauge_pa = instrument_air_min_gauge_pa
+        self.max_frames_per_receive = max_frames_per_receive
+
+        # Inputs the scenarios drive (the IO node's input circuits, the ADC's supply reading).
+        self.estop_ok = True
+        """IO node input: E-stop chain closed (False: pressed or broken)."""
+        self.zone_clear = True
+        """IO node input: personnel zone clear."""
+        self.pot_supply_v = stand.params.pot_supply_v
+        """What the ADC node measures on the potentiometer's stabilised supply."""
+        self.adc_fault = False
+        """ADC self-test failure (``AdcFault``); no fault name drives it, scenarios may."""
+        self.valve_overtemp = False
+        """Positioner over temperature (``FaultOvertemp``)."""
+
+        def timeout(name: str) -> int:
+            t = codec.message(name).timeout_ns
+            if t is None:
+                raise ValueError(f"{name} has no RxTimeoutMs in the DBC")
+            return t
+
+        cmd_to = timeout(_VALVE_CMD), timeout(_IO_CMD)
+        hb_to = timeout(_CTRL_HB)
+        self.heartbeat_period_ns = {
+            name: codec.message(name).cycle_time_ns or _HEARTBEAT_DEFAULT_NS
+            for name in (_ADC_HB, _VALVE_HB, _IO_HB)
+        }
+        self.adc = _Node("adc", codec, "adc_node_silent")
+        self.valve = _CommandNode("valve", codec, "valve_node_silent", _VALVE_CMD, cmd_to[0], hb_to)
+        self.io = _CommandNode("io", codec, "io_node_silent", _IO_CMD, cmd_to[1], hb_to)
+        self._nodes: tuple[_Node, ...] = (self.adc, self.valve, self.io)
+
+        # The acceptance filter: frame ID -> the nodes that take it.
+        self._accept: dict[int, tuple[_CommandNode, ...]] = {
+            codec.frame_id(_VALVE_CMD): (self.valve,),
+            codec.frame_id(_IO_CMD): (self.io,),
+            codec.frame_id(_CTRL_HB): (self.valve, self.io),
+        }
+        self._known_ids = frozenset(m.frame_id for m in codec.messages)
+        self._ids = {name: codec.frame_id(name) for name in
+                     (_ADC_MEAS, _ADC_HB, _VALVE_FB, _VALVE_HB, _IO_STATUS, _IO_HB)}  # fmt: skip
+
+        # Valve node state.
+        self.valve_opening_cmd = 0.0
+        """The opening the positioner is driving to (0 when disabled or tripped)."""
+        self.valve_enable_cmd = False
+        self._stuck_ref: tuple[float, int] | None = None
+        self.valve_stuck_flag = False
+        # IO node state.
+        self.bleed_energised_cmd = False
+        self.exciter_enable_cmd = False
+        self.beacon_on = False
+        # Last controller heartbeat seen (informational).
+        self.ctrl_state: int | None = None
+        self.ctrl_mode: int | None = None
+
+        # Bus-level counters (frames no node accepts, interface errors).
+        self.unknown_id = 0
+        self.ignored = 0
+        self.dropped = 0
+        self.recv_errors = 0
+        self.realtime = RealtimeStats()
+
+    # ------------------------------------------------------------------ life cycle / faults
+
+    def _update_life(self, t_ns: int) -> None:
+        """Follow the ``*_node_silent`` faults: edges switch a node off and back on (reboot)."""
+        faults = self.stand.faults
+        for node in self._nodes:
+            silent = faults.on(node.fault_name)
+            if silent and not node.silent:
+                node.silent = True
+                # Its outputs die with it (de-energise to safe, docs/CAN.md "any" row).
+                if node is self.valve:
+                    self._drive_valve(0.0, False)
+                elif node is self.io:
+                    self._drive_io(False, False, beacon=False)
+            elif not silent and node.silent:
+                node.silent = False
+                node.reboot()
+            if not node.silent:
+                if isinstance(node, _CommandNode):
+                    node.start(t_ns)
+                else:
+                    node.started = True
+
+    # ------------------------------------------------------------------ transmit
+
+    def transmit(self, t_ns: int) -> None:
+        """Send the frames due at ``t_ns``: every cyclic frame of each live node (one per
+        period, docs/CAN.md "Messages" table), and each node's heartbeat every 100 ms."""
+        self._update_life(t_ns)
+        if not self.adc.silent:
+            self._send(self.adc, _ADC_MEAS, self._adc_values())
+            if self._heartbeat_due(self.adc, _ADC_HB, t_ns):
+                self._send(self.adc, _ADC_HB, self._adc_heartbeat_values())
+        if not self.valve.silent:
+            self._update_stuck(t_ns)
+            self._send(self.valve, _VALVE_FB, self._valve_feedback_values())
+            if self._heartbeat_due(self.valve, _VALVE_HB, t_ns):
+                self._send(self.valve, _VALVE_HB, self._heartbeat_values(self.valve))
+        if not self.io.silent:
+            self._send(self.io, _IO_STATUS, self._io_status_values())
+            if self._heartbeat_due(self.io, _IO_HB, t_ns):
+                self._send(self.io, _IO_HB, self._heartbeat_values(self.io))
+
+    def _heartbeat_due(self, node: _Node, name: str, t_ns: int) -> bool:
+        period = self.heartbeat_period_ns[name]
+        nxt = node.next_heartbeat_ns
+        if nxt is None:  # the first heartbeat goes out with the node's first frames
+            node.next_heartbeat_ns = t_ns + period
+            return True
+        if t_ns < nxt:
+            return False
+        nxt += period
+        if nxt <= t_ns:  # a stall longer than a heartbeat period: back onto the grid
+            nxt += ((t_ns - nxt) // period + 1) * period
+        node.next_heartbeat_ns = nxt
+        return True
+
+    def _send(self, node: _Node, name: str, values: Mapping[str, float]) -> None:
+        data = node.tx.encode(name, values)
+        rate = self.stand.faults.value("frame_corruption")
+        if rate > 0.0 and self._corrupt_rng.random() < rate:
+            bit = self._corrupt_rng.randrange(8 * len(data))
+            flipped = bytearray(data)
+            flipped[bit >> 3] ^= 1 << (bit & 7)
+            data = bytes(flipped)
+            node.counters.corrupted += 1
+        msg = can.Message(arbitration_id=self._ids[name], data=data, is_extended_id=False)
+        try:
+            self.bus.send(msg, timeout=0.0)
+        except can.CanError:
+            node.counters.send_errors += 1
+            return
+        node.counters.sent += 1
+
+    def _adc_values(self) -> dict[str, float]:
+        st = self.stand
+        v, p_spring, p_supply = st.sensed()
+        pot_ok, spring_ok, supply_ok = st.sensor_flags()
+        counts = round(v * _POT_COUNTS / POT_COUNTS_FULL_SCALE_V)
+        counts = min(max(counts, 0), _POT_COUNTS - 1)
+        at_rail = counts < _POT_RAIL_COUNTS or counts > _POT_COUNTS - 1 - _POT_RAIL_COUNTS
+        supply_fault = (
+            abs(self.pot_supply_v - _POT_SUPPLY_NOMINAL_V)
+            > _POT_SUPPLY_TOLERANCE * _POT_SUPPLY_NOMINAL_V
+        )
+        spring, spring_clamped = self._clamp(_ADC_MEAS, "SpringPressureGauge", p_spring)
+        supply, supply_clamped = self._clamp(_ADC_MEAS, "SupplyPressureGauge", p_supply)
+        return {
+            "PotCounts": counts,
+            "SpringPressureGauge": spring,
+            "SupplyPressureGauge": supply,
+            "AdcFault": int(self.adc_fault),
+            "PotWireFault": int(not pot_ok),
+            "PotAtRail": int(at_rail),
+            "PotSupplyFault": int(supply_fault),
+            "SpringPressureFault": int(not spring_ok or spring_clamped),
+            "SupplyPressureFault": int(not supply_ok or supply_clamped),
+        }
+
+    def _clamp(self, message: str, signal: str, value: float) -> tuple[float, bool]:
+        """Clamp to the DBC range (a sender clamps, docs/CAN.md "Bus and conventions")."""
+        info = self.codec.message(message).signal(signal)
+        lo = info.minimum if info.minimum is not None else value
+        hi = info.maximum if info.maximum is not None else value
+        if math.isnan(value):  # report the bottom of the range, flagged
+            return lo, True
+        if value < lo:
+            return lo, True
+        if value > hi:
+            return hi, True
+        return value, False
+
+    def _adc_heartbeat_values(self) -> dict[str, float]:
+        volts, _ = self._clamp(_ADC_HB, "PotSupplyVoltage", self.pot_supply_v)
+        state = NodeState.FAULT if self.adc_fault else NodeState.OPERATIONAL
+        return {"NodeState": int(state), "PotSupplyVoltage": volts}
+
+    def _heartbeat_values(self, node: _CommandNode) -> dict[str, float]:
+        return {"NodeState": int(node.state), "RxErrorCount": node.counters.rx_errors & 0xFF}
+
+    def _update_stuck(self, t_ns: int) -> None:
+        """``FaultStuck``: error beyond tolerance and the stem not moving, for too long."""
+        pos = self.stand.state.valve_position
+        if abs(self.valve_opening_cmd - pos) <= self.stuck_tolerance:
+            self._stuck_ref = None
+            self.valve_stuck_flag = False
+            return
+        ref = self._stuck_ref
+        if ref is None or abs(pos - ref[0]) > 0.1 * self.stuck_tolerance:
+            self._stuck_ref = (pos, t_ns)
+            self.valve_stuck_flag = False
+            return
+        self.valve_stuck_flag = t_ns - ref[1] >= self.stuck_time_ns
+
+    def _valve_feedback_values(self) -> dict[str, float]:
+        st = self.stand
+        pos = min(max(st.state.valve_position, 0.0), 1.0)
+        no_supply = st.state.supply_pressure_gauge_pa < self.instrument_air_min_gauge_pa
+        return {
+            "ValvePosition": pos,
+            "FaultStuck": int(self.valve_stuck_flag),
+            "FaultNoSupply": int(no_supply),
+            "FaultOvertemp": int(self.valve_overtemp),
+            "WatchdogTrip": int(self.valve.tripped),
+        }
+
+    def _io_status_values(self) -> dict[str, float]:
+        st = self.stand
+        p_gauge = st.state.pressure_abs_pa - st.params.atmospheric_pressure_abs_pa
+        return {
+            "EstopChainOk": int(self.estop_ok),
+            "PersonnelZoneClear": int(self.zone_clear),
+            "ReliefValveOpen": int(p_gauge > st.params.relief_setpoint_gauge_pa),
+            "BleedClosedFb": int(not st.inputs.bleed_open),
+            "ExciterEnabledFb": int(st.exciter_enabled),
+            "WatchdogTrip": int(self.io.tripped),
+        }
+
+    # ------------------------------------------------------------------ receive
+
+    def receive(self, t_ns: int) -> None:
+        """Drain the bus (``recv(timeout=0)``), apply the good commands in arrival order, then
+        evaluate the watchdogs at ``t_ns`` (docs/CAN.md "What a receiver checks" and
+        "Timeouts"). Never raises for anything on the bus."""
+        self._update_life(t_ns)
+        errors = 0
+        for _ in range(self.max_frames_per_receive):
+            try:
+                msg = self.bus.recv(timeout=0.0)
+            except can.CanError:
+                # e.g. a foreign datagram on the udp_multicast port: consumed, counted
+                self.recv_errors += 1
+                errors += 1
+                if errors > _MAX_RECV_ERRORS_PER_RECEIVE:
+                    break
+                continue
+            if msg is None:
+                break
+            self._dispatch(msg, t_ns)
+        for node in (self.valve, self.io):
+            if node.silent:
+                continue
+            late = node.timed_out(t_ns)
+            if node.tripped:
+                if node.clear_requested and not late:
+                    node.tripped = False  # outputs stay off until the next command
+                    node.state = NodeState.OPERATIONAL
+            elif late:
+                self._trip(node)
+            node.clear_requested = False
+
+    def _dispatch(self, msg: can.Message, t_ns: int) -> None:
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_fd:
+            self.dropped += 1
+            return
+        fid = msg.arbitration_id
+        nodes = self._accept.get(fid) if not msg.is_extended_id else None
+        if nodes is None:
+            if fid in self._known_ids and not msg.is_extended_id:
+                self.ignored += 1  # someone else's frame of the map (or our own echo)
+            else:
+                self.unknown_id += 1
+            return
+        for node in nodes:
+            if node.silent:
+                continue
+            error, values = node.rx.decode_checked(fid, msg.data, msg.is_extended_id)
+            if error is not None:
+                node.count_error(error)
+            if values is None:
+                continue
+            node.counters.received += 1
+            if fid == node.heartbeat_id:
+                node.last_heartbeat_ns = t_ns
+                self.ctrl_state = int(values["CtrlState"])
+                self.ctrl_mode = int(values["CtrlMode"])
+            elif node is self.valve:
+                node.last_command_ns = t_ns
+                self._valve_command(values)
+            else:
+                node.last_command_ns = t_ns
+                self._io_command(values)
+
+    def _valve_command(self, values: Mapping[str, float]) -> None:
+        node = self.valve
+        enable = bool(values["ValveEnable"])
+        opening = float(values["ValveOpeningCmd"])
+        if node.tripped:
+            # Leaving a trip is deliberate: a good command with ValveEnable = 0 (docs/CAN.md),
+            # taking effect at the end of this receive if no timeout is then active.
+            node.clear_requested = not enable
+            return
+        node.state = NodeState.OPERATIONAL
+        self._drive_valve(opening, enable)
+
+    def _io_command(self, values: Mapping[str, float]) -> None:
+        node = self.io
+        bleed = bool(values["BleedSolenoidEnergise"])
+        exciter = bool(values["ExciterEnable"])
+        beacon = bool(values["WarningBeacon"])
+        if node.tripped:
+            # Leaving a trip: a good IO_Command with both outputs off (docs/CAN.md), taking
+            # effect at the end of this receive if no timeout is then active. The beacon is
+            # left on until the first command after the trip.
+            node.clear_requested = not (bleed or exciter)
+            return
+        node.state = NodeState.OPERATIONAL
+        self._drive_io(bleed, exciter, beacon=beacon)
+
+    def _trip(self, node: _CommandNode) -> None:
+        node.tripped = True
+        node.state = NodeState.SAFE_STATE
+        node.counters.watchdog_trips += 1
+        if node is self.valve:
+            self._drive_valve(0.0, False)
+        else:
+            self._drive_io(False, False, beacon=True)
+
+    def _drive_valve(self, opening: float, enable: bool) -> None:
+        self.valve_enable_cmd = enable
+        self.valve_opening_cmd = opening if enable else 0.0
+        self.stand.set_valve(opening, enable)
+
+    def _drive_io(self, bleed_energised: bool, exciter_enable: bool, *, beacon: bool) -> None:
+        self.bleed_energised_cmd = bleed_energised
+        self.exciter_enable_cmd = exciter_enable
+        self.beacon_on = beacon
+        self.stand.set_io(bleed_energised, exciter_enable)
+
+    # ------------------------------------------------------------------ real time
+
+    def run_realtime(
+        self,
+        stop_event: threading.Event,
+        clock: Callable[[], int] = time.monotonic_ns,
+        *,
+        sleep: Callable[[float], None] = time.sleep,
+        on_period: Callable[[int], None] | None = None,
+    ) -> RealtimeStats:
+        """Run the nodes and the plant against ``clock`` until ``stop_event`` is set.
+
+        Each iteration on the absolute grid ``start + k·period_ns``: advance the stand by the
+        measured dt since the previous iteration, call ``on_period(now_ns)`` (the place for a
+        scenario to set faults or inputs, in this thread), ``transmit(now)``, ``receive(now)``.
+        A late wake-up skips the whole periods it missed (counted in :attr:`realtime`).
+        """
+        stats = self.realtime
+        period = self.period_ns
+        start = clock()
+        deadline = start
+        last = start
+        first = True
+        while not stop_event.is_set():
+            now = clock()
+            dt = now - last
+            if not first and dt > 0:
+                self.stand.advance(dt / 1e9)
+                stats.max_dt_ns = max(stats.max_dt_ns, dt)
+            first = False
+            last = now
+            if on_period is not None:
+                on_period(now)
+            self.transmit(now)
+            self.receive(now)
+            stats.periods += 1
+            stats.max_late_ns = max(stats.max_late_ns, now - deadline)
+            deadline += period
+            after = clock()
+            if after >= deadline + period:  # whole periods missed: skip them, never bunch
+                missed = (after - deadline) // period
+                deadline += missed * period
+                stats.skipped_periods += missed
+                stats.overruns += 1
+            stats.elapsed_ns = after - start
+            if stop_event.is_set():
+                break
+            remaining = deadline - after
+            if remaining > 0:
+                sleep(remaining / 1e9)
+        stats.elapsed_ns = clock() - start
+        return stats
+
+    # ------------------------------------------------------------------ reporting
+
+    def counters(self) -> dict[str, Any]:
+        """A JSON-able snapshot: per node, bus-level and real-time figures."""
+        return {
+            "adc": self.adc.counters.as_dict(),
+            "valve": self.valve.counters.as_dict(),
+            "io": self.io.counters.as_dict(),
+            "unknown_id": self.unknown_id,
+            "ignored": self.ignored,
+            "dropped": self.dropped,
+            "recv_errors": self.recv_errors,
+            "valve_tripped": self.valve.tripped,
+            "io_tripped": self.io.tripped,
+            "realtime": self.realtime.as_dict(),
+        }

@@ -1,0 +1,666 @@
+"""The simulated CAN nodes (sim_plant.ecus) against a small test-side controller.
+
+The "controller" here is a :class:`TxSequencer` and a :class:`RxChecker` on a second python-can
+``virtual`` bus object on the same channel: it sees exactly what the real driver would. Every
+test but the real-time smoke test runs in lockstep virtual time, in the runner's order
+(transmit, controller, receive, advance), so it is deterministic.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections import Counter
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+import can
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from airspring_rt.app.config_loader import load_config
+from airspring_rt.config import StandConfig
+from drivers.can_codec import FrameCodec, FrameError, RxChecker, TxSequencer
+from sim_plant import process
+from sim_plant.ecus import NodeState, SimulatedEcus
+from sim_plant.stand import SimulatedStand
+
+ROOT = Path(__file__).resolve().parents[1]
+PERIOD_NS = 4_000_000
+MS = 1_000_000
+IN_M = 0.0254
+COUNT_V = 100.0 / 65536
+
+_channels = itertools.count()
+
+
+@cache
+def _cfg() -> StandConfig:
+    return load_config(ROOT / "config" / "sim.yaml")
+
+
+@cache
+def _codec() -> FrameCodec:
+    return FrameCodec.from_dbc(ROOT / "config" / "airspring.dbc")
+
+
+def _channel() -> str:
+    return f"test-ecus-{os.getpid()}-{next(_channels)}"
+
+
+@dataclass
+class Frames:
+    """What the test controller received in one period: decoded good frames and errors."""
+
+    good: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
+    errors: Counter[str] = field(default_factory=Counter)
+    ids: list[int] = field(default_factory=list)
+
+    def one(self, name: str) -> dict[str, Any]:
+        frames = self.good.get(name, [])
+        assert len(frames) == 1, f"{name}: {len(frames)} frames"
+        return frames[0]
+
+    def count(self, name: str) -> int:
+        return len(self.good.get(name, []))
+
+
+class Rig:
+    """Stand + ECUs on one virtual bus object, the test controller on another."""
+
+    def __init__(self, *, seed: int = 1) -> None:
+        self.codec = _codec()
+        self.stand = SimulatedStand(_cfg())
+        ch = _channel()
+        self.ecu_bus = can.Bus(interface="virtual", channel=ch, ignore_config=True)
+        self.ctrl_bus = can.Bus(interface="virtual", channel=ch, ignore_config=True)
+        self.ecus = SimulatedEcus(
+            self.stand, self.ecu_bus, self.codec, period_ns=PERIOD_NS, seed=seed
+        )
+        self.tx = TxSequencer(self.codec)
+        self.rx = RxChecker(self.codec)
+        self.k = 0
+        # The command the test controller sends each period (None: send nothing).
+        self.valve_cmd: tuple[float, int] | None = (0.0, 0)
+        self.io_cmd: tuple[int, int, int] | None = (0, 0, 0)
+        self.heartbeat = True
+
+    @property
+    def t_ns(self) -> int:
+        return self.k * PERIOD_NS
+
+    def close(self) -> None:
+        self.ecu_bus.shutdown()
+        self.ctrl_bus.shutdown()
+
+    def send(self, name: str, values: dict[str, float]) -> None:
+        data = self.tx.encode(name, values)
+        self.send_raw(self.codec.frame_id(name), data)
+
+    def send_raw(self, frame_id: int, data: bytes, *, extended: bool = False) -> None:
+        self.ctrl_bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=extended))
+
+    def read(self) -> Frames:
+        out = Frames()
+        while (msg := self.ctrl_bus.recv(timeout=0)) is not None:
+            out.ids.append(msg.arbitration_id)
+            error, values = self.rx.decode_checked(msg.arbitration_id, msg.data, msg.is_extended_id)
+            if error is not None:
+                out.errors[error.value] += 1
+            if values is not None:
+                out.good.setdefault(self.codec.name_of(msg.arbitration_id), []).append(values)
+        return out
+
+    def controller(self) -> None:
+        if self.valve_cmd is not None:
+            opening, enable = self.valve_cmd
+            self.send("Valve_Command", {"ValveOpeningCmd": opening, "ValveEnable": enable})
+        if self.io_cmd is not None:
+            bleed, exciter, beacon = self.io_cmd
+            self.send(
+                "IO_Command",
+                {"BleedSolenoidEnergise": bleed, "ExciterEnable": exciter, "WarningBeacon": beacon},
+            )
+        if self.heartbeat and self.k % 25 == 0:
+            self.send("CTRL_Heartbeat", {"CtrlState": 0, "CtrlMode": 0})
+
+    def period(self) -> Frames:
+        """One lockstep period: transmit, controller (read then write), receive, advance."""
+        self.ecus.transmit(self.t_ns)
+        frames = self.read()
+        self.controller()
+        self.ecus.receive(self.t_ns)
+        self.stand.advance(PERIOD_NS / 1e9)
+        self.k += 1
+        return frames
+
+    def run(self, n: int) -> list[Frames]:
+        return [self.period() for _ in range(n)]
+
+
+@pytest.fixture
+def rig() -> Iterator[Rig]:
+    r = Rig()
+    yield r
+    r.close()
+
+
+def _valve_applied(stand: SimulatedStand) -> float:
+    """The valve command the plant integrates with (after the stand applied its faults)."""
+    return float(stand.truth()["valve_command"])
+
+
+# ------------------------------------------------------------------------------ (1) ADC
+
+
+def test_adc_frames_every_period_carry_the_stands_values(rig: Rig) -> None:
+    rig.valve_cmd = (0.3, 1)
+    p = rig.stand.params
+    for _ in range(60):
+        rig.ecus.transmit(rig.t_ns)
+        v, p_spring, p_supply = rig.stand.sensed()
+        frames = rig.read()
+        assert not frames.errors
+        m = frames.one("ADC_Measurement")
+        volts = m["PotCounts"] * COUNT_V
+        assert abs(volts - v) <= 0.5 * COUNT_V + 1e-9
+        h_can = p.design_height_m + (volts - 50.0) / p.pot_gain_v_per_m
+        h_stand = p.design_height_m + (v - 50.0) / p.pot_gain_v_per_m
+        assert abs(h_can - h_stand) <= 0.00015 * IN_M  # one count
+        assert abs(m["SpringPressureGauge"] - p_spring) <= 16.0 + 1e-6  # half of 32 Pa
+        assert abs(m["SupplyPressureGauge"] - p_supply) <= 500.0 + 1e-6  # half of 1 kPa
+        assert m["PotWireFault"] == m["PotAtRail"] == m["PotSupplyFault"] == 0
+        assert m["SpringPressureFault"] == m["SupplyPressureFault"] == m["AdcFault"] == 0
+        if rig.k % 25 == 0:
+            hb = frames.one("ADC_Heartbeat")
+            assert hb["PotSupplyVoltage"] == pytest.approx(100.0, abs=0.002)
+            assert hb["NodeState"] == NodeState.OPERATIONAL
+        else:
+            assert frames.count("ADC_Heartbeat") == 0
+        rig.controller()
+        rig.ecus.receive(rig.t_ns)
+        rig.stand.advance(PERIOD_NS / 1e9)
+        rig.k += 1
+    assert rig.ecus.adc.counters.sent == 60 + 3
+
+
+def test_adc_flags_sensor_faults_and_pot_supply(rig: Rig) -> None:
+    rig.run(2)
+    rig.stand.faults.set("height_sensor_open")
+    rig.stand.faults.set("pressure_sensor_open")
+    rig.ecus.pot_supply_v = 102.0
+    rig.run(24)  # the next heartbeat is due at k = 25
+    m = rig.period().one("ADC_Measurement")
+    assert m["PotCounts"] == 0
+    assert m["PotWireFault"] == 1 and m["PotAtRail"] == 1 and m["PotSupplyFault"] == 1
+    assert m["SpringPressureFault"] == 1 and m["SpringPressureGauge"] == 0
+    frames = rig.period()
+    assert frames.count("ADC_Heartbeat") == 0
+    rig.stand.faults.clear("height_sensor_open")
+    rig.stand.faults.clear("pressure_sensor_open")
+    rig.ecus.pot_supply_v = 100.5  # inside ±1 %
+    rig.run(22)
+    frames = rig.period()  # k = 50: heartbeat
+    m = frames.one("ADC_Measurement")
+    assert m["PotWireFault"] == m["PotAtRail"] == m["PotSupplyFault"] == 0
+    assert frames.one("ADC_Heartbeat")["PotSupplyVoltage"] == pytest.approx(100.5, abs=0.002)
+
+
+# ------------------------------------------------------------------------------ (2) valve
+
+
+def test_valve_command_is_applied_and_feedback_returns_the_position(rig: Rig) -> None:
+    rig.valve_cmd = (0.37, 1)
+    rig.period()
+    assert _valve_applied(rig.stand) == pytest.approx(0.37, abs=2**-15)
+    frames = rig.run(60)[-1]
+    fb = frames.one("Valve_Feedback")
+    # Feedback of period k is the stem position after the advance of period k-1.
+    assert fb["WatchdogTrip"] == 0 and fb["FaultStuck"] == 0 and fb["FaultNoSupply"] == 0
+    assert fb["ValvePosition"] == pytest.approx(0.37, abs=0.005)
+    rig.ecus.transmit(rig.t_ns)
+    fb = rig.read().one("Valve_Feedback")
+    assert abs(fb["ValvePosition"] - rig.stand.state.valve_position) <= 2**-16
+    rig.valve_cmd = (0.8, 0)  # ValveEnable = 0: drive closed whatever the opening
+    rig.run(1)
+    assert _valve_applied(rig.stand) == 0.0
+    assert not rig.ecus.valve.tripped
+
+
+def test_valve_stuck_is_flagged_when_the_stem_does_not_follow(rig: Rig) -> None:
+    rig.valve_cmd = (0.2, 1)
+    rig.run(50)
+    rig.stand.faults.set("valve_stuck")
+    rig.valve_cmd = (0.6, 1)
+    flags = [f.one("Valve_Feedback")["FaultStuck"] for f in rig.run(80)]
+    first = flags.index(1)
+    assert 200 / 4 <= first <= 200 / 4 + 3  # stuck_time 200 ms after the error appeared
+    assert all(flags[first:])
+    rig.stand.faults.clear("valve_stuck")
+    flags = [f.one("Valve_Feedback")["FaultStuck"] for f in rig.run(50)]
+    assert flags[-1] == 0
+    assert not any(f.one("Valve_Feedback")["FaultStuck"] for f in rig.run(5))
+
+
+# ------------------------------------------------------------------------------ (3) valve watchdog
+
+
+def test_valve_watchdog_trips_on_missing_command_and_latches(rig: Rig) -> None:
+    rig.valve_cmd = (0.4, 1)
+    rig.run(10)
+    t_last = rig.t_ns - PERIOD_NS  # the last good command was received at receive(t_last)
+    rig.valve_cmd = None
+    trip_t = None
+    for _ in range(10):
+        t = rig.t_ns
+        rig.period()
+        if rig.ecus.valve.tripped:
+            trip_t = t
+            break
+        assert _valve_applied(rig.stand) == pytest.approx(0.4, abs=2**-15)
+    assert trip_t is not None
+    assert t_last + 20 * MS <= trip_t <= t_last + 20 * MS + PERIOD_NS
+    assert _valve_applied(rig.stand) == 0.0
+    assert rig.ecus.valve.counters.watchdog_trips == 1
+    frames = rig.period()
+    assert frames.one("Valve_Feedback")["WatchdogTrip"] == 1
+
+    # Latched: good commands with ValveEnable = 1 do not open it.
+    rig.valve_cmd = (0.4, 1)
+    for f in rig.run(30):
+        assert f.one("Valve_Feedback")["WatchdogTrip"] == 1
+        assert _valve_applied(rig.stand) == 0.0
+        if f.count("Valve_Heartbeat"):
+            assert f.one("Valve_Heartbeat")["NodeState"] == NodeState.SAFE_STATE
+    # A good command with ValveEnable = 0 clears it; then it follows again.
+    rig.valve_cmd = (0.4, 0)
+    rig.run(1)
+    assert not rig.ecus.valve.tripped
+    rig.valve_cmd = (0.4, 1)
+    rig.run(1)
+    assert _valve_applied(rig.stand) == pytest.approx(0.4, abs=2**-15)
+    f = rig.period()
+    assert f.one("Valve_Feedback")["WatchdogTrip"] == 0
+    assert rig.ecus.valve.counters.watchdog_trips == 1
+
+
+def test_valve_watchdog_trips_on_missing_controller_heartbeat(rig: Rig) -> None:
+    rig.valve_cmd = (0.4, 1)
+    rig.run(26)  # heartbeats at k = 0 and 25
+    t_last = 25 * PERIOD_NS
+    rig.heartbeat = False
+    while not rig.ecus.valve.tripped:
+        t = rig.t_ns
+        rig.period()
+        assert t <= t_last + 300 * MS
+    assert t == t_last + 300 * MS
+    assert _valve_applied(rig.stand) == 0.0
+    # An enable = 0 command while the heartbeat is still missing does not clear the latch.
+    rig.valve_cmd = (0.0, 0)
+    rig.run(5)
+    assert rig.ecus.valve.tripped
+    rig.heartbeat = True
+    while rig.k % 25:
+        rig.period()
+    rig.run(1)
+    assert not rig.ecus.valve.tripped
+
+
+# ------------------------------------------------------------------------------ (4) IO watchdog
+
+
+def _io_outputs(stand: SimulatedStand) -> tuple[bool, bool]:
+    truth = stand.truth()
+    return bool(truth["bleed_open"]), bool(stand.exciter_enabled)
+
+
+def test_io_watchdog_trips_on_missing_controller_heartbeat_and_latches(rig: Rig) -> None:
+    rig.io_cmd = (1, 1, 0)  # bleed closed, exciter on
+    rig.run(26)
+    assert _io_outputs(rig.stand) == (False, True)
+    assert rig.period().one("IO_Status")["BleedClosedFb"] == 1
+    rig.heartbeat = False
+    t_last = 25 * PERIOD_NS
+    while not rig.ecus.io.tripped:
+        t = rig.t_ns
+        rig.period()
+    assert t == t_last + 300 * MS
+    assert _io_outputs(rig.stand) == (True, False)  # bleed open, exciter off
+    assert rig.ecus.beacon_on
+    status = rig.period().one("IO_Status")
+    assert status["WatchdogTrip"] == 1
+    assert status["BleedClosedFb"] == 0 and status["ExciterEnabledFb"] == 0
+    # Latched: heartbeat back and energising commands change nothing.
+    rig.heartbeat = True
+    for f in rig.run(30):
+        assert _io_outputs(rig.stand) == (True, False)
+        if f.count("IO_Heartbeat"):
+            assert f.one("IO_Heartbeat")["NodeState"] == NodeState.SAFE_STATE
+    rig.io_cmd = (0, 1, 1)  # exciter still requested: not all off
+    rig.run(3)
+    assert rig.ecus.io.tripped
+    rig.io_cmd = (0, 0, 1)
+    rig.run(1)
+    assert not rig.ecus.io.tripped
+    rig.io_cmd = (1, 1, 0)
+    rig.run(2)
+    assert _io_outputs(rig.stand) == (False, True)
+    assert rig.period().one("IO_Status")["WatchdogTrip"] == 0
+
+
+def test_io_watchdog_trips_on_missing_io_command(rig: Rig) -> None:
+    rig.io_cmd = (1, 0, 0)
+    rig.run(10)
+    t_last = rig.t_ns - PERIOD_NS
+    rig.io_cmd = None
+    while not rig.ecus.io.tripped:
+        t = rig.t_ns
+        rig.period()
+        assert t <= t_last + 20 * MS + PERIOD_NS
+    assert t_last + 20 * MS <= t
+    assert _io_outputs(rig.stand) == (True, False)
+    assert rig.ecus.io.counters.watchdog_trips == 1
+    assert not rig.ecus.valve.tripped  # the valve node still gets its commands
+
+
+def test_nodes_trip_at_start_up_when_the_controller_never_speaks(rig: Rig) -> None:
+    rig.valve_cmd = rig.io_cmd = None
+    rig.heartbeat = False
+    frames = rig.run(7)
+    assert frames[0].one("Valve_Heartbeat")["NodeState"] == NodeState.BOOT
+    assert rig.ecus.valve.tripped and rig.ecus.io.tripped
+    assert _valve_applied(rig.stand) == 0.0
+
+
+def test_io_inputs_and_relief_are_reported(rig: Rig) -> None:
+    rig.ecus.estop_ok = False
+    rig.ecus.zone_clear = False
+    s = rig.period().one("IO_Status")
+    assert s["EstopChainOk"] == 0 and s["PersonnelZoneClear"] == 0 and s["ReliefValveOpen"] == 0
+    rig.ecus.estop_ok = rig.ecus.zone_clear = True
+    s = rig.period().one("IO_Status")
+    assert s["EstopChainOk"] == 1 and s["PersonnelZoneClear"] == 1
+
+
+# ------------------------------------------------------------------------------ (5) silent nodes
+
+
+NODE_FRAMES = {
+    "adc": ("ADC_Measurement", "ADC_Heartbeat"),
+    "valve": ("Valve_Feedback", "Valve_Heartbeat"),
+    "io": ("IO_Status", "IO_Heartbeat"),
+}
+
+
+@pytest.mark.parametrize("node", ["adc", "valve", "io"])
+def test_node_silent_fault_stops_its_frames(rig: Rig, node: str) -> None:
+    rig.valve_cmd = (0.3, 1)
+    rig.io_cmd = (1, 0, 0)
+    rig.run(5)
+    rig.stand.faults.set(f"{node}_node_silent")
+    silent = set(NODE_FRAMES[node])
+    for frames in rig.run(60):
+        names = {rig.codec.name_of(i) for i in frames.ids}
+        assert not names & silent
+        others = {n for k, v in NODE_FRAMES.items() if k != node for n in v[:1]}
+        assert others <= names
+    if node == "valve":
+        assert _valve_applied(rig.stand) == 0.0  # outputs dead, commands not processed
+        assert rig.ecus.valve_opening_cmd == 0.0
+    if node == "io":
+        assert _io_outputs(rig.stand) == (True, False)
+        assert rig.ecus.io.counters.watchdog_trips == 0  # a dead node does not run a watchdog
+    rig.stand.faults.clear(f"{node}_node_silent")
+    rig.rx.reset()  # the controller forgot the node's counters on its timeout
+    frames = rig.period()
+    first = NODE_FRAMES[node][0]
+    assert frames.count(first) == 1
+    assert rig.ecus.counters()[node]["reboots"] == 1
+    if node == "valve":
+        rig.run(1)
+        assert _valve_applied(rig.stand) == pytest.approx(0.3, abs=2**-15)  # boot: follows
+
+
+# ------------------------------------------------------------------------------ (6) corruption
+
+
+def _corrupted_run(seed: int) -> tuple[int, int, Counter[str]]:
+    r = Rig(seed=seed)
+    try:
+        r.valve_cmd = (0.3, 1)
+        r.stand.faults.set("frame_corruption", 0.5)
+        total = 0
+        errors: Counter[str] = Counter()
+        for frames in r.run(400):
+            total += len(frames.ids)
+            errors.update(frames.errors)
+        return total, r.ecus.counters()["adc"]["corrupted"], errors
+    finally:
+        r.close()
+
+
+def test_frame_corruption_half_the_frames_fail_the_crc() -> None:
+    total, adc_corrupted, errors = _corrupted_run(seed=7)
+    assert total == 3 * 400 + 3 * 16
+    bad = errors[FrameError.BAD_CHECKSUM.value]
+    assert 0.4 * total <= bad <= 0.6 * total
+    assert set(errors) <= {FrameError.BAD_CHECKSUM.value, FrameError.ALIVE_SKIP.value}
+    assert 0 < adc_corrupted < 400 + 16
+    # Deterministic: the same seed gives the same run, another seed another one.
+    assert _corrupted_run(seed=7) == (total, adc_corrupted, errors)
+    assert _corrupted_run(seed=8)[2] != errors
+
+
+# ------------------------------------------------------------------------------ (7) bad frames
+
+
+def test_bad_frames_to_the_ecus_are_counted_and_ignored(rig: Rig) -> None:
+    rig.valve_cmd = (0.3, 1)
+    rig.run(3)
+    codec = rig.codec
+    vid = codec.frame_id("Valve_Command")
+    good = rig.tx.encode("Valve_Command", {"ValveOpeningCmd": 0.9, "ValveEnable": 1})
+    rig.ecus.transmit(rig.t_ns)
+    rig.read()
+    rig.send_raw(vid, good[:3])  # wrong DLC
+    rig.send_raw(vid, good[:3] + bytes([good[3] ^ 0x01]))  # bad CRC
+    rig.send_raw(0x7FF, b"\x00")  # not in the map
+    rig.send_raw(vid, good, extended=True)  # right number, wrong format
+    rig.send_raw(codec.frame_id("ADC_Measurement"), bytes(8))  # someone else's frame
+    out_of_range = codec.encode(
+        "Valve_Command", {"ValveOpeningCmd": 0.5, "ValveEnable": 1, "AliveCounter": 0}
+    )
+    raw = bytearray(out_of_range)
+    raw[0:2] = (40000).to_bytes(2, "little")  # opening raw > 32768
+    raw[3] = codec.checksum(vid, bytes(raw))
+    rig.send_raw(vid, bytes(raw))
+    rig.ctrl_bus.send(can.Message(arbitration_id=vid, is_remote_frame=True, dlc=4))
+    rig.ecus.receive(rig.t_ns)
+    assert rig.ecus.valve_opening_cmd == pytest.approx(0.3, abs=2**-15)  # none of them used
+    c = rig.ecus.counters()
+    assert c["valve"]["rejected"] == {"wrong_dlc": 1, "bad_checksum": 1, "out_of_range": 1}
+    assert c["unknown_id"] == 2 and c["ignored"] == 1 and c["dropped"] == 1
+    # A repeated frame (same counter) is not used and does not refresh the watchdog.
+    rig.send_raw(vid, good)
+    rig.send_raw(vid, good)
+    rig.ecus.receive(rig.t_ns)
+    assert rig.ecus.valve.counters.rejected["alive_repeat"] == 1
+    assert rig.ecus.valve_opening_cmd == pytest.approx(0.9, abs=2**-15)
+    # RxErrorCount in the next heartbeat
+    rig.valve_cmd = None
+    while rig.k % 25:
+        rig.period()
+    hb = rig.period().one("Valve_Heartbeat")
+    assert hb["RxErrorCount"] == rig.ecus.valve.counters.rx_errors & 0xFF >= 4
+
+
+_ACCEPTED = (0x020, 0x030, 0x100)
+
+
+@st.composite
+def _frames(draw: st.DrawFn) -> tuple[int, bytes, bool]:
+    kind = draw(st.sampled_from(["accepted", "map", "any", "extended"]))
+    if kind == "accepted":
+        fid = draw(st.sampled_from(_ACCEPTED))
+    elif kind == "map":
+        fid = draw(st.sampled_from([m.frame_id for m in _codec().messages]))
+    elif kind == "any":
+        fid = draw(st.integers(0, 0x7FF))
+    else:
+        fid = draw(st.integers(0, 0x1FFFFFFF))
+    data = draw(st.binary(min_size=0, max_size=8))
+    return fid, data, kind == "extended"
+
+
+@settings(
+    max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    frames=st.lists(_frames(), min_size=1, max_size=30),
+    repeats=st.lists(
+        st.sampled_from(["Valve_Command", "IO_Command", "CTRL_Heartbeat"]), max_size=5
+    ),
+)
+def test_fuzzed_frames_never_raise_and_are_all_counted(
+    frames: list[tuple[int, bytes, bool]], repeats: list[str]
+) -> None:
+    r = Rig()
+    try:
+        r.run(2)
+        before = r.ecus.counters()
+        for fid, data, ext in frames:
+            r.send_raw(fid, data, extended=ext)
+        for name in repeats:  # a good frame and its duplicate
+            frame = TxSequencer(r.codec).encode(name, _zero_values(r.codec, name))
+            r.send_raw(r.codec.frame_id(name), frame)
+            r.send_raw(r.codec.frame_id(name), frame)
+        r.ecus.receive(r.t_ns)
+        r.run(3)  # and the nodes carry on
+        after = r.ecus.counters()
+        per_node = {"valve": 0, "io": 0}
+        other = 0
+        for fid, _, ext in frames:
+            if ext or fid not in _ACCEPTED:
+                other += 1
+            else:
+                for node in (("valve",) if fid == 0x030 else ("io",) if fid == 0x020 else
+                             ("valve", "io")):  # fmt: skip
+                    per_node[node] += 1
+        for name in repeats:
+            for node in {"Valve_Command": ("valve",), "IO_Command": ("io",)}.get(
+                name, ("valve", "io")
+            ):
+                per_node[node] += 2
+        for node, n in per_node.items():
+            b, a = before[node], after[node]
+            handled = (a["received"] - b["received"]) + (a["rx_errors"] - b["rx_errors"])
+            skips = a["rejected"].get("alive_skip", 0) - b["rejected"].get("alive_skip", 0)
+            # the 3 periods after add 3 commands (+ no heartbeat) per node
+            assert handled - skips == n + 3
+        assert (after["unknown_id"] + after["ignored"]) - (
+            before["unknown_id"] + before["ignored"]
+        ) == other
+    finally:
+        r.close()
+
+
+def _zero_values(codec: FrameCodec, name: str) -> dict[str, float]:
+    return {s: 0 for s in codec.message(name).signal_names if s not in ("AliveCounter", "Crc8")}
+
+
+# ------------------------------------------------------------------------------ (8) real time
+
+
+def test_realtime_smoke() -> None:
+    codec = _codec()
+    stand = SimulatedStand(_cfg())
+    ch = _channel()
+    ecu_bus = can.Bus(interface="virtual", channel=ch, ignore_config=True)
+    ctrl_bus = can.Bus(interface="virtual", channel=ch, ignore_config=True)
+    ecus = SimulatedEcus(stand, ecu_bus, codec, period_ns=PERIOD_NS)
+    stop = threading.Event()
+    thread = threading.Thread(target=ecus.run_realtime, args=(stop,), daemon=True)
+    adc_id = codec.frame_id("ADC_Measurement")
+    rx = RxChecker(codec)
+    n_adc = 0
+    try:
+        t0 = time.monotonic()
+        thread.start()
+        while time.monotonic() - t0 < 0.3:
+            msg = ctrl_bus.recv(timeout=0.01)
+            if msg is not None and msg.arbitration_id == adc_id:
+                error, values = rx.decode_checked(msg.arbitration_id, msg.data)
+                assert values is not None, error
+                n_adc += 1
+        stop.set()
+        thread.join(timeout=2.0)
+        assert not thread.is_alive()
+    finally:
+        stop.set()
+        ecu_bus.shutdown()
+        ctrl_bus.shutdown()
+    assert n_adc >= 30
+    assert ecus.realtime.periods >= 30
+    assert stand.t_s == pytest.approx(ecus.realtime.elapsed_ns / 1e9, abs=0.05)
+    # no controller: both command nodes tripped after 20 ms and stayed safe
+    assert ecus.valve.tripped and ecus.io.tripped
+
+
+# ------------------------------------------------------------------------------ (9) process
+
+
+def test_process_main_runs_and_writes_counters(tmp_path: Path) -> None:
+    status = tmp_path / "status.json"
+    ch = _channel()
+    listener = can.Bus(interface="virtual", channel=ch, ignore_config=True)
+    try:
+        rc = process.main(
+            ["--interface", "virtual", "--channel", ch, "--duration", "0.5",
+             "--status-file", str(status), "--log-level", "WARNING"]
+        )  # fmt: skip
+        assert rc == 0
+        seen = 0
+        while listener.recv(timeout=0) is not None:
+            seen += 1
+    finally:
+        listener.shutdown()
+    data = json.loads(status.read_text())
+    c = data["counters"]
+    assert c["adc"]["sent"] >= 50 and c["valve"]["sent"] >= 50 and c["io"]["sent"] >= 50
+    assert seen == c["adc"]["sent"] + c["valve"]["sent"] + c["io"]["sent"]
+    assert data["interface"] == "virtual" and data["channel"] == ch
+    assert 0.45 <= data["wall_s"] <= 2.0
+
+
+def test_process_exits_0_on_sigterm(tmp_path: Path) -> None:
+    status = tmp_path / "status.json"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sim_plant.process", "--interface", "virtual",
+         "--channel", _channel(), "--status-file", str(status)],
+        cwd=ROOT, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        assert proc.stderr is not None
+        deadline = time.monotonic() + 20
+        for line in proc.stderr:
+            if "simulating" in line or time.monotonic() > deadline:
+                break
+        time.sleep(0.2)
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=10) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    c = json.loads(status.read_text())["counters"]
+    assert c["adc"]["sent"] > 0
