@@ -1,0 +1,695 @@
+"""The CAN-backed I/O port: the stand's ADC, valve and I/O nodes behind :class:`IoPort`.
+
+:class:`CanIo` speaks the frame map of ``config/airspring.dbc`` (``docs/CAN.md``) through the
+project codec (:class:`~drivers.can_codec.FrameCodec`, :class:`~drivers.can_codec.TxSequencer`,
+:class:`~drivers.can_codec.RxChecker`) on any python-can bus: SocketCAN on the stand,
+``virtual`` in tests and in the embedded simulator, ``udp_multicast`` for two-process rigs
+(:func:`open_bus`).
+
+Reading (:meth:`CanIo.read`)
+    Drains the frames pending on the bus without blocking (``recv(timeout=0)``), at most
+    ``max_frames_per_read`` per call so that a flooding bus cannot stall the loop (the rest stay
+    queued for the next call; ``drain_limit_hits`` counts such calls). Remote, error and CAN FD
+    frames are dropped before the codec and counted; frames under an ID this controller itself
+    sends (``udp_multicast`` echoes every sender's frames back to it) are dropped and counted as
+    ``own_id_frames``. Every other frame goes through :meth:`RxChecker.decode_checked`; each
+    :class:`~drivers.can_codec.FrameError` kind is counted, nothing raises. Of each message the
+    driver keeps the newest good values and **the time it received them, which is the**
+    ``now_ns`` **of the read that drained the frame**: ages and timeouts are in controller time,
+    quantised to the loop period (a frame that arrived just after one read is stamped at the
+    next), so a reported age is at most one period younger than the frame really is.
+
+    Stale data keep their last values (never NaN, never an exception); validity and the node
+    flags say what may be trusted, and the interlocks decide. Before the first good frame of a
+    message its values are the fail-safe defaults (0 V, 0 Pa, E-stop chain and personnel zone
+    read *not ok*, relief valve reads *open*, node state ``boot``) and its age is
+    :data:`AGE_NEVER_NS`.
+
+    * ``height_valid``: ``ADC_Measurement`` younger than its DBC ``RxTimeoutMs`` and none of
+      ``AdcFault``, ``PotWireFault``, ``PotAtRail``, ``PotSupplyFault``. ``pressure_valid`` and
+      ``supply_pressure_valid`` likewise with ``AdcFault`` and their transducer's fault bit.
+    * ``adc_node_ok`` / ``valve_node_ok`` / ``io_node_ok``: the node's heartbeat *and* its
+      cyclic frame younger than their ``RxTimeoutMs``, and the heartbeat's ``NodeState`` is
+      ``operational`` (``boot``, ``safe_state`` and ``fault`` are not ok: fail closed, see
+      ``docs/CAN.md``, "The controller's side"). For the I/O node a set
+      ``IO_Status.WatchdogTrip`` also makes it not ok (``Measurements`` has no other field for
+      it); the valve node's ``WatchdogTrip`` is reported in ``valve_fault``.
+    * "Younger than the timeout" means ``age < RxTimeoutMs``: after that long without a good
+      frame the receiver acts (``docs/CAN.md``).
+    * ``io_errors``: received frames rejected so far: error, remote and FD frames, unknown ID,
+      wrong DLC, bad CRC, out of range, repeated alive counter. ``ALIVE_SKIP`` frames are used
+      (the data are good) and counted in :meth:`CanIo.stats` only; so are own-ID frames.
+
+    The receiver's alive-counter state is *not* reset on a timeout: a sender stuck on one
+    counter value would otherwise be accepted once per timeout and flap its node to "ok". A
+    node that comes back after an outage therefore costs one ``ALIVE_SKIP`` (or, one time in
+    16, one ``ALIVE_REPEAT``), which is an honest record of the frames lost.
+
+Writing (:meth:`CanIo.write`)
+    Every call sends ``Valve_Command`` and ``IO_Command`` (the loop period is the command
+    period); ``CTRL_Heartbeat`` goes out on the first call and then every ``GenMsgCycleTime``
+    (100 ms) of controller time on a fixed grid started by the first call (a late call sends one
+    heartbeat, never a burst, and the grid does not drift). The heartbeat carries the
+    supervisor state and control mode set with :meth:`CanIo.set_status` (names from the DBC
+    value tables). Sends are non-blocking
+    (``timeout=0``); a failed send is counted and never raised. A valve opening outside 0..1
+    (NaN included) is clamped into it (NaN to 0) before encoding.
+
+Bus failure and reconnection
+    The bus is reported failed (``bus_ok`` False) while any of these holds: the last write had a
+    failed send; ``recv`` raised on :data:`RECV_FAILURE_STREAK` consecutive reads (one garbage
+    datagram on ``udp_multicast`` makes ``recv`` raise once, which is not a dead interface);
+    python-can reports ``BusState.ERROR``; on SocketCAN, a bus-off error frame arrived and no
+    "restarted" error frame since. While failed, the driver keeps trying on the bus it has and,
+    if a ``bus_factory`` was given, replaces the bus with a fresh one every
+    ``reconnect_backoff_ns`` of controller time (first attempt one back-off after the failure).
+    The kernel restarts a bus-off SocketCAN controller by itself only if the interface has
+    ``restart-ms`` set: configure it on the stand.
+
+Fault injection
+    :class:`FaultableBus` wraps a real bus and is *the* injection point for bus faults: with
+    ``bus_off`` set it behaves as a bus-off interface (sends raise ``CanOperationError``, nothing
+    is received and what arrives meanwhile is lost, ``state`` is ``BusState.ERROR``); with
+    ``corrupt_rate`` set it flips one random payload bit of that fraction of the frames in both
+    directions. The fault switches live in a shared :class:`BusFaults`, so a ``bus_factory``
+    that wraps each new bus with the same :class:`BusFaults` keeps the fault across a reconnect.
+    The driver has no test mode: it sees only a bus that fails.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import random
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Final
+
+import can
+from can import BusState
+
+from airspring_rt.config import CanConfig, StandConfig
+from airspring_rt.errors import AirspringError
+from airspring_rt.io import Measurements, Outputs
+from drivers.can_codec import EncodeError, FrameCodec, FrameError, RxChecker, TxSequencer
+
+__all__ = [
+    "AGE_NEVER_NS",
+    "DEFAULT_MAX_FRAMES_PER_READ",
+    "DEFAULT_RECONNECT_BACKOFF_NS",
+    "RECV_FAILURE_STREAK",
+    "BusFaults",
+    "CanIo",
+    "CanIoError",
+    "FaultableBus",
+    "open_bus",
+]
+
+AGE_NEVER_NS: Final = 1 << 62
+"""The age reported for a message never received (≈146 years: larger than any timeout)."""
+DEFAULT_MAX_FRAMES_PER_READ: Final = 256
+"""Frames one :meth:`CanIo.read` drains at most (a 4 ms period carries ≈5)."""
+DEFAULT_RECONNECT_BACKOFF_NS: Final = 500_000_000
+"""Controller time between reconnect attempts while the bus is failed."""
+RECV_FAILURE_STREAK: Final = 3
+"""Consecutive reads whose ``recv`` raised before the bus counts as failed."""
+
+_CTRL_NODE: Final = "CTRL"
+_NODE_OPERATIONAL: Final = "operational"
+# SocketCAN error-frame classes (linux/can/error.h), in the error frame's arbitration ID.
+_CAN_ERR_BUSOFF: Final = 0x40
+_CAN_ERR_RESTARTED: Final = 0x100
+
+# Fail-safe values of each received message before its first good frame (raw = physical here:
+# every default is 0 except the ones a broken wire reads as set).
+_DEFAULTS: Final[dict[str, dict[str, int | float]]] = {
+    "IO_Status": {"ReliefValveOpen": 1},
+}
+
+
+class CanIoError(AirspringError):
+    """The CAN driver cannot be set up (the DBC and the configuration disagree)."""
+
+
+def open_bus(
+    can_cfg: CanConfig, *, channel: str | None = None, receive_own_messages: bool = False
+) -> can.BusABC:
+    """Open the bus that ``can_cfg`` names, ignoring every python-can config file and
+    environment variable (``ignore_config=True``).
+
+    ``channel`` overrides ``can_cfg.channel`` (tests give each bus a unique virtual channel).
+    On SocketCAN the bitrate is passed for the record only: the kernel interface's own setting
+    (``ip link set can0 type can bitrate 500000 restart-ms 100``) is what counts. Errors
+    propagate (set-up path): ``can.CanInterfaceNotImplementedError``,
+    ``can.CanInitializationError``, ``OSError``.
+    """
+    kwargs: dict[str, Any] = {
+        "interface": can_cfg.interface,
+        "channel": can_cfg.channel if channel is None else channel,
+        "ignore_config": True,
+        "receive_own_messages": receive_own_messages,
+    }
+    if can_cfg.interface == "socketcan":
+        kwargs["bitrate"] = can_cfg.bitrate_bps
+    return can.Bus(**kwargs)
+
+
+# --------------------------------------------------------------------------- fault injection
+
+
+@dataclass
+class BusFaults:
+    """The switches of :class:`FaultableBus`, shareable between the buses a reconnect makes.
+
+    ``rng`` decides which frames are corrupted and which bit flips: seed it for lockstep runs.
+    """
+
+    bus_off: bool = False
+    corrupt_rate: float = 0.0
+    rng: random.Random = field(default_factory=lambda: random.Random(0))
+
+
+def _corrupted(msg: can.Message, rng: random.Random) -> can.Message:
+    """A copy of ``msg`` with one payload bit flipped (the original is left alone)."""
+    data = bytearray(msg.data)
+    if data:
+        bit = rng.randrange(8 * len(data))
+        data[bit // 8] ^= 1 << (bit % 8)
+    return can.Message(
+        timestamp=msg.timestamp,
+        arbitration_id=msg.arbitration_id,
+        is_extended_id=msg.is_extended_id,
+        is_remote_frame=msg.is_remote_frame,
+        is_error_frame=msg.is_error_frame,
+        channel=msg.channel,
+        dlc=msg.dlc,
+        data=data,
+        is_fd=msg.is_fd,
+        is_rx=msg.is_rx,
+        bitrate_switch=msg.bitrate_switch,
+        error_state_indicator=msg.error_state_indicator,
+    )
+
+
+class FaultableBus(can.BusABC):
+    """A python-can bus that forwards to ``inner`` unless a fault of ``faults`` is set.
+
+    The injection point for bus-level faults (the simulator's ``bus_off`` and
+    ``frame_corruption``): production code never sees a flag, only a bus that behaves like a
+    failing one. ``shutdown`` shuts the inner bus down too.
+    """
+
+    def __init__(self, inner: can.BusABC, faults: BusFaults | None = None) -> None:
+        self.inner = inner
+        self.faults = faults if faults is not None else BusFaults()
+        self.channel_info = f"faultable {inner.channel_info}"
+        self._can_protocol = inner.protocol
+        super().__init__(channel=inner.channel_info)
+
+    @property
+    def bus_off(self) -> bool:
+        return self.faults.bus_off
+
+    @bus_off.setter
+    def bus_off(self, on: bool) -> None:
+        self.faults.bus_off = on
+
+    @property
+    def corrupt_rate(self) -> float:
+        return self.faults.corrupt_rate
+
+    @corrupt_rate.setter
+    def corrupt_rate(self, rate: float) -> None:
+        if not 0.0 <= rate <= 1.0:
+            raise ValueError(f"corrupt_rate {rate!r} is outside 0..1")
+        self.faults.corrupt_rate = rate
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        f = self.faults
+        if f.bus_off:
+            raise can.CanOperationError("bus-off (FaultableBus)")
+        if f.corrupt_rate > 0.0 and f.rng.random() < f.corrupt_rate:
+            msg = _corrupted(msg, f.rng)
+        self.inner.send(msg, timeout)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        msg = self.inner.recv(timeout)
+        f = self.faults
+        if msg is None:
+            return None, False
+        if f.bus_off:
+            # A bus-off controller receives nothing: what arrives meanwhile is lost, not queued.
+            for _ in range(100_000):
+                if self.inner.recv(0.0) is None:
+                    break
+            return None, False
+        if f.corrupt_rate > 0.0 and f.rng.random() < f.corrupt_rate:
+            msg = _corrupted(msg, f.rng)
+        return msg, False
+
+    @property
+    def state(self) -> BusState:
+        return BusState.ERROR if self.faults.bus_off else self.inner.state
+
+    @state.setter
+    def state(self, new_state: BusState) -> None:
+        self.inner.state = new_state
+
+    def flush_tx_buffer(self) -> None:
+        self.inner.flush_tx_buffer()
+
+    def shutdown(self) -> None:
+        super().shutdown()
+        self.inner.shutdown()
+
+
+# --------------------------------------------------------------------------- the driver
+
+
+@dataclass(slots=True)
+class _Rx:
+    """One received message's newest good values and when (controller time) they came."""
+
+    frame_id: int
+    timeout_ns: int
+    values: dict[str, int | float]
+    t_ns: int | None = None
+
+    def age(self, now_ns: int) -> int:
+        return AGE_NEVER_NS if self.t_ns is None else now_ns - self.t_ns
+
+
+def _choice_code(codec: FrameCodec, message: str, signal: str, name: str) -> int:
+    choices = codec.message(message).signal(signal).choices
+    for raw, text in choices.items():
+        if text == name:
+            return raw
+    raise CanIoError(
+        f"{message}.{signal} has no value {name!r}; values: {sorted(choices.values())}"
+    )
+
+
+class CanIo:
+    """:class:`~airspring_rt.io.IoPort` over CAN. One thread calls :meth:`read`/:meth:`write`.
+
+    ``bus`` is used as given (the caller opened it, e.g. with :func:`open_bus`); ``bus_factory``
+    opens a replacement after a bus failure (none: keep retrying on ``bus``). :meth:`close`
+    shuts down whichever bus the driver holds last (a reconnect shuts the old one down).
+
+    ``max_frames_per_read`` bounds one read's drain; ``reconnect_backoff_ns`` is the controller
+    time between reconnect attempts; ``socketcan_error_frames`` says whether error frames carry
+    SocketCAN's error classes in their ID (bus-off, restarted): ``None`` detects it from the
+    bus's class, which is right for python-can's SocketCAN interface.
+    """
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        codec: FrameCodec,
+        cfg: StandConfig,
+        *,
+        bus_factory: Callable[[], can.BusABC] | None = None,
+        max_frames_per_read: int = DEFAULT_MAX_FRAMES_PER_READ,
+        reconnect_backoff_ns: int = DEFAULT_RECONNECT_BACKOFF_NS,
+        socketcan_error_frames: bool | None = None,
+    ) -> None:
+        if max_frames_per_read < 1:
+            raise ValueError("max_frames_per_read must be at least 1")
+        if reconnect_backoff_ns < 1:
+            raise ValueError("reconnect_backoff_ns must be positive")
+        self._bus = bus
+        self._codec = codec
+        self._bus_factory = bus_factory
+        self._max_frames = max_frames_per_read
+        self._backoff_ns = reconnect_backoff_ns
+        self._tx = TxSequencer(codec)
+        self._rx = RxChecker(codec)
+        self._socketcan_error_frames_cfg = socketcan_error_frames
+        self._socketcan_error_frames = (
+            _is_socketcan(bus) if socketcan_error_frames is None else socketcan_error_frames
+        )
+
+        pot = cfg.sensors.potentiometer
+        pot_sig = codec.message("ADC_Measurement").signal("PotCounts")
+        if pot_sig.length != pot.adc_bits:
+            raise CanIoError(
+                f"{cfg.source}: sensors.potentiometer.adc_bits is {pot.adc_bits} but the DBC's "
+                f"ADC_Measurement.PotCounts has {pot_sig.length} bits"
+            )
+        self._volts_per_count = pot.adc_full_scale_v / (1 << pot.adc_bits)
+
+        def rx(name: str) -> _Rx:
+            info = codec.message(name)
+            if info.timeout_ms is None:
+                raise CanIoError(f"the DBC gives {name} no RxTimeoutMs")
+            values: dict[str, int | float] = {s.name: 0 for s in info.signals}
+            values.update(_DEFAULTS.get(name, {}))
+            return _Rx(info.frame_id, info.timeout_ms * 1_000_000, values)
+
+        self._io_status = rx("IO_Status")
+        self._adc = rx("ADC_Measurement")
+        self._valve_fb = rx("Valve_Feedback")
+        self._adc_hb = rx("ADC_Heartbeat")
+        self._valve_hb = rx("Valve_Heartbeat")
+        self._io_hb = rx("IO_Heartbeat")
+        self._by_id: dict[int, _Rx] = {
+            r.frame_id: r
+            for r in (
+                self._io_status,
+                self._adc,
+                self._valve_fb,
+                self._adc_hb,
+                self._valve_hb,
+                self._io_hb,
+            )
+        }
+        self._own_ids = frozenset(
+            m.frame_id for m in codec.messages if _CTRL_NODE in m.senders and not m.is_extended_id
+        )
+        self._op_adc = _choice_code(codec, "ADC_Heartbeat", "NodeState", _NODE_OPERATIONAL)
+        self._op_valve = _choice_code(codec, "Valve_Heartbeat", "NodeState", _NODE_OPERATIONAL)
+        self._op_io = _choice_code(codec, "IO_Heartbeat", "NodeState", _NODE_OPERATIONAL)
+        self._valve_cmd_id = codec.frame_id("Valve_Command")
+        self._io_cmd_id = codec.frame_id("IO_Command")
+        self._hb_id = codec.frame_id("CTRL_Heartbeat")
+        hb_period_ms = codec.message("CTRL_Heartbeat").cycle_time_ms
+        if hb_period_ms is None:
+            raise CanIoError("the DBC gives CTRL_Heartbeat no GenMsgCycleTime")
+        self._hb_period_ns = hb_period_ms * 1_000_000
+        self._next_hb_ns: int | None = None
+        self._hb_values: dict[str, float] = {
+            "CtrlState": _choice_code(codec, "CTRL_Heartbeat", "CtrlState", "disarmed"),
+            "CtrlMode": _choice_code(codec, "CTRL_Heartbeat", "CtrlMode", "standby"),
+        }
+
+        # bus health
+        self._tx_failed = False
+        self._rx_fail_streak = 0
+        self._hw_error = False  # BusState.ERROR, or a SocketCAN bus-off error frame
+        self._errframe_bus_off = False
+        self._bus_ok = True
+        self._next_reconnect_ns = 0
+
+        # counters
+        self._frame_errors: dict[FrameError, int] = dict.fromkeys(FrameError, 0)
+        self._frames_rx = 0
+        self._frames_good = 0
+        self._frames_tx = 0
+        self._error_frames = 0
+        self._remote_frames = 0
+        self._fd_frames = 0
+        self._own_id_frames = 0
+        self._send_failures = 0
+        self._encode_failures = 0
+        self._recv_failures = 0
+        self._bus_failures = 0
+        self._reconnects = 0
+        self._reconnect_failures = 0
+        self._drain_limit_hits = 0
+        self._rejected = 0  # io_errors: every received frame not used (see the module doc)
+
+    # ---- the IoPort
+
+    def read(self, now_ns: int) -> Measurements:
+        """Drain the bus (bounded), decode and check, and report. Never raises."""
+        if not self._bus_ok:
+            self._maybe_reconnect(now_ns)
+        bus = self._bus
+        decode = self._rx.decode_checked
+        by_id = self._by_id
+        own_ids = self._own_ids
+        errors = self._frame_errors
+        n = 0
+        good = 0
+        rejected = 0
+        rx_raised = False
+        limit = self._max_frames
+        while n < limit:
+            try:
+                msg = bus.recv(0.0)
+            except Exception:  # a driver error must not unwind the loop
+                self._recv_failures += 1
+                rx_raised = True
+                break
+            if msg is None:
+                break
+            n += 1
+            if msg.is_error_frame:
+                self._error_frames += 1
+                rejected += 1
+                if self._socketcan_error_frames:
+                    self._note_error_frame(msg.arbitration_id)
+                continue
+            if msg.is_remote_frame:
+                self._remote_frames += 1
+                rejected += 1
+                continue
+            if msg.is_fd:
+                self._fd_frames += 1
+                rejected += 1
+                continue
+            fid = msg.arbitration_id
+            if fid in own_ids and not msg.is_extended_id:
+                self._own_id_frames += 1
+                continue
+            error, values = decode(fid, msg.data, msg.is_extended_id)
+            if error is not None:
+                errors[error] += 1
+            if values is None:
+                rejected += 1
+                continue
+            good += 1
+            slot = by_id.get(fid)
+            if slot is not None:
+                slot.values = values
+                slot.t_ns = now_ns
+        else:
+            self._drain_limit_hits += 1
+        self._frames_rx += n
+        self._frames_good += good
+        self._rejected += rejected
+        self._rx_fail_streak = self._rx_fail_streak + 1 if rx_raised else 0
+        try:
+            state_error = bus.state is BusState.ERROR
+        except Exception:
+            state_error = False
+        self._hw_error = state_error or self._errframe_bus_off
+        self._update_bus_ok(now_ns)
+        return self._measurements(now_ns)
+
+    def write(self, outputs: Outputs, now_ns: int) -> None:
+        """Send the two command frames and, when due, the heartbeat. Never raises."""
+        if not self._bus_ok:
+            self._maybe_reconnect(now_ns)
+        x = outputs.valve_opening
+        if not 0.0 <= x <= 1.0:
+            x = 1.0 if x > 1.0 else 0.0  # NaN fails both comparisons: 0
+        ok = self._send_frame(
+            self._valve_cmd_id,
+            "Valve_Command",
+            {"ValveOpeningCmd": x, "ValveEnable": 1 if outputs.valve_enable else 0},
+        )
+        ok &= self._send_frame(
+            self._io_cmd_id,
+            "IO_Command",
+            {
+                "BleedSolenoidEnergise": 1 if outputs.bleed_energised else 0,
+                "ExciterEnable": 1 if outputs.exciter_enable else 0,
+                "WarningBeacon": 1 if outputs.beacon else 0,
+            },
+        )
+        next_hb = self._next_hb_ns
+        if next_hb is None or now_ns >= next_hb:
+            ok &= self._send_frame(self._hb_id, "CTRL_Heartbeat", self._hb_values)
+            period = self._hb_period_ns
+            if next_hb is None:  # the first heartbeat starts the grid
+                next_hb = now_ns + period
+            else:  # the next grid point after now: skipped periods send nothing extra
+                next_hb += ((now_ns - next_hb) // period + 1) * period
+            self._next_hb_ns = next_hb
+        self._tx_failed = not ok
+        self._update_bus_ok(now_ns)
+
+    # ---- the cycle's other inputs
+
+    def set_status(self, state: str, mode: str) -> None:
+        """The supervisor state and control mode the next heartbeats carry: names from the
+        DBC value tables (``CtrlState``: disarmed, armed, fault; ``CtrlMode``: standby, type0,
+        type1, sealed). Raises :class:`CanIoError` for a name not in the table."""
+        codec = self._codec
+        self._hb_values = {
+            "CtrlState": _choice_code(codec, "CTRL_Heartbeat", "CtrlState", state),
+            "CtrlMode": _choice_code(codec, "CTRL_Heartbeat", "CtrlMode", mode),
+        }
+
+    # ---- diagnostics
+
+    @property
+    def bus(self) -> can.BusABC:
+        """The bus in use now (a reconnect replaces it)."""
+        return self._bus
+
+    def stats(self) -> dict[str, int]:
+        """Every counter, since construction.
+
+        ``frames_rx`` = ``frames_good`` + ``error_frames`` + ``remote_frames`` + ``fd_frames``
+        + ``own_id_frames`` + ``unknown_id`` + ``wrong_dlc`` + ``bad_checksum`` +
+        ``out_of_range`` + ``alive_repeat``; ``alive_skip`` frames are among the good ones.
+        """
+        out = {
+            "frames_rx": self._frames_rx,
+            "frames_good": self._frames_good,
+            "frames_tx": self._frames_tx,
+            "error_frames": self._error_frames,
+            "remote_frames": self._remote_frames,
+            "fd_frames": self._fd_frames,
+            "own_id_frames": self._own_id_frames,
+        }
+        for kind, n in self._frame_errors.items():
+            out[kind.value] = n
+        out.update(
+            send_failures=self._send_failures,
+            encode_failures=self._encode_failures,
+            recv_failures=self._recv_failures,
+            bus_failures=self._bus_failures,
+            reconnects=self._reconnects,
+            reconnect_failures=self._reconnect_failures,
+            drain_limit_hits=self._drain_limit_hits,
+            io_errors=self._rejected,
+        )
+        return out
+
+    def diagnostics(self, now_ns: int) -> dict[str, Any]:
+        """Ages, node states and the nodes' own rejected-frame counters (not for the loop)."""
+        names = {r.frame_id: self._codec.name_of(r.frame_id) for r in self._by_id.values()}
+        out: dict[str, Any] = {
+            f"{names[r.frame_id]}_age_ns": r.age(now_ns) for r in self._by_id.values()
+        }
+        for hb in (self._adc_hb, self._valve_hb, self._io_hb):
+            choices = self._codec.message_by_id(hb.frame_id).signal("NodeState").choices
+            raw = int(hb.values["NodeState"])
+            out[f"{names[hb.frame_id]}_node_state"] = choices.get(raw, str(raw))
+        out["Valve_Heartbeat_rx_error_count"] = int(self._valve_hb.values["RxErrorCount"])
+        out["IO_Heartbeat_rx_error_count"] = int(self._io_hb.values["RxErrorCount"])
+        out["bus_ok"] = self._bus_ok
+        return out
+
+    def close(self) -> None:
+        """Shut the bus down (set-up path; errors propagate)."""
+        self._bus.shutdown()
+
+    # ---- internals
+
+    def _send_frame(self, frame_id: int, name: str, values: dict[str, float]) -> bool:
+        try:
+            data = self._tx.encode(name, values)
+        except EncodeError:  # cannot happen for clamped outputs; never unwind the loop
+            self._encode_failures += 1
+            return False
+        msg = can.Message(arbitration_id=frame_id, is_extended_id=False, data=data)
+        try:
+            self._bus.send(msg, 0.0)
+        except Exception:
+            self._send_failures += 1
+            return False
+        self._frames_tx += 1
+        return True
+
+    def _note_error_frame(self, error_class: int) -> None:
+        if error_class & _CAN_ERR_BUSOFF:
+            self._errframe_bus_off = True
+        elif error_class & _CAN_ERR_RESTARTED:
+            self._errframe_bus_off = False
+
+    def _update_bus_ok(self, now_ns: int) -> None:
+        ok = not (self._tx_failed or self._hw_error or self._rx_fail_streak >= RECV_FAILURE_STREAK)
+        if self._bus_ok and not ok:
+            self._bus_failures += 1
+            self._next_reconnect_ns = now_ns + self._backoff_ns
+        self._bus_ok = ok
+
+    def _maybe_reconnect(self, now_ns: int) -> None:
+        factory = self._bus_factory
+        if factory is None or now_ns < self._next_reconnect_ns:
+            return
+        self._next_reconnect_ns = now_ns + self._backoff_ns
+        with contextlib.suppress(Exception):  # the old bus is gone either way
+            self._bus.shutdown()
+        try:
+            bus = factory()
+        except Exception:
+            self._reconnect_failures += 1
+            return  # keep the shut-down bus: every send and recv on it fails, so bus_ok stays
+        self._bus = bus
+        if self._socketcan_error_frames_cfg is None:
+            self._socketcan_error_frames = _is_socketcan(bus)
+        self._reconnects += 1
+        self._rx_fail_streak = 0
+        self._errframe_bus_off = False
+
+    def _measurements(self, now_ns: int) -> Measurements:
+        # The hot path: ages computed once, no method calls per message.
+        never = AGE_NEVER_NS
+        adc, io, vfb = self._adc, self._io_status, self._valve_fb
+        adc_hb, valve_hb, io_hb = self._adc_hb, self._valve_hb, self._io_hb
+        t = adc.t_ns
+        adc_age = never if t is None else now_ns - t
+        t = io.t_ns
+        io_age = never if t is None else now_ns - t
+        t = vfb.t_ns
+        valve_age = never if t is None else now_ns - t
+        t = adc_hb.t_ns
+        adc_hb_fresh = t is not None and now_ns - t < adc_hb.timeout_ns
+        t = valve_hb.t_ns
+        valve_hb_fresh = t is not None and now_ns - t < valve_hb.timeout_ns
+        t = io_hb.t_ns
+        io_hb_fresh = t is not None and now_ns - t < io_hb.timeout_ns
+        a, s, v = adc.values, io.values, vfb.values
+        adc_fresh = adc_age < adc.timeout_ns
+        adc_fault = a["AdcFault"]
+        adc_ok = adc_fresh and adc_hb_fresh and adc_hb.values["NodeState"] == self._op_adc
+        valve_ok = (
+            valve_age < vfb.timeout_ns
+            and valve_hb_fresh
+            and valve_hb.values["NodeState"] == self._op_valve
+        )
+        io_ok = (
+            io_age < io.timeout_ns
+            and io_hb_fresh
+            and io_hb.values["NodeState"] == self._op_io
+            and not s["WatchdogTrip"]
+        )
+        return Measurements(
+            t_ns=now_ns,
+            height_v=a["PotCounts"] * self._volts_per_count,
+            pot_supply_v=float(adc_hb.values["PotSupplyVoltage"]),
+            spring_pressure_gauge_pa=float(a["SpringPressureGauge"]),
+            supply_pressure_gauge_pa=float(a["SupplyPressureGauge"]),
+            valve_position=float(v["ValvePosition"]),
+            bleed_closed=s["BleedClosedFb"] != 0,
+            estop_ok=s["EstopChainOk"] != 0,
+            zone_clear=s["PersonnelZoneClear"] != 0,
+            relief_open=s["ReliefValveOpen"] != 0,
+            exciter_on=s["ExciterEnabledFb"] != 0,
+            height_age_ns=adc_age,
+            pressure_age_ns=adc_age,
+            valve_age_ns=valve_age,
+            io_age_ns=io_age,
+            height_valid=adc_fresh
+            and not (adc_fault or a["PotWireFault"] or a["PotAtRail"] or a["PotSupplyFault"]),
+            pressure_valid=adc_fresh and not (adc_fault or a["SpringPressureFault"]),
+            supply_pressure_valid=adc_fresh and not (adc_fault or a["SupplyPressureFault"]),
+            valve_fault=bool(
+                v["FaultStuck"] or v["FaultNoSupply"] or v["FaultOvertemp"] or v["WatchdogTrip"]
+            ),
+            adc_node_ok=adc_ok,
+            valve_node_ok=valve_ok,
+            io_node_ok=io_ok,
+            bus_ok=self._bus_ok,
+            nodes_ok=adc_ok and valve_ok and io_ok,
+            io_errors=self._rejected,
+        )
+
+
+def _is_socketcan(bus: can.BusABC) -> bool:
+    """Whether error frames carry SocketCAN's error classes (only then is bus-off read there)."""
+    return type(bus).__module__.startswith("can.interfaces.socketcan")
