@@ -1,0 +1,70 @@
+"""The stand-computer side of a two-process rig, for tests/test_two_process.py: the real
+control cycle and CAN driver in real time against a simulator in another process.
+
+Usage: python controller_process.py CONFIG INTERFACE CHANNEL DURATION_S OUT_JSON
+It arms in type 1 after the nodes report, holds height for the duration, disarms, and
+writes what it saw (node health, height statistics, frame counters) to OUT_JSON.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+
+from airspring_rt.app.config_loader import load_config  # noqa: E402
+from airspring_rt.app.rt import RealtimeRunner  # noqa: E402
+from airspring_rt.app.simrig import load_codec  # noqa: E402
+from airspring_rt.cycle import Command, CommandKind, ControlCycle, Mode  # noqa: E402
+from drivers.can_io import CanIo, open_bus  # noqa: E402
+
+
+def main() -> int:
+    cfg_path, interface, channel, duration_s, out = sys.argv[1:6]
+    cfg = load_config(cfg_path)
+    import dataclasses
+
+    can_cfg = dataclasses.replace(cfg.can, interface=interface, channel=channel)
+    io = CanIo(open_bus(can_cfg), load_codec(cfg), cfg, bus_factory=lambda: open_bus(can_cfg))
+    cycle = ControlCycle(cfg, io, time.perf_counter_ns)
+    t_start = time.monotonic_ns()
+    end = t_start + int(float(duration_s) * 1e9)
+    pending = [
+        (t_start + 300_000_000, [Command(CommandKind.MODE, mode=Mode.TYPE1)]),
+        (t_start + 300_000_000, [Command(CommandKind.ARM)]),
+    ]
+    rec: dict[str, object] = {"heights_m": [], "states": [], "results": []}
+    heights: list[float] = rec["heights_m"]  # type: ignore[assignment]
+    states: list[str] = rec["states"]  # type: ignore[assignment]
+    results: list[list[object]] = rec["results"]  # type: ignore[assignment]
+
+    def step(now: int) -> int:
+        cmds: list[Command] = []
+        while pending and pending[0][0] <= now:
+            cmds += pending.pop(0)[1]
+        if now >= end - 200_000_000 and states and states[-1] == "armed":
+            cmds.append(Command(CommandKind.DISARM))
+        r = cycle.run(now, cmds)
+        io.set_status(r.state.value, r.mode.value)
+        heights.append(r.height_m)
+        states.append(r.state.value)
+        results.extend([[c.command.kind.value, c.accepted, c.reason] for c in r.results])
+        return r.exec_ns
+
+    runner = RealtimeRunner(cfg.control.period_ns, step)
+    stats = runner.run(lambda: time.monotonic_ns() >= end)
+    rec["io_stats"] = io.stats()
+    rec["runner"] = {"cycles": stats.cycles, "missed": stats.missed_periods,
+                     "lateness": stats.lateness.summary()}  # fmt: skip
+    rec["design_height_m"] = cfg.spring.design_height_m
+    io.close()
+    Path(out).write_text(json.dumps(rec))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
