@@ -51,9 +51,12 @@ def section(key: str, doc: str = "", default: Any = dataclasses.MISSING) -> Any:
     return field(default=default, metadata=meta)
 
 
-def plain(key: str, doc: str = "", default: Any = dataclasses.MISSING) -> Any:
-    """Declare a non-quantity field (str, int, bool, choice)."""
-    meta = {"key": key, "doc": doc, "lo": None, "hi": None}
+def plain(
+    key: str, doc: str = "", default: Any = dataclasses.MISSING, *, path: bool = False
+) -> Any:
+    """Declare a non-quantity field (str, int, bool, choice). ``path=True``: a file name that
+    the loader resolves relative to the folder of the file it was written in."""
+    meta = {"key": key, "doc": doc, "lo": None, "hi": None, "path": path}
     if default is dataclasses.MISSING:
         return field(metadata=meta)
     return field(default=default, metadata=meta)
@@ -336,7 +339,9 @@ class CanConfig:
     interface: Literal["socketcan", "virtual", "udp_multicast"] = plain("interface")
     channel: str = plain("channel", "socketcan: can0; virtual: any name")
     bitrate_bps: int = count("bitrate", 10_000, 1_000_000, "bus bitrate")
-    dbc: str = plain("dbc", "frame map, relative to the config file's folder", "airspring.dbc")
+    dbc: str = plain(
+        "dbc", "frame map, relative to the folder of the file naming it", "airspring.dbc", path=True
+    )
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -41,6 +41,10 @@ id     name                           params                                    
 31004  STAND_RESET                    none                                          RESET
 31005  STAND_RECORD                   p1: 1 start / 0 stop                          RECORD_*
 31006  STAND_WEIGHT_RATE              p1: known weight rate, N/s (negative: drain)  WEIGHT_RATE
+31007  STAND_SIM_FAULT                p1: index in SIM_FAULT_NAMES, p2: value,      SIM_FAULT
+                                      p3: 1 set / 0 clear (embedded simulator only)
+31008  STAND_SIM_INPUT                p1: 0 estop / 1 personnel_zone, p2: 1 good    SIM_INPUT
+                                      (released/clear) / 0 bad (simulator only)
 512    MAV_CMD_REQUEST_MESSAGE        p1: 0 HEARTBEAT, 1 SYS_STATUS, 148 AUTOPILOT_VERSION (link)
 520    MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES                                       (link)
 other  anything else                  → COMMAND_ACK UNSUPPORTED at once (e.g. MAVProxy's 410)
@@ -166,10 +170,14 @@ __all__ = [
     "MAV_CMD_STAND_RESET",
     "MAV_CMD_STAND_SEAL",
     "MAV_CMD_STAND_SET_HEIGHT",
+    "MAV_CMD_STAND_SIM_FAULT",
+    "MAV_CMD_STAND_SIM_INPUT",
     "MAV_CMD_STAND_STEP",
     "MAV_CMD_STAND_WEIGHT_RATE",
     "MODE_NUMBERS",
     "NAMED_VALUES",
+    "SIM_FAULT_NAMES",
+    "SIM_INPUT_NAMES",
     "SYS_STATUS_BITS",
     "Inbound",
     "InboundKind",
@@ -206,6 +214,16 @@ MAV_CMD_STAND_EXCITER: Final = 31003
 MAV_CMD_STAND_RESET: Final = 31004
 MAV_CMD_STAND_RECORD: Final = 31005
 MAV_CMD_STAND_WEIGHT_RATE: Final = 31006
+MAV_CMD_STAND_SIM_FAULT: Final = 31007
+MAV_CMD_STAND_SIM_INPUT: Final = 31008
+#: Fault names of the simulator, in the order of STAND_SIM_FAULT's p1 (sim_plant.faults.FAULTS;
+#: tests/test_mavlink_link.py checks that the two agree).
+SIM_FAULT_NAMES: Final = (
+    "valve_stuck", "valve_node_silent", "adc_node_silent", "io_node_silent",
+    "height_sensor_open", "height_sensor_frozen", "pressure_sensor_open", "leak",
+    "supply_lost", "bus_off", "frame_corruption",
+)  # fmt: skip
+SIM_INPUT_NAMES: Final = ("estop", "personnel_zone")
 
 #: HEARTBEAT custom_mode and DO_SET_MODE param2 ↔ the stand's modes. The one mode table.
 CUSTOM_MODES: Final[Mapping[int, Mode]] = {
@@ -232,10 +250,20 @@ class InboundKind(enum.StrEnum):
     RESET = "reset"
     RECORD_START = "record_start"
     RECORD_STOP = "record_stop"
+    SIM_FAULT = "sim_fault"
+    SIM_INPUT = "sim_input"
 
 
 _CYCLE_KINDS: Final = frozenset(
-    k for k in InboundKind if k not in (InboundKind.RECORD_START, InboundKind.RECORD_STOP)
+    k
+    for k in InboundKind
+    if k
+    not in (
+        InboundKind.RECORD_START,
+        InboundKind.RECORD_STOP,
+        InboundKind.SIM_FAULT,
+        InboundKind.SIM_INPUT,
+    )
 )
 
 
@@ -253,6 +281,7 @@ class Inbound:
     signed: bool  # carried a valid signature with our key (False when signing is off)
     received_ns: int
     token: int = 0  # identifies the command for retransmission handling
+    params: tuple[float, ...] = ()  # p1..p7 as received (SIM_FAULT / SIM_INPUT use them)
 
     def to_command(self, seq: int = 0) -> Command | None:
         """The cycle's :class:`Command` for this request, or None for RECORD_START/STOP."""
@@ -293,6 +322,21 @@ def _set_mode(p2: float) -> _Mapped | str:
     return (InboundKind.MODE, 0.0, mode)
 
 
+def _sim_fault(p: Sequence[float]) -> _Mapped | str:
+    i = p[0]
+    if not (math.isfinite(i) and i == int(i) and 0 <= int(i) < len(SIM_FAULT_NAMES)):
+        return f"sim fault: p1 must index SIM_FAULT_NAMES (0..{len(SIM_FAULT_NAMES) - 1})"
+    if p[2] not in (0.0, 1.0) or not math.isfinite(p[1]):
+        return "sim fault: p3 must be 1 (set) or 0 (clear), p2 finite"
+    return (InboundKind.SIM_FAULT, p[1], None)
+
+
+def _sim_input(p: Sequence[float]) -> _Mapped | str:
+    if p[0] not in (0.0, 1.0) or p[1] not in (0.0, 1.0):
+        return "sim input: p1 0 estop / 1 personnel_zone, p2 1 good / 0 bad"
+    return (InboundKind.SIM_INPUT, p[1], None)
+
+
 # command id -> params (p1..p7) -> mapped request, or a reason to refuse it at once
 _COMMANDS: Final[Mapping[int, Callable[[Sequence[float]], _Mapped | str]]] = {
     mavlink.MAV_CMD_COMPONENT_ARM_DISARM: lambda p: _flag(
@@ -310,7 +354,10 @@ _COMMANDS: Final[Mapping[int, Callable[[Sequence[float]], _Mapped | str]]] = {
         p[0], InboundKind.RECORD_START, InboundKind.RECORD_STOP, "record"
     ),
     MAV_CMD_STAND_WEIGHT_RATE: lambda p: _finite(InboundKind.WEIGHT_RATE, p[0], "weight rate"),
+    MAV_CMD_STAND_SIM_FAULT: _sim_fault,
+    MAV_CMD_STAND_SIM_INPUT: _sim_input,
 }
+
 
 #: A repeat (confirmation > 0) of the same command within this window is a retransmission.
 RETRANSMIT_WINDOW_NS: Final = 3_000_000_000
@@ -981,6 +1028,7 @@ class MavlinkComponent:
                 signed=self._key is not None,
                 received_ns=now,
                 token=self._token,
+                params=tuple(params),
             )
         )
 
@@ -1597,6 +1645,18 @@ class MavlinkClient:
 
     def record(self, start: bool) -> tuple[bool, int, str]:
         return self.command(MAV_CMD_STAND_RECORD, [1 if start else 0])
+
+    def sim_fault(self, name: str, value: float = 0.0, *, on: bool = True) -> tuple[bool, int, str]:
+        """Inject (or clear) a fault in the daemon's embedded simulator."""
+        return self.command(
+            MAV_CMD_STAND_SIM_FAULT, [SIM_FAULT_NAMES.index(name), value, 1 if on else 0]
+        )
+
+    def sim_input(self, name: str, good: bool) -> tuple[bool, int, str]:
+        """Set the embedded simulator's E-stop chain / personnel-zone input."""
+        return self.command(
+            MAV_CMD_STAND_SIM_INPUT, [SIM_INPUT_NAMES.index(name), 1 if good else 0]
+        )
 
     def weight_rate(self, rate_n_s: float) -> tuple[bool, int, str]:
         return self.command(MAV_CMD_STAND_WEIGHT_RATE, [rate_n_s])

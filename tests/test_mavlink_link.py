@@ -285,7 +285,12 @@ def test_mode_table_is_one_to_one_and_kinds_match_the_cycle() -> None:
     assert sorted(CUSTOM_MODES) == [0, 1, 2, 3]
     assert set(CUSTOM_MODES.values()) == set(Mode)
     for k in InboundKind:
-        if k in (InboundKind.RECORD_START, InboundKind.RECORD_STOP):
+        if k in (
+            InboundKind.RECORD_START,
+            InboundKind.RECORD_STOP,
+            InboundKind.SIM_FAULT,
+            InboundKind.SIM_INPUT,
+        ):
             continue
         assert CommandKind(k.value).value == k.value
 
@@ -822,3 +827,10 @@ def test_pymavlink_mavutil_as_a_plain_ground_station(stand: Stand) -> None:
             conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
     finally:
         conn.close()
+
+
+def test_sim_fault_names_match_the_simulator() -> None:
+    from drivers.mavlink_link import SIM_FAULT_NAMES
+    from sim_plant.faults import FAULTS
+
+    assert tuple(FAULTS) == SIM_FAULT_NAMES

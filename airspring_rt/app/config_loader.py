@@ -195,6 +195,10 @@ def build(cls: type[T], data: Any, path: str, origin: _Origin) -> T:
     for f in fields:
         key = f.metadata["key"]
         sub = f"{path}.{key}" if path else key
+        if key not in data and f.metadata.get("path") and f.default is not dataclasses.MISSING:
+            file, _ = origin.of(path) if path else (origin.top_file, None)
+            kwargs[f.name] = str((Path(file).parent / str(f.default)).resolve())
+            continue
         kind, extra = _field_kind(hints[f.name])
         if key not in data:
             if f.default is not dataclasses.MISSING:
@@ -224,6 +228,9 @@ def build(cls: type[T], data: Any, path: str, origin: _Origin) -> T:
         elif kind == "str":
             if not isinstance(raw, str) or not raw:
                 raise origin.error(sub, "must be a non-empty string", found=raw)
+            if f.metadata.get("path"):
+                file, _ = origin.of(sub)
+                raw = str((Path(file).parent / raw).resolve())
             kwargs[f.name] = raw
         elif kind == "int":
             if isinstance(raw, bool) or not isinstance(raw, int):

@@ -24,9 +24,9 @@ from sim_plant.stand import SimulatedStand
 
 
 def dbc_path(cfg: StandConfig) -> Path:
-    """The frame map named by ``can.dbc``, relative to the config file's folder."""
-    base = Path(cfg.source).parent if cfg.source != "<memory>" else Path("config")
-    return (base / cfg.can.dbc).resolve()
+    """The frame map named by ``can.dbc`` (the loader made it absolute, relative to the file
+    that named it)."""
+    return Path(cfg.can.dbc)
 
 
 def load_codec(cfg: StandConfig) -> FrameCodec:
