@@ -52,14 +52,14 @@ def test_controller_and_simulator_in_two_processes(netns: str, tmp_path: Path) -
     sim = subprocess.Popen(
         ["ip", "netns", "exec", netns, sys.executable, "-m", "sim_plant.process",
          "--config", str(cfg), "--interface", "udp_multicast", "--channel", GROUP,
-         "--duration", "6", "--status-file", str(sim_status)],
+         "--duration", "8", "--status-file", str(sim_status)],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     try:
         ctrl = subprocess.run(
             ["ip", "netns", "exec", netns, sys.executable,
              str(ROOT / "tests" / "rig" / "controller_process.py"),
-             str(cfg), "udp_multicast", GROUP, "4", str(ctrl_out)],
+             str(cfg), "udp_multicast", GROUP, "6", str(ctrl_out)],
             cwd=ROOT, capture_output=True, text=True, timeout=60, check=False,
         )  # fmt: skip
         assert ctrl.returncode == 0, ctrl.stderr[-2000:]
@@ -75,8 +75,9 @@ def test_controller_and_simulator_in_two_processes(netns: str, tmp_path: Path) -
     states = rec["states"]
     assert "armed" in states
     armed = [h for h, s in zip(rec["heights_m"], states, strict=True) if s == "armed"]
-    dev = [abs(h - rec["design_height_m"]) for h in armed[250:]]  # after a second armed
-    assert dev and max(dev) < 0.02 * IN_M
+    # the last second armed: back at height after the vent that preceded arming
+    dev = [abs(h - rec["design_height_m"]) for h in armed[-300:-50]]
+    assert len(armed) > 500 and max(dev) < 0.01 * IN_M, (len(armed), max(dev) / IN_M)
     io = rec["io_stats"]
     assert io["frames_good"] > 1000 and io["io_errors"] == 0
     sim_counts = json.loads(sim_status.read_text())

@@ -70,6 +70,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-plot", action="store_true", help="do not redraw plot.png")
     r.add_argument("--json", action="store_true", help="machine-readable output")
     r.set_defaults(func=_cmd_report)
+
+    from airspring_rt.app.ctl_ops import add_parsers
+
+    add_parsers(sub)
     return p
 
 
@@ -77,6 +81,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        if getattr(args, "func", None) is not None and args.func.__module__.endswith("ctl_ops"):
+            from airspring_rt.app.ctl_ops import run_op
+
+            return run_op(args)
         code: int = args.func(args)
     except ConfigError as exc:
         print(f"airspringctl: {exc}", file=sys.stderr)

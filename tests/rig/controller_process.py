@@ -33,10 +33,8 @@ def main() -> int:
     cycle = ControlCycle(cfg, io, time.perf_counter_ns)
     t_start = time.monotonic_ns()
     end = t_start + int(float(duration_s) * 1e9)
-    pending = [
-        (t_start + 300_000_000, [Command(CommandKind.MODE, mode=Mode.TYPE1)]),
-        (t_start + 300_000_000, [Command(CommandKind.ARM)]),
-    ]
+    pending = [(t_start, [Command(CommandKind.MODE, mode=Mode.TYPE1)])]
+    next_arm = [t_start]  # retried every 100 ms until the nodes are up and arming is accepted
     rec: dict[str, object] = {"heights_m": [], "states": [], "results": []}
     heights: list[float] = rec["heights_m"]  # type: ignore[assignment]
     states: list[str] = rec["states"]  # type: ignore[assignment]
@@ -46,7 +44,11 @@ def main() -> int:
         cmds: list[Command] = []
         while pending and pending[0][0] <= now:
             cmds += pending.pop(0)[1]
-        if now >= end - 200_000_000 and states and states[-1] == "armed":
+        armed = bool(states) and states[-1] == "armed"
+        if not armed and now >= next_arm[0] and now < end - 1_500_000_000:
+            cmds.append(Command(CommandKind.ARM))
+            next_arm[0] = now + 100_000_000
+        if now >= end - 200_000_000 and armed:
             cmds.append(Command(CommandKind.DISARM))
         r = cycle.run(now, cmds)
         io.set_status(r.state.value, r.mode.value)

@@ -1,0 +1,236 @@
+"""airspringd as a subprocess on config/sim.yaml (real time, the simulated stand behind CAN,
+real UDP on loopback), driven only through airspringctl — and through a third-party MAVLink
+client (pymavlink's mavutil as a plain ground station)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import stat
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import ROOT
+
+BIN = Path(sys.executable).parent
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@dataclass
+class Daemon:
+    proc: subprocess.Popen[str]
+    config: Path
+    port: int
+    record_dir: Path
+
+    def ctl(self, *args: str, timeout: float = 15.0) -> subprocess.CompletedProcess[str]:
+        head = 2 if args[0] == "sim" else 1  # `sim input` / `sim fault` take --config after
+        cmd = [str(BIN / "airspringctl"), *args[:head], "--config", str(self.config), *args[head:]]
+        return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, check=False)
+
+    def status(self) -> dict[str, object]:
+        r = self.ctl("status", "--json")
+        assert r.returncode == 0, r.stderr
+        out: dict[str, object] = json.loads(r.stdout)
+        return out
+
+    def wait_state(self, state: str, timeout_s: float = 10.0) -> dict[str, object]:
+        deadline = time.monotonic() + timeout_s
+        st: dict[str, object] = {}
+        while time.monotonic() < deadline:
+            st = self.status()
+            if st["state"] == state:
+                return st
+            time.sleep(0.2)
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+        _, err = self.proc.communicate(timeout=10)
+        events = [ln for ln in err.splitlines() if '"trip"' in ln or '"state"' in ln]
+        raise AssertionError(f"state never became {state}: {st['state']}; events: {events[-8:]}")
+
+
+def _write_config(tmp: Path, port: int, extra: str = "") -> Path:
+    cfg = tmp / "stand.yaml"
+    cfg.write_text(
+        f"base: {ROOT / 'config' / 'sim.yaml'}\n"
+        f'daemon:\n  mavlink:\n    address: "127.0.0.1:{port}"\n{extra}'
+    )
+    return cfg
+
+
+def _start(tmp: Path, extra: str = "") -> Daemon:
+    port = _free_port()
+    cfg = _write_config(tmp, port, extra)
+    rec = tmp / "runs"
+    proc = subprocess.Popen(
+        [str(BIN / "airspringd"), "--config", str(cfg), "--record-dir", str(rec)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp,
+    )  # fmt: skip
+    d = Daemon(proc, cfg, port, rec)
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise AssertionError(f"airspringd exited {proc.returncode}: {proc.stderr.read()}")
+        r = d.ctl("status", "--json", timeout=5)
+        if r.returncode == 0:
+            return d
+        time.sleep(0.3)
+    proc.kill()
+    raise AssertionError("airspringd did not answer")
+
+
+@pytest.fixture
+def daemon(tmp_path: Path) -> Iterator[Daemon]:
+    d = _start(tmp_path)
+    yield d
+    if d.proc.poll() is None:
+        d.proc.send_signal(signal.SIGTERM)
+        try:
+            d.proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            d.proc.kill()
+            d.proc.wait()
+
+
+def test_operator_session_through_airspringctl(daemon: Daemon) -> None:
+    """arm, type 1, step, exciter, a trip injected into the simulator, reset, disarm; the
+    status shows each transition; SIGTERM ends with exit 0 and safe outputs confirmed."""
+    st = daemon.wait_state("disarmed", timeout_s=15)
+    assert st["armed"] is False
+    assert daemon.ctl("mode", "type1").returncode == 0
+    r = daemon.ctl("arm")
+    assert r.returncode == 0, r.stdout + r.stderr
+    st = daemon.wait_state("armed")
+    assert st["mode"] == "type1"
+    assert daemon.ctl("step", "0.05 in").returncode == 0
+    time.sleep(1.0)
+    assert daemon.ctl("exciter", "request").returncode == 0
+    # a trip: the E-stop chain opens in the simulator
+    assert daemon.ctl("sim", "input", "estop", "pressed").returncode == 0
+    st = daemon.wait_state("fault")
+    r = daemon.ctl("reset")
+    assert r.returncode == 1 and "refused" in r.stderr  # the trip is still active
+    assert daemon.ctl("sim", "input", "estop", "released").returncode == 0
+    time.sleep(0.5)
+    assert daemon.ctl("reset").returncode == 0
+    st = daemon.wait_state("disarmed")
+    assert st["armed"] is False  # a reset never arms
+    assert daemon.ctl("disarm").returncode == 0
+    daemon.proc.send_signal(signal.SIGTERM)
+    _, err = daemon.proc.communicate(timeout=15)
+    assert daemon.proc.returncode == 0, err[-2000:]
+    stopped = [json.loads(ln) for ln in err.splitlines() if '"stopped"' in ln]
+    assert stopped and stopped[-1]["safe_outputs_confirmed"] is True
+    assert list(daemon.record_dir.glob("*.mcap"))
+
+
+def test_refusals_have_reasons_and_exit_codes(daemon: Daemon, tmp_path: Path) -> None:
+    daemon.wait_state("disarmed", timeout_s=15)
+    r = daemon.ctl("set-height", "3 in")  # beyond the stops
+    assert r.returncode == 1 and "outside" in r.stderr
+    r = daemon.ctl("set-height", "3 kg")
+    assert r.returncode == 2
+    r = daemon.ctl("params", "set", "CTL_G0_SCALE", "50")  # out of range
+    assert r.returncode == 1
+    r = daemon.ctl("params", "get", "CTL_G0_SCALE")
+    assert r.returncode == 0 and "1.0" in r.stdout
+    # an unreachable daemon: distinct exit status within a few seconds
+    (tmp_path / "x").mkdir()
+    dead = _write_config(tmp_path / "x", _free_port())
+    t0 = time.monotonic()
+    r = subprocess.run(
+        [str(BIN / "airspringctl"), "status", "--config", str(dead)],
+        capture_output=True, text=True, timeout=15, check=False,
+    )  # fmt: skip
+    assert r.returncode == 3 and time.monotonic() - t0 < 5.0
+    # malformed MAVLink datagrams are ignored; the daemon keeps answering
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        for _ in range(50):
+            s.sendto(os.urandom(40), ("127.0.0.1", daemon.port))
+    assert daemon.status()["state"] == "disarmed"
+
+
+def test_third_party_ground_station_lists_params_and_arms(daemon: Daemon) -> None:
+    from pymavlink import mavutil
+
+    daemon.wait_state("disarmed", timeout_s=15)
+    gcs = mavutil.mavlink_connection(
+        f"udpout:127.0.0.1:{daemon.port}", source_system=255, source_component=190
+    )
+    try:
+        gcs.mav.heartbeat_send(
+            mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0
+        )
+        hb = gcs.wait_heartbeat(timeout=5)
+        assert hb is not None
+        gcs.target_system, gcs.target_component = hb.get_srcSystem(), hb.get_srcComponent()
+        gcs.mav.param_request_list_send(gcs.target_system, gcs.target_component)
+        names = set()
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline and len(names) < 5:
+            m = gcs.recv_match(type="PARAM_VALUE", blocking=True, timeout=1)
+            if m is not None:
+                names.add(m.param_id)
+        assert "CTL_G0_SCALE" in names
+        arm = mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM
+        gcs.mav.command_long_send(
+            gcs.target_system, gcs.target_component, arm, 0, 1, 0, 0, 0, 0, 0, 0
+        )
+        ack = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=5)
+        assert ack is not None and ack.result == mavutil.mavlink.MAV_RESULT_ACCEPTED
+    finally:
+        gcs.close()
+    daemon.wait_state("armed")
+
+
+def test_signed_commands(tmp_path: Path) -> None:
+    """With a key configured, unsigned commands are refused; airspringctl signs with the key
+    from the same config and is accepted; a world-readable key is refused at start."""
+    key = tmp_path / "mavlink.key"
+    key.write_bytes(os.urandom(32))
+    key.chmod(stat.S_IRUSR | stat.S_IWUSR)
+    d = _start(tmp_path, extra=f"    signing_key: {key}\n")
+    try:
+        d.wait_state("disarmed", timeout_s=15)
+        assert d.ctl("mode", "type1").returncode == 0
+        from drivers.mavlink_link import MavlinkClient
+
+        c = MavlinkClient("127.0.0.1", d.port, timeout_s=2.0)
+        ok, _, reason = c.arm()
+        assert not ok and "unsigned" in reason.lower()
+    finally:
+        d.proc.send_signal(signal.SIGTERM)
+        d.proc.wait(timeout=10)
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    key.chmod(0o644)
+    port = _free_port()
+    cfg = _write_config(bad, port, extra=f"    signing_key: {key}\n")
+    r = subprocess.run(
+        [str(BIN / "airspringd"), "--config", str(cfg), "--no-record", "--duration", "1"],
+        capture_output=True, text=True, timeout=30, check=False,
+    )  # fmt: skip
+    assert r.returncode == 2 and "mode" in (r.stderr + r.stdout).lower()
+
+
+def test_bad_config_exits_2_naming_the_key(tmp_path: Path) -> None:
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text(f"base: {ROOT / 'config' / 'sim.yaml'}\ncontrol:\n  loop_rate: '5 kg'\n")
+    r = subprocess.run(
+        [str(BIN / "airspringd"), "--config", str(cfg)],
+        capture_output=True, text=True, timeout=30, check=False,
+    )  # fmt: skip
+    assert r.returncode == 2 and "control.loop_rate" in r.stderr
