@@ -3,7 +3,7 @@ the plant or a fault injection, with its detection time, action, outputs, latch 
 
 Each scenario's ``expect:`` names the interlock, the stimulus time, the action and the final
 state; the generic test checks those, the specific tests below check the rest. The I/O path is
-a parameter (``IO_PATHS``) so the CAN path can be added when its runner hook lands.
+and every scenario runs through both I/O paths (``IO_PATHS``): in memory and over CAN.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from airspring_rt.interlocks import TABLE
 from tests.conftest import IN_M, PSI_PA, ROOT
 
 SAFETY = ROOT / "tests" / "scenarios" / "safety"
-IO_PATHS = ["direct"]  # add "can" once the lockstep runner builds the simulated CAN rig
+IO_PATHS = ["direct", "can"]
 BOUND_NS = {i.name: i.bound_ns for i in TABLE}
 ACTION = {i.name: i.action.label for i in TABLE}
 

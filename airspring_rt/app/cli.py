@@ -46,6 +46,24 @@ def _cmd_report(args: argparse.Namespace) -> int:
     return report_command(Path(args.path), plot=not args.no_plot, as_json=bool(args.json))
 
 
+def _cmd_recover(args: argparse.Namespace) -> int:
+    """Rewrite a crashed (or complete) MCAP file into a complete, indexed copy."""
+    from drivers.recorder import recover
+
+    src = Path(args.src)
+    dst = Path(args.dst) if args.dst else src.with_name(f"{src.stem}.recovered{src.suffix}")
+    try:
+        if not src.is_file():
+            raise FileNotFoundError(f"{src}: no such file (or not a regular file)")
+        count = recover(src, dst)
+    except Exception as exc:  # noqa: BLE001 - any failure is a one-line reason and exit 2
+        reason = " ".join(str(exc).split()) or type(exc).__name__
+        print(f"airspringctl recover: {reason}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    print(f"{dst}: {count} messages recovered from {src}")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="airspringctl", description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="command", required=True)
@@ -70,6 +88,13 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-plot", action="store_true", help="do not redraw plot.png")
     r.add_argument("--json", action="store_true", help="machine-readable output")
     r.set_defaults(func=_cmd_report)
+
+    rc = sub.add_parser(
+        "recover", help="rewrite a crashed MCAP file (no summary) into a complete, indexed copy"
+    )
+    rc.add_argument("src", help="MCAP file, e.g. one left by a killed daemon")
+    rc.add_argument("dst", nargs="?", default=None, help="output (default SRC.recovered.mcap)")
+    rc.set_defaults(func=_cmd_recover)
 
     from airspring_rt.app.ctl_ops import add_parsers
 

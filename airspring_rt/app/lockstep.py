@@ -21,6 +21,7 @@ from airspring_rt.app.scenario import Action, Scenario
 from airspring_rt.cycle import Command, CommandKind, ControlCycle, CycleReport, Mode, State
 from airspring_rt.io import IoPort
 from drivers.recorder import McapRecorder, schema_for_fields
+from airspring_rt.app.simrig import SimCanRig, build_sim_can
 from sim_plant.stand import DirectIo, SimulatedStand
 
 CYCLE_TOPIC = "/airspring/cycle"
@@ -32,7 +33,7 @@ COLUMNS = (
     "t_s", "height_m", "height_command_m", "height_target_m", "height_error_m",
     "pressure_gauge_pa", "valve_command", "valve_position", "flow_command_kg_s",
     "weight_n", "true_height_m", "true_pressure_gauge_pa", "exciter_enabled", "bleed_open",
-    "armed", "exec_ns", "integral_vs", "feedforward_kg_s", "saturated",
+    "armed", "exec_ns", "integral_vs", "feedforward_kg_s", "saturated", "io_errors",
 )  # fmt: skip
 
 _REPORT_FIELDS = {
@@ -114,7 +115,15 @@ class LockstepRunner:
         self.scn = scenario
         cfg = scenario.cfg
         self.stand = SimulatedStand(cfg, scenario.weight_n, scenario.start)  # type: ignore[arg-type]
-        self.io: IoPort = make_io(self.stand) if make_io else DirectIo(self.stand)
+        self.rig: SimCanRig | None = None
+        if make_io is not None:
+            self.io: IoPort = make_io(self.stand)
+        elif scenario.io == "can":
+            seed = cfg.sim.seed if cfg.sim is not None else 0
+            self.rig = build_sim_can(cfg, self.stand, seed=seed)
+            self.io = self.rig.io
+        else:
+            self.io = DirectIo(self.stand)
         self.cycle = ControlCycle(cfg, self.io, time.perf_counter_ns)
         self.recorder = recorder
         self.period_ns = cfg.control.period_ns
@@ -198,11 +207,12 @@ class LockstepRunner:
         elif do == "input":
             io = self.io
             name, value = args["name"], args["value"]
-            if isinstance(io, DirectIo):
+            inputs: Any = self.rig.ecus if self.rig is not None else io
+            if isinstance(io, DirectIo) or self.rig is not None:
                 if name == "estop":
-                    io.estop_ok = value == "released"
+                    inputs.estop_ok = value == "released"
                 else:
-                    io.zone_clear = value == "clear"
+                    inputs.zone_clear = value == "clear"
             detail = f"{name} {value}"
         self.commands.append(
             {"t_s": t_ns * 1e-9, "do": do, "accepted": True, "reason": detail, "line": a.line}
@@ -211,6 +221,25 @@ class LockstepRunner:
         return out
 
     # -- the run --------------------------------------------------------------------------
+
+    #: ``io: can``: nodes boot and report "operational" in their next heartbeat after the first
+    #: command; this long before t = 0 the runner exchanges frames with the plant held still.
+    WARM_UP_NS = 200_000_000
+
+    def _warm_up(self) -> None:
+        """The nodes and the driver handshake before the scenario's t = 0 (the daemon does the
+        same at start-up): the cycle runs disarmed, the nodes take its (safe) commands, the
+        plant is held in its initial state so the scenario starts from the same physical state
+        as with ``io: direct``; nothing is recorded."""
+        rig = self.rig
+        assert rig is not None
+        period = self.period_ns
+        for k in range(self.WARM_UP_NS // period, 0, -1):
+            t = -k * period
+            rig.ecus.transmit(t)
+            r = self.cycle.run(t, ())
+            rig.io.set_status(r.state.value, r.mode.value)
+            rig.ecus.receive(t)
 
     def run(self) -> RunResult:
         scn = self.scn
@@ -227,6 +256,8 @@ class LockstepRunner:
         h_design = scn.cfg.spring.design_height_m
         del h_design
         p_atm = self.stand.params.atmospheric_pressure_abs_pa
+        if self.rig is not None:
+            self._warm_up()
         wall0 = time.perf_counter()
         r: CycleReport | None = None
         for k in range(n_cycles):
@@ -244,7 +275,14 @@ class LockstepRunner:
                 for p in due:
                     labels[p.command.seq] = (p.label, None)
                     cmds.append(p.command)
+            rig = self.rig
+            if rig is not None:
+                rig.sync_faults()
+                rig.ecus.transmit(t)
             r = self.cycle.run(t, cmds)
+            if rig is not None:
+                rig.io.set_status(r.state.value, r.mode.value)
+                rig.ecus.receive(t)
             for res in r.results:
                 label, line = labels.pop(res.command.seq, (res.command.kind.value, None))
                 self.commands.append(
@@ -286,12 +324,15 @@ class LockstepRunner:
             cols["integral_vs"].append(r.integral_vs)
             cols["feedforward_kg_s"].append(r.feedforward_kg_s)
             cols["saturated"].append(float(r.saturated))
+            cols["io_errors"].append(float(r.io_errors))
             if rec is not None:
                 rec.write(CYCLE_TOPIC, t, report_to_dict(r))
                 rec.write(PLANT_TOPIC, t, truth)
             if k < n_cycles - 1:
                 self.stand.advance(dt_s)
         wall = time.perf_counter() - wall0
+        if self.rig is not None:
+            self.rig.close()
         assert r is not None
         final = {"state": r.state.value, "mode": r.mode.value, "exciter_enabled": r.exciter_enabled}
         return RunResult(

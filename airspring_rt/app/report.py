@@ -172,7 +172,8 @@ def report_command(path: Path, *, plot: bool = True, as_json: bool = False) -> i
         print(json.dumps(result, indent=2))
         return 0
     m = result["metrics"]
-    print(f"{mcap}: {len(cols['t_s'])} cycles over {cols['t_s'][-1]:.2f} s")
+    t_s = cols["t_s"]  # daemon recordings are on the monotonic clock: print the span
+    print(f"{mcap}: {len(t_s)} cycles over {t_s[-1] - t_s[0]:.2f} s")
     for k, v in m.items():
         if v is None:
             continue
