@@ -18,10 +18,10 @@ from typing import Any
 import numpy as np
 
 from airspring_rt.app.scenario import Action, Scenario
+from airspring_rt.app.simrig import SimCanRig, build_sim_can
 from airspring_rt.cycle import Command, CommandKind, ControlCycle, CycleReport, Mode, State
 from airspring_rt.io import IoPort
 from drivers.recorder import McapRecorder, schema_for_fields
-from airspring_rt.app.simrig import SimCanRig, build_sim_can
 from sim_plant.stand import DirectIo, SimulatedStand
 
 CYCLE_TOPIC = "/airspring/cycle"
