@@ -31,6 +31,9 @@ Every process started here is stopped by its PID: the C loop ends on its own aft
 then SIGKILL, by PID if it outlives it. SCHED_FIFO processes are bounded the same way (and by
 the kernel's RT throttling, 95 % of each second). The whole run takes ≈ 45 s at the default 10 s.
 
+Lateness, in both loops, is the residual after whole missed periods are skipped: below one
+period by construction; what lies beyond is counted as missed periods (printed per row).
+
 Run: ``.venv/bin/python benchmarks/bench_runner.py [--duration 10] [--no-fifo]``
 """
 
@@ -340,7 +343,9 @@ def main(argv: list[str] | None = None) -> int:
         f"bench_runner: {RATE_HZ} Hz, {args.duration:g} s per measurement, "
         f"{os.cpu_count()} CPUs, {os.uname().release}; per row the C loop, then the daemon "
         "(sequential, not concurrent). Daemon quantiles are histogram bucket upper edges "
-        "(≤ 26 % above the true value); C quantiles exact (nearest rank).",
+        "(≤ 26 % above the true value); C quantiles exact (nearest rank). Lateness is the "
+        "residual after whole missed periods are skipped (both loops), so it stays below one "
+        "period by construction: the tail beyond is the missed-periods count.",
     ]
     with tempfile.TemporaryDirectory(prefix="bench_runner_") as td:
         tmp = Path(td)

@@ -82,3 +82,72 @@ def test_controller_and_simulator_in_two_processes(netns: str, tmp_path: Path) -
     assert io["frames_good"] > 1000 and io["io_errors"] == 0
     sim_counts = json.loads(sim_status.read_text())
     assert sim_counts  # the simulator wrote its counters
+
+
+def test_sigkill_of_the_daemon_leaves_the_nodes_safe(netns: str, tmp_path: Path) -> None:
+    """airspringd (CAN on udp_multicast) against airspring-sim in another process: armed, then
+    SIGKILL — no software of ours runs any more; the simulated valve and I/O nodes' watchdogs
+    close the valve, open the bleed and switch the exciter off by themselves."""
+    import signal
+    import time
+
+    port = 14_600
+    cfg = tmp_path / "stand.yaml"
+    cfg.write_text(
+        f"base: {ROOT / 'config' / 'sim.yaml'}\n"
+        "sim: null\n"
+        f"can:\n  interface: udp_multicast\n  channel: {GROUP}\n"
+        f'daemon:\n  mavlink:\n    address: "127.0.0.1:{port}"\n'
+    )
+    sim_status = tmp_path / "sim.json"
+    ns = ["ip", "netns", "exec", netns]
+    sim = subprocess.Popen(
+        [*ns, sys.executable, "-m", "sim_plant.process", "--config", str(ROOT / "config/sim.yaml"),
+         "--interface", "udp_multicast", "--channel", GROUP, "--duration", "9",
+         "--status-file", str(sim_status)],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    d = subprocess.Popen(
+        [*ns, str(Path(sys.executable).parent / "airspringd"), "--config", str(cfg), "--no-record"],
+        cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+
+    def ctl(*args: str) -> subprocess.CompletedProcess[str]:
+        cmd = [
+            *ns,
+            str(Path(sys.executable).parent / "airspringctl"),
+            args[0],
+            "--config",
+            str(cfg),
+        ]
+        return subprocess.run(
+            [*cmd, *args[1:]], capture_output=True, text=True, timeout=15, check=False
+        )
+
+    try:
+        deadline = time.monotonic() + 15
+        armed = False
+        while time.monotonic() < deadline and not armed:
+            ctl("mode", "type1")
+            armed = ctl("arm").returncode == 0
+            time.sleep(0.3)
+        assert armed, d.stderr.read() if d.poll() is not None else "arm never accepted"
+        time.sleep(1.5)
+        st = json.loads(ctl("status", "--json").stdout)
+        assert st["state"] == "armed" and st["values"]["valve_cmd"] > 0.0
+        # the daemon runs as a child of `ip netns exec`, which execs it: same PID
+        os.kill(d.pid, signal.SIGKILL)
+        d.wait(timeout=10)
+        _, sim_err = sim.communicate(timeout=30)
+        assert sim.returncode == 0, sim_err[-2000:]
+    finally:
+        for p in (d, sim):
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    status = json.loads(sim_status.read_text())
+    c = status["counters"]
+    assert c["valve_tripped"] and c["io_tripped"]
+    assert c["valve"]["watchdog_trips"] >= 1 and c["io"]["watchdog_trips"] >= 1
+    truth = status["truth"]
+    assert truth["valve_command"] == 0.0 and truth["bleed_open"] is True

@@ -32,6 +32,7 @@ from airspring_rt.errors import ConfigError
 T = TypeVar("T")
 
 _MAX_BASE_DEPTH = 4
+_PROJECT_CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
 
 
 @dataclasses.dataclass
@@ -196,8 +197,8 @@ def build(cls: type[T], data: Any, path: str, origin: _Origin) -> T:
         key = f.metadata["key"]
         sub = f"{path}.{key}" if path else key
         if key not in data and f.metadata.get("path") and f.default is not dataclasses.MISSING:
-            file, _ = origin.of(path) if path else (origin.top_file, None)
-            kwargs[f.name] = str((Path(file).parent / str(f.default)).resolve())
+            # a default file name (not written in any file) is the project's own config/ file
+            kwargs[f.name] = str((_PROJECT_CONFIG_DIR / str(f.default)).resolve())
             continue
         kind, extra = _field_kind(hints[f.name])
         if key not in data:
