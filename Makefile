@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 CONFIG ?= config/sim.yaml
 
-.PHONY: run test lint typecheck contracts pytest bench design clean
+.PHONY: run rehearse test lint typecheck contracts pytest bench design install clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -13,9 +13,14 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
-## The best available main job on the simulated stand (the daemon is issue 6): the design
-## table and checks, then the example test sequence rehearsed in lockstep virtual time.
+## The daemon on the simulated stand (embedded default: the plant and its CAN nodes on a
+## virtual bus; no hardware, no root). Ctrl-C stops it with safe outputs. Operate it from a
+## second terminal: .venv/bin/airspringctl status | arm | mode type1 | step "0.1 in" | ...
 run: $(STAMP)
+	$(BIN)/airspringd --config $(CONFIG)
+
+## The example test sequence rehearsed in lockstep virtual time (summary, MCAP, plot).
+rehearse: $(STAMP)
 	-$(BIN)/airspringctl design $(CONFIG)
 	$(BIN)/airspringctl scenario run tests/scenarios/example.yaml --out runs/example
 
@@ -40,6 +45,20 @@ design: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run_all.py
+
+## On the stand (as root): the package, config and units in place; see README "On the stand".
+PREFIX ?= /opt/airspring-rt
+install:
+	id -u airspring >/dev/null 2>&1 || useradd --system --home-dir /var/lib/airspring-rt --shell /usr/sbin/nologin airspring
+	mkdir -p $(PREFIX) /etc/airspring-rt
+	cp -r pyproject.toml README.md airspring_rt drivers sim_plant config $(PREFIX)/
+	python3 -m venv $(PREFIX)/.venv
+	$(PREFIX)/.venv/bin/python -m pip install --quiet -e $(PREFIX)
+	test -f /etc/airspring-rt/stand.yaml || cp config/langley.yaml /etc/airspring-rt/stand.yaml
+	install -m 0644 systemd/airspringd.service systemd/airspring-sim.service /etc/systemd/system/
+	install -m 0644 systemd/80-can0.network /etc/systemd/network/
+	systemctl daemon-reload
+	@echo "next: head -c 32 /dev/urandom > /etc/airspring-rt/mavlink.key; chown airspring /etc/airspring-rt/mavlink.key; chmod 600 /etc/airspring-rt/mavlink.key; systemctl enable --now systemd-networkd airspringd"
 
 clean:
 	rm -rf $(VENV) .mypy_cache .pytest_cache .ruff_cache

@@ -88,6 +88,7 @@ class SimulatedStand:
         self._valve_cmd = self.inputs.valve_command
         self._bleed_open = True
         self._frozen_v: float | None = None
+        self._applied_key: tuple[float, bool, int, float] | None = None
 
     # -- what acts on the plant -----------------------------------------------------------
 
@@ -108,6 +109,10 @@ class SimulatedStand:
 
     def _apply_faults(self) -> None:
         f = self.faults
+        key = (self._valve_cmd, self._bleed_open, f.changes, self._supply_set_gauge_pa)
+        if key == self._applied_key:
+            return
+        self._applied_key = key
         cmd = 0.0 if f.on("valve_node_silent") else self._valve_cmd
         bleed_open = True if f.on("io_node_silent") else self._bleed_open
         if f.on("io_node_silent"):
@@ -155,15 +160,19 @@ class SimulatedStand:
         n = max(1, math.ceil(dt_s / self._chunk_s() - 1e-9))
         h = dt_s / n
         acc_v = acc_p = acc_s = 0.0
+        inputs = self.inputs
         for i in range(n):
-            t_mid = self.t_s + (i + 0.5) * h
-            inputs = replace(self.inputs, excitation_force_n=self._external_force(t_mid))
+            force = self._external_force(self.t_s + (i + 0.5) * h)
+            if force != inputs.excitation_force_n:
+                inputs = replace(inputs, excitation_force_n=force)
             self.state = pm.step(self.state, inputs, h, self.params)
             s = pm.measure(self.state, self.params, self.rng)
             acc_v += s.height_voltage_v
             acc_p += s.spring_pressure_gauge_pa
             acc_s += s.supply_pressure_gauge_pa
-        self.inputs = replace(self.inputs, weight_rate_n_s=self._rate_after())
+        rate = self._rate_after()
+        if rate != self.inputs.weight_rate_n_s:
+            self.inputs = replace(self.inputs, weight_rate_n_s=rate)
         self.t_s += dt_s
         self._avg = (acc_v / n, acc_p / n, acc_s / n)
         self.pulses = [p for p in self.pulses if p.end_s > self.t_s]

@@ -1,6 +1,7 @@
 """One contract for every implementation of the cycle's I/O boundary (python-can's
 back-to-back habit): the in-memory simulated stand (``io: direct``) and the CAN driver against
-the simulated nodes on a ``virtual`` bus (``io: can``). Each behaviour is stated once and must
+the simulated nodes on python-can's ``virtual`` bus (``io: can``, the daemon's embedded
+default) and on the copy-free in-process bus (``io: can`` in lockstep). Each behaviour is stated once and must
 hold for both; the bounds are in control periods (4 ms).
 """
 
@@ -58,11 +59,11 @@ def _direct(cfg: StandConfig) -> Harness:
     return Harness(st, io, lambda t: None, lambda t: None, estop, lambda: None)
 
 
-def _can(cfg: StandConfig) -> Harness:
+def _can(cfg: StandConfig, transport: str = "virtual") -> Harness:
     from airspring_rt.app.simrig import build_sim_can
 
     st = SimulatedStand(cfg)
-    rig = build_sim_can(cfg, st)
+    rig = build_sim_can(cfg, st, transport=transport)  # type: ignore[arg-type]
 
     def before(t: int) -> None:
         rig.sync_faults()
@@ -74,9 +75,12 @@ def _can(cfg: StandConfig) -> Harness:
     return Harness(st, rig.io, before, rig.ecus.receive, estop, rig.close)
 
 
-@pytest.fixture(params=["direct", "can"])
+@pytest.fixture(params=["direct", "can", "can-inprocess"])
 def rig(request: pytest.FixtureRequest, sim_cfg: StandConfig) -> Iterator[Harness]:
-    h = _direct(sim_cfg) if request.param == "direct" else _can(sim_cfg)
+    if request.param == "direct":
+        h = _direct(sim_cfg)
+    else:
+        h = _can(sim_cfg, "inprocess" if request.param == "can-inprocess" else "virtual")
     # the nodes boot and report "operational" in their next heartbeat (100 ms)
     h.run(_balance(h), 40)
     yield h

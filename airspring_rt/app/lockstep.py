@@ -120,7 +120,7 @@ class LockstepRunner:
             self.io: IoPort = make_io(self.stand)
         elif scenario.io == "can":
             seed = cfg.sim.seed if cfg.sim is not None else 0
-            self.rig = build_sim_can(cfg, self.stand, seed=seed)
+            self.rig = build_sim_can(cfg, self.stand, seed=seed, transport="inprocess")
             self.io = self.rig.io
         else:
             self.io = DirectIo(self.stand)

@@ -13,12 +13,14 @@ import random
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import can
 
 from airspring_rt.config import CanConfig, StandConfig
 from drivers.can_codec import FrameCodec
 from drivers.can_io import BusFaults, CanIo, FaultableBus, open_bus
+from drivers.inprocess_bus import InProcessBus
 from sim_plant.ecus import SimulatedEcus
 from sim_plant.stand import SimulatedStand
 
@@ -58,18 +60,30 @@ class SimCanRig:
 
 
 def build_sim_can(
-    cfg: StandConfig, stand: SimulatedStand, *, channel: str | None = None, seed: int = 0
+    cfg: StandConfig,
+    stand: SimulatedStand,
+    *,
+    channel: str | None = None,
+    seed: int = 0,
+    transport: Literal["virtual", "inprocess"] = "virtual",
 ) -> SimCanRig:
-    """Both ends on a fresh ``virtual`` channel (unique per rig unless ``channel`` is given)."""
+    """Both ends on a fresh channel (unique per rig unless ``channel`` is given): python-can's
+    ``virtual`` (the daemon's embedded default, the contract tests) or the copy-free
+    :class:`drivers.inprocess_bus.InProcessBus` (the lockstep runner: one thread, 2× faster)."""
     codec = load_codec(cfg)
     ch = channel or f"{cfg.can.channel}-{uuid.uuid4().hex[:10]}"
     faults = BusFaults(rng=random.Random(seed))
     virtual = _virtual(cfg)
 
-    def ctrl_bus() -> can.BusABC:
-        return FaultableBus(open_bus(virtual, channel=ch), faults)
+    def raw_bus() -> can.BusABC:
+        if transport == "inprocess":
+            return InProcessBus(ch)
+        return open_bus(virtual, channel=ch)
 
-    sim_bus = can.Bus(interface="virtual", channel=ch, ignore_config=True)
+    def ctrl_bus() -> can.BusABC:
+        return FaultableBus(raw_bus(), faults)
+
+    sim_bus = raw_bus()
     ecus = SimulatedEcus(stand, sim_bus, codec, period_ns=cfg.control.period_ns, seed=seed)
     io = CanIo(ctrl_bus(), codec, cfg, bus_factory=ctrl_bus)
     return SimCanRig(stand, io, ecus, faults, ch, sim_bus)

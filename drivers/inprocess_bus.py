@@ -1,0 +1,61 @@
+"""A python-can bus for two ends in one process, without copies: the lockstep transport.
+
+python-can's ``virtual`` interface deep-copies every message for every receiver (≈20 µs per
+frame here), which made the CAN path of the lockstep simulation spend a fifth of its time in
+``copy.deepcopy``. In lockstep both ends live in one thread and nobody mutates a received
+``can.Message`` (the codec builds a new one per send; fault injection builds corrupted copies),
+so this bus hands the same object to the other ends. Everything above the bus — the DBC codec,
+the CAN driver, the simulated nodes — is the code that runs on ``virtual`` and ``socketcan``.
+
+Deque append/popleft are atomic, so one producer and one consumer thread may share a channel;
+the daemon and the tests still use ``virtual``.
+"""
+
+from __future__ import annotations
+
+import collections
+import threading
+from typing import Any
+
+import can
+
+_channels: dict[str, list[InProcessBus]] = {}
+_lock = threading.Lock()
+
+
+class InProcessBus(can.BusABC):
+    def __init__(self, channel: str, receive_own_messages: bool = False, **kwargs: Any) -> None:
+        del kwargs
+        self.channel_info = f"in-process channel {channel}"
+        self._channel = channel
+        self._own = receive_own_messages
+        self._queue: collections.deque[can.Message] = collections.deque()
+        self._open = True
+        with _lock:
+            _channels.setdefault(channel, []).append(self)
+        super().__init__(channel=channel)
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        del timeout
+        if not self._open:
+            raise can.CanOperationError("bus is shut down")
+        for bus in _channels.get(self._channel, ()):
+            if bus is not self or self._own:
+                bus._queue.append(msg)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        try:
+            return self._queue.popleft(), False
+        except IndexError:
+            return None, False
+
+    def shutdown(self) -> None:
+        if self._open:
+            self._open = False
+            with _lock:
+                buses = _channels.get(self._channel, [])
+                if self in buses:
+                    buses.remove(self)
+                if not buses:
+                    _channels.pop(self._channel, None)
+        super().shutdown()
