@@ -1,8 +1,8 @@
 """One contract for every implementation of the cycle's I/O boundary (python-can's
 back-to-back habit): the in-memory simulated stand (``io: direct``) and the CAN driver against
 the simulated nodes on python-can's ``virtual`` bus (``io: can``, the daemon's embedded
-default) and on the copy-free in-process bus (``io: can`` in lockstep). Each behaviour is stated once and must
-hold for both; the bounds are in control periods (4 ms).
+default) and on the copy-free in-process bus (``io: can`` in lockstep). Each behaviour is
+stated once and must hold for all three; the bounds are in control periods (4 ms).
 """
 
 from __future__ import annotations
