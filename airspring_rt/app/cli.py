@@ -56,7 +56,7 @@ def _cmd_recover(args: argparse.Namespace) -> int:
         if not src.is_file():
             raise FileNotFoundError(f"{src}: no such file (or not a regular file)")
         count = recover(src, dst)
-    except Exception as exc:  # noqa: BLE001 - any failure is a one-line reason and exit 2
+    except Exception as exc:
         reason = " ".join(str(exc).split()) or type(exc).__name__
         print(f"airspringctl recover: {reason}", file=sys.stderr)
         return EXIT_BAD_INPUT
