@@ -320,13 +320,7 @@ def test_disk_full_is_survived_and_recording_resumes(tmp_path: Path) -> None:
         print(f"disk full: {len(before)} cycles before, {len(after)} after, {gap_s:.2f} s gap")
     finally:
         subprocess.run(["umount", "-l", str(mnt)], capture_output=True, timeout=30, check=False)
-    warnings = _recorder_warning_events(stderr)
-    if not warnings:
-        pytest.xfail(
-            "airspringd logs no structured warning event for the recorder failure: only "
-            "drivers.recorder's stdlib logging line reaches stderr (plain text, not JSON), "
-            "and nothing goes to /airspring/events"
-        )
+    assert _recorder_warning_events(stderr), "no structured warning about the recorder"
 
 
 # -- 4. unwritable directory -------------------------------------------------------------------
@@ -355,8 +349,4 @@ def test_unwritable_record_dir_is_survived_and_retried(tmp_path: Path) -> None:
     msgs = list(read_messages(f))
     assert msgs[0].topic == CONFIG
     _assert_contiguous([m.message for m in msgs if m.topic == CYCLE])
-    if not _recorder_warning_events(stderr):
-        pytest.xfail(
-            "airspringd logs no structured warning event for the recorder failure: only "
-            "drivers.recorder's stdlib logging line reaches stderr (plain text, not JSON)"
-        )
+    assert _recorder_warning_events(stderr), "no structured warning about the recorder"

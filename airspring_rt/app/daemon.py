@@ -321,6 +321,11 @@ class Daemon:
             )
             if self.recorder is not None:
                 self.recorder.stop()
+                rst = self.recorder.stats()
+                self.log.info(
+                    "recorder stopped", written=rst.written, lost=rst.lost, dropped=rst.dropped,
+                    errors=rst.errors, files=rst.files_opened, rotations=rst.rotations,
+                )  # fmt: skip
             self.mav.close()
             if self.rig is not None:
                 self.rig.close()
@@ -389,6 +394,10 @@ class Daemon:
         last_ping_cycles = 0
         next_ping = 0
         dropped_seen = 0
+        rec_errors_seen = 0
+        rec_error_ns = 0
+        next_rec_check = 0
+        self.recorder_ok = True
         wd = self.notifier.watchdog_interval_ns
         while not sh.stop.is_set():
             got = False
@@ -429,6 +438,7 @@ class Daemon:
                 lat = self._runner.stats.lateness.max_ns if self._runner else 0
                 self.mav.publish(
                     report_view(last, lateness_ns=lat, recording=self.recording,
+                                recorder_ok=self.recorder_ok,
                                 ready_to_arm=last.state.value == "disarmed" and not last.trips),
                     time.monotonic_ns(),
                 )  # fmt: skip
@@ -439,6 +449,25 @@ class Daemon:
             if sh.reload.is_set():
                 sh.reload.clear()
                 self._reload()
+            tnow = time.monotonic_ns()
+            if self.recorder is not None and tnow >= next_rec_check:
+                next_rec_check = tnow + 250_000_000
+                rst = self.recorder.stats()
+                if rst.errors > rec_errors_seen:
+                    rec_errors_seen = rst.errors
+                    rec_error_ns = tnow
+                    self.recorder_ok = False
+                    self.log.warning(
+                        "recorder", error=rst.last_error, errors=rst.errors, lost=rst.lost,
+                        dropped=rst.dropped, files=rst.files_opened,
+                    )  # fmt: skip
+                    self.mav.statustext(4, f"recorder: {rst.last_error}")
+                    self._log_event(
+                        r_t(last), "warning", "recorder", str(rst.last_error), "warning"
+                    )
+                elif not self.recorder_ok and tnow - rec_error_ns > 6_000_000_000:
+                    self.recorder_ok = True  # no new error for longer than a retry interval
+                    self.log.info("recorder", recovered=True, files=rst.files_opened)
             if sh.dropped_reports != dropped_seen:
                 self.log.warning("reports dropped", total=sh.dropped_reports)
                 dropped_seen = sh.dropped_reports
@@ -527,6 +556,10 @@ class Daemon:
             return
         self.shared.pending_cfg = new
         self.log.info("reload", config=str(self.config_path))
+
+
+def r_t(report: CycleReport | None) -> int:
+    return report.t_ns if report is not None else time.monotonic_ns()
 
 
 def _fault_unit(name: str) -> str | None:
