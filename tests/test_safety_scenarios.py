@@ -36,6 +36,7 @@ WITHIN_S = {
     "node_lost_mid_drain.yaml": 0.108,  # 100 ms of stale data
     "valve_no_effect.yaml": 1.5,  # the loop takes ~0.35 s to command excess flow, then 1 s
     "supply_pressure_low.yaml": 0.208,  # 200 ms debounce
+    "loop_overrun.yaml": 0.158,  # the first cycle after the 150 ms stall
 }
 
 _CACHE: dict[tuple[str, str], RunResult] = {}

@@ -130,6 +130,8 @@ class LockstepRunner:
         self.events: list[dict[str, Any]] = []
         self.commands: list[dict[str, Any]] = []
         self._pending: list[_Pending] = []
+        self._stall_until_ns = -1  # ``stall``: the cycle does not run before this time
+        self._pending_cmds: list[Command] = []  # commands that arrived during a stall
         self._seq = 0
         if recorder is not None:
             recorder.register(CYCLE_TOPIC, "airspring.CycleReport", _report_schema())
@@ -196,6 +198,9 @@ class LockstepRunner:
         elif do == "supply":
             st.set_supply_pressure(args["pressure"])
             detail = f"supply pressure {args['pressure']:.0f} Pa gauge"
+        elif do == "stall":
+            self._stall_until_ns = t_ns + round(args["duration"] * 1e9)
+            detail = f"control loop stalled for {args['duration'] * 1e3:.0f} ms"
         elif do == "fault":
             st.faults.set(args["name"], args.get("value"))
             detail = f"fault {args['name']} on" + (
@@ -276,6 +281,19 @@ class LockstepRunner:
                     labels[p.command.seq] = (p.label, None)
                     cmds.append(p.command)
             rig = self.rig
+            if t < self._stall_until_ns:
+                # the loop is stalled: the plant and the simulated nodes go on, nothing else
+                if rig is not None:
+                    rig.sync_faults()
+                    rig.ecus.transmit(t)
+                    rig.ecus.receive(t)  # nodes' frames queue up on the bus meanwhile
+                self._pending_cmds += cmds
+                if k < n_cycles - 1:
+                    self.stand.advance(dt_s)
+                continue
+            if self._pending_cmds:
+                cmds = [*self._pending_cmds, *cmds]
+                self._pending_cmds = []
             if rig is not None:
                 rig.sync_faults()
                 rig.ecus.transmit(t)

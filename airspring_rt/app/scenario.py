@@ -22,6 +22,7 @@ Timeline actions (``at`` is the time from the start)::
     {at: "37 s", do: reset}
     {at: "38 s", do: fault, name: leak, value: "2e-4 in^2/s"}   # see sim_plant/faults.py
     {at: "39 s", do: clear_fault, name: leak}
+    {at: "40 s", do: stall, duration: "150 ms"}   # the control loop stops running that long
 
 ``weight_ramp`` changes the plant's weight at ``rate`` toward ``to``; with ``inform: true``
 (default) the test sequence also tells the controller the rate (feed-forward) from the start
@@ -57,6 +58,7 @@ _ACTIONS: dict[str, dict[str, tuple[str | None, bool]]] = {
     "force_pulse": {"force": ("N", True), "duration": ("s", True)},
     "input": {"name": (None, True), "value": (None, True)},
     "supply": {"pressure": ("Pa", True)},
+    "stall": {"duration": ("s", True)},
     "fault": {"name": (None, True), "value": ("fault", False)},
     "clear_fault": {"name": (None, True)},
 }
@@ -219,7 +221,7 @@ def load_scenario(path: str | Path) -> Scenario:
                 raise doc.error(
                     f"{base}.name", "this fault exists only with io: can", found=args["name"]
                 )
-        if do == "force_pulse" and args["duration"] <= 0:
+        if do in ("force_pulse", "stall") and args["duration"] <= 0:
             raise doc.error(f"{base}.duration", "must be positive", found=raw["duration"])
         actions.append(Action(round(t_s * 1e9), do, args, doc.line(f"{base}.do")))
     actions.sort(key=lambda a: a.t_ns)  # stable: same-time actions keep file order
