@@ -1,6 +1,7 @@
 """The interlock table: complete, declarative, each predicate true and false where it should be,
 debounce, clear rules, the highest action wins, and loop_overrun's late-cycle rate (the
-scenario action ``stall`` covers its gap rule end to end: tests/scenarios/safety/loop_overrun.yaml)."""
+scenario action ``stall`` covers its gap rule end to end:
+tests/scenarios/safety/loop_overrun.yaml)."""
 
 from __future__ import annotations
 
