@@ -4,6 +4,7 @@ client (pymavlink's mavutil as a plain ground station)."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -234,3 +235,46 @@ def test_bad_config_exits_2_naming_the_key(tmp_path: Path) -> None:
         capture_output=True, text=True, timeout=30, check=False,
     )  # fmt: skip
     assert r.returncode == 2 and "control.loop_rate" in r.stderr
+
+
+def test_systemd_notify_watchdog_and_sighup(tmp_path: Path) -> None:
+    """Under systemd: READY=1 once the loop runs, WATCHDOG=1 while cycles complete (interval
+    from WATCHDOG_USEC), STATUS on state changes, a SIGHUP reload while disarmed, STOPPING=1 and
+    exit 0 on SIGTERM. A fake systemd: an AF_UNIX datagram socket."""
+    sock_path = tmp_path / "notify"
+    srv = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    srv.bind(str(sock_path))
+    srv.settimeout(0.2)
+    port = _free_port()
+    cfg = _write_config(tmp_path, port)
+    env = {**os.environ, "NOTIFY_SOCKET": str(sock_path), "WATCHDOG_USEC": "600000"}
+    proc = subprocess.Popen(
+        [str(BIN / "airspringd"), "--config", str(cfg), "--no-record"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path, env=env,
+    )  # fmt: skip
+    got: list[str] = []
+    try:
+        deadline = time.monotonic() + 15
+        while time.monotonic() < deadline and sum(m == "WATCHDOG=1" for m in got) < 4:
+            with contextlib.suppress(TimeoutError):
+                got.append(srv.recv(4096).decode())
+        proc.send_signal(signal.SIGHUP)
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGTERM)
+        end = time.monotonic() + 10
+        while time.monotonic() < end and not any(m.startswith("STOPPING=1") for m in got):
+            with contextlib.suppress(TimeoutError):
+                got.append(srv.recv(4096).decode())
+        _, err = proc.communicate(timeout=10)
+    finally:
+        srv.close()
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0
+    assert got[0].startswith("READY=1")
+    assert sum(m == "WATCHDOG=1" for m in got) >= 4
+    assert any(m.startswith("STATUS=disarmed") for m in got)
+    assert any(m.startswith("STOPPING=1") for m in got)
+    events = [json.loads(ln)["event"] for ln in err.splitlines() if ln.startswith("{")]
+    assert "reload" in events
