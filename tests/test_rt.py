@@ -64,3 +64,28 @@ def test_prepare_realtime_reports_what_took_effect() -> None:
     assert st.timer_slack_ns in (1, None)
     if st.timer_slack_ns is None:
         assert any("timer slack" in n for n in st.notes)
+
+
+def test_a_stand_config_can_require_realtime_features() -> None:
+    """What the daemon does with daemon.realtime.require: the missing features become blocking
+    pre-arm checks, so arming is refused and says which."""
+    import time as _time
+
+    from airspring_rt.app.config_loader import load_config
+    from airspring_rt.cycle import Command, CommandKind, ControlCycle
+    from airspring_rt.supervisor import design_blockers
+    from sim_plant.stand import DirectIo, SimulatedStand
+    from tests.conftest import ROOT
+
+    cfg = load_config(ROOT / "config" / "sim.yaml")
+    st = prepare_realtime(priority=0, freeze_gc=False)
+    missing = st.missing(["gc_frozen", "sched_fifo", "mlockall"])
+    assert missing == ["gc_frozen", "sched_fifo", "mlockall"]
+    blockers = design_blockers(cfg) + tuple(f"real-time: {m} did not take effect" for m in missing)
+    stand = SimulatedStand(cfg)
+    cyc = ControlCycle(cfg, DirectIo(stand), _time.perf_counter_ns, design_blocking=blockers)
+    cyc.run(0)
+    r = cyc.run(4_000_000, [Command(CommandKind.ARM)])
+    (res,) = r.results
+    assert not res.accepted and "sched_fifo did not take effect" in res.reason
+    assert "mlockall" in res.reason
