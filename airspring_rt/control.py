@@ -377,9 +377,9 @@ def step(
         # conditional integration: hold while clamped and e_1 pushes further into the clamp
         pushes_up = e1 > 0.0
         resting = v < p.on_stop_below_v  # no height response on the stop: don't integrate
-        if resting:
-            pass
-        elif not saturated or (w > w_cmd and not pushes_up) or (w < w_cmd and pushes_up):
+        if not resting and (
+            not saturated or (w > w_cmd and not pushes_up) or (w < w_cmd and pushes_up)
+        ):
             integral = _clamp_integral(p, integral + e1 * dt_s)
     new = ControllerState(
         mode=s.mode,

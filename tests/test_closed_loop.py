@@ -376,3 +376,14 @@ def test_figure10_needs_stick_slip() -> None:
         supply__valve__hysteresis=0.004,
     )
     assert len(_slips(r, 40.0)) == 0
+
+
+def test_summary_reports_the_free_decay_of_a_sealed_bounce() -> None:
+    """summary.json carries the figure-9 estimate for lockstep runs too (it needs the mode
+    column to find the sealed segment after the pulse)."""
+    from airspring_rt.app.scenario_cli import summary_of
+
+    r = _run("bounce_sealed.yaml")
+    (decay,) = summary_of(r)["free_decay"]
+    f_n = ph.operating_point(r.scenario.cfg, 41_500 * LB_N).f_n_hz
+    assert decay["damped_frequency_hz"] == pytest.approx(f_n, rel=0.01)

@@ -66,8 +66,7 @@ def _can(cfg: StandConfig, transport: str = "virtual") -> Harness:
     rig = build_sim_can(cfg, st, transport=transport)  # type: ignore[arg-type]
 
     def before(t: int) -> None:
-        rig.sync_faults()
-        rig.ecus.transmit(t)
+        rig.before_cycle(t)
 
     def estop(ok: bool) -> None:
         rig.ecus.estop_ok = ok

@@ -262,17 +262,9 @@ class Daemon:
             self.cfg = pending
             sh.pending_cfg = None
             cmds.append(Command(kind=CommandKind.MODE, mode=mode, source="reload"))
-        rig = self.rig
-        if rig is not None:
-            if self._last_sim_ns is not None:
-                rig.stand.advance((now_ns - self._last_sim_ns) * 1e-9)
-            self._last_sim_ns = now_ns
-            rig.sync_faults()
-            rig.ecus.transmit(now_ns)
+        self._sim_before(now_ns)
         r = self.cycle.run(now_ns, cmds)
-        self.io.set_status(r.state.value, r.mode.value)
-        if rig is not None:
-            rig.ecus.receive(now_ns)
+        self._sim_after(now_ns, r.state.value, r.mode.value)
         sh.cycles += 1
         if sh.reports.qsize() < REPORT_QUEUE_SIZE:
             sh.reports.put((r, now_ns))
@@ -347,19 +339,28 @@ class Daemon:
             time.sleep(period * 1e-9)
         return False
 
+    def _sim_before(self, now: int) -> None:
+        """Embedded simulator: the plant advances by the measured time, the nodes report."""
+        rig = self.rig
+        if rig is None:
+            return
+        if self._last_sim_ns is not None:
+            rig.stand.advance((now - self._last_sim_ns) * 1e-9)
+        self._last_sim_ns = now
+        rig.before_cycle(now)
+
+    def _sim_after(self, now: int, state: str, mode: str) -> None:
+        if self.rig is not None:
+            self.rig.after_cycle(now, state, mode)
+        else:
+            self.io.set_status(state, mode)
+
     def _exchange(self, outputs: Outputs, now: int) -> Measurements:
         """One read/write outside the cycle (boot, shutdown), stepping the embedded simulator."""
-        rig = self.rig
-        if rig is not None:
-            if self._last_sim_ns is not None:
-                rig.stand.advance((now - self._last_sim_ns) * 1e-9)
-            self._last_sim_ns = now
-            rig.ecus.transmit(now)
+        self._sim_before(now)
         m = self.io.read(now)
-        self.io.set_status("disarmed", self.cycle.mode.value)
         self.io.write(outputs, now)
-        if rig is not None:
-            rig.ecus.receive(now)
+        self._sim_after(now, "disarmed", self.cycle.mode.value)
         return m
 
     def _safe_shutdown(self) -> bool:

@@ -33,7 +33,8 @@ COLUMNS = (
     "t_s", "height_m", "height_command_m", "height_target_m", "height_error_m",
     "pressure_gauge_pa", "valve_command", "valve_position", "flow_command_kg_s",
     "weight_n", "true_height_m", "true_pressure_gauge_pa", "exciter_enabled", "bleed_open",
-    "armed", "exec_ns", "integral_vs", "feedforward_kg_s", "saturated", "io_errors",
+    "armed", "mode_sealed", "exec_ns", "integral_vs", "feedforward_kg_s", "saturated",
+    "io_errors",
 )  # fmt: skip
 
 _REPORT_FIELDS = {
@@ -241,10 +242,9 @@ class LockstepRunner:
         period = self.period_ns
         for k in range(self.WARM_UP_NS // period, 0, -1):
             t = -k * period
-            rig.ecus.transmit(t)
+            rig.before_cycle(t)
             r = self.cycle.run(t, ())
-            rig.io.set_status(r.state.value, r.mode.value)
-            rig.ecus.receive(t)
+            rig.after_cycle(t, r.state.value, r.mode.value)
 
     def run(self) -> RunResult:
         scn = self.scn
@@ -258,8 +258,6 @@ class LockstepRunner:
         last_state: State | None = None
         last_mode: Mode | None = None
         labels: dict[int, tuple[str, int | None]] = {}
-        h_design = scn.cfg.spring.design_height_m
-        del h_design
         p_atm = self.stand.params.atmospheric_pressure_abs_pa
         if self.rig is not None:
             self._warm_up()
@@ -284,9 +282,8 @@ class LockstepRunner:
             if t < self._stall_until_ns:
                 # the loop is stalled: the plant and the simulated nodes go on, nothing else
                 if rig is not None:
-                    rig.sync_faults()
-                    rig.ecus.transmit(t)
-                    rig.ecus.receive(t)  # nodes' frames queue up on the bus meanwhile
+                    rig.before_cycle(t)  # the nodes' frames queue up on the bus meanwhile
+                    rig.ecus.receive(t)
                 self._pending_cmds += cmds
                 if k < n_cycles - 1:
                     self.stand.advance(dt_s)
@@ -295,12 +292,10 @@ class LockstepRunner:
                 cmds = [*self._pending_cmds, *cmds]
                 self._pending_cmds = []
             if rig is not None:
-                rig.sync_faults()
-                rig.ecus.transmit(t)
+                rig.before_cycle(t)
             r = self.cycle.run(t, cmds)
             if rig is not None:
-                rig.io.set_status(r.state.value, r.mode.value)
-                rig.ecus.receive(t)
+                rig.after_cycle(t, r.state.value, r.mode.value)
             for res in r.results:
                 label, line = labels.pop(res.command.seq, (res.command.kind.value, None))
                 self.commands.append(
@@ -338,6 +333,7 @@ class LockstepRunner:
             cols["exciter_enabled"].append(float(r.exciter_enabled))
             cols["bleed_open"].append(float(r.bleed_open))
             cols["armed"].append(float(r.state is State.ARMED))
+            cols["mode_sealed"].append(float(r.mode is Mode.SEALED))
             cols["exec_ns"].append(float(r.exec_ns))
             cols["integral_vs"].append(r.integral_vs)
             cols["feedforward_kg_s"].append(r.feedforward_kg_s)

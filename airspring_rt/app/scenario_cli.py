@@ -27,9 +27,7 @@ def summary_of(result: RunResult) -> dict[str, Any]:
     scn = result.scenario
     cfg = scn.cfg
     h = cfg.spring.design_height_m
-    cols = dict(result.columns)
-    cols["mode_sealed"] = cols.get("mode_sealed", cols["bleed_open"] * 0.0)
-    analysed = analyse(cols, result.events, h)
+    analysed = analyse(result.columns, result.events, h)
     sim_s = scn.duration_s
     return {
         "scenario": scn.file,

@@ -54,6 +54,16 @@ class SimCanRig:
         self.bus_faults.bus_off = f.on("bus_off")
         self.bus_faults.corrupt_rate = f.value("frame_corruption")
 
+    def before_cycle(self, t_ns: int) -> None:
+        """The nodes report (after the simulator's controller-side faults are carried over)."""
+        self.sync_faults()
+        self.ecus.transmit(t_ns)
+
+    def after_cycle(self, t_ns: int, state: str, mode: str) -> None:
+        """The controller's status goes into its heartbeat; the nodes take the commands."""
+        self.io.set_status(state, mode)
+        self.ecus.receive(t_ns)
+
     def close(self) -> None:
         self.io.close()
         self._sim_bus.shutdown()
