@@ -20,6 +20,11 @@ from typing import Any, Literal
 
 # Conventional standard gravity: used only to turn a mass written as "8000 lb" into a weight.
 STANDARD_GRAVITY_M_S2 = 9.80665
+# Exact conversion factors, for defaults written in the paper's units and for messages.
+IN_M = 0.0254
+PSI_PA = 6894.757293168
+LB_N = 4.4482216152605
+LB_KG = 0.45359237
 
 
 def q(
@@ -326,10 +331,149 @@ class ControlConfig:
     integrator_limit_v: float = q(
         "integrator_limit", "V", "0.1 V", "1e4 V", "bound on the type 1 integrator's output"
     )
+    lift_rise_speed_m_s: float = q(
+        "lift_rise_speed", "m/s", "0.01 in/s", "2 in/s",
+        "lift-off: the fill never exceeds what would raise the floating vehicle this fast",
+        default=0.25 * IN_M,
+    )  # fmt: skip
+    lift_fill_fraction: float = q(
+        "lift_fill_fraction", "", 0.1, 0.99,
+        "lift-off: fill fast only up to this fraction of the pressure the weight needs",
+        default=0.9,
+    )  # fmt: skip
+    damper_damping_ratio: float = q(
+        "damper_damping_ratio", "", 0.0, 0.5,
+        "bounce damper (reactions, landing): damping it aims to add, fraction of critical",
+        default=0.1,
+    )  # fmt: skip
 
     @property
     def period_ns(self) -> int:
         return round(1e9 / self.loop_rate_hz)
+
+
+@dataclass(frozen=True, kw_only=True)
+class SafetyConfig:
+    """Thresholds of the interlocks and estimators (``airspring_rt.safety``). Every one has a
+    default argued in ``docs/SAFETY.md``; a stand may tighten or relax them here."""
+
+    stale_age_s: float = q(
+        "stale_age", "s", "10 ms", "1 s", "node data older than this is lost", default=0.1
+    )
+    travel_limit_fraction: float = q(
+        "travel_limit_fraction", "", 0.3, 0.95, "travel_limit trips at this fraction of the stops",
+        default=0.8,
+    )  # fmt: skip
+    setpoint_margin_m: float = q(
+        "setpoint_margin", "m", "0 in", "0.3 in",
+        "a set-point plus its expected overshoot stays this far inside the travel limit",
+        default=0.05 * IN_M,
+    )  # fmt: skip
+    setpoint_overshoot_fraction: float = q(
+        "setpoint_overshoot_fraction", "", 0.0, 1.0,
+        "expected overshoot of a set-point change (type 0: 6.7 % linear), with margin",
+        default=0.1,
+    )  # fmt: skip
+    max_weight_rate_factor: float = q(
+        "max_weight_rate_factor", "", 0.0, 100.0,
+        "largest weight rate a command may announce, in units of vehicle.max_drain_rate",
+        default=1.5,
+    )  # fmt: skip
+    weight_rate_warn_fraction: float = q(
+        "weight_rate_warn_fraction", "", 0.01, 10.0,
+        "an estimated weight rate this far from the announced one is named (weight_change), "
+        "in units of vehicle.max_drain_rate",
+        default=0.3,
+    )  # fmt: skip
+    weight_rate_implausible_factor: float = q(
+        "weight_rate_implausible_factor", "", 1.0, 1000.0,
+        "a spring force changing this much faster than announced is no weight change, "
+        "in units of vehicle.max_drain_rate",
+        default=4.0,
+    )  # fmt: skip
+    sample_stuck_time_s: float = q(
+        "sample_stuck_time", "s", "50 ms", "10 s",
+        "bit-identical readings this long from a sensor that dithers: stuck",
+        default=0.5,
+    )  # fmt: skip
+    height_jump_m: float = q(
+        "height_jump", "m", "0.01 in", "1 in", "a change between two samples no vehicle can make",
+        default=0.1 * IN_M,
+    )  # fmt: skip
+    gas_window_s: float = q(
+        "gas_window", "s", "50 ms", "10 s", "window of the gas-law (eq. 4) residual",
+        default=0.5,
+    )  # fmt: skip
+    gas_relative_tolerance: float = q(
+        "gas_relative_tolerance", "", 0.0, 2.0,
+        "gas-law residual allowed per unit of modelled flow (valve model and K_N uncertainty)",
+        default=0.5,
+    )  # fmt: skip
+    gas_floor_m: float = q(
+        "gas_floor", "m", "0 in", "0.5 in",
+        "gas-law residual always allowed, as the height change it stands for",
+        default=0.02 * IN_M,
+    )  # fmt: skip
+    leak_warn_fraction: float = q(
+        "leak_warn_fraction", "", 0.05, 10.0,
+        "an unexplained outflow above this fraction of the bleed nozzle's is named a leak",
+        default=0.3,
+    )  # fmt: skip
+    valve_tolerance: float = q(
+        "valve_tolerance", "", 0.005, 0.5,
+        "stem position vs the positioner model of the command, fraction of travel",
+        default=0.05,
+    )  # fmt: skip
+    valve_time_s: float = q(
+        "valve_time", "s", "10 ms", "10 s", "how long the stem may disagree with its command",
+        default=0.3,
+    )  # fmt: skip
+    feedback_time_s: float = q(
+        "feedback_time", "s", "10 ms", "10 s",
+        "how long a bleed, isolation or exciter feedback may disagree with its command",
+        default=0.2,
+    )  # fmt: skip
+    integrity_window_s: float = q(
+        "integrity_window", "s", "0.1 s", "60 s", "window of the CAN integrity counters",
+        default=1.0,
+    )  # fmt: skip
+    foreign_frames_max: int = count(
+        "foreign_frames_max", 0, 10000, "frames on the controller's own IDs per window",
+        default=2,
+    )
+    alive_anomalies_max: int = count(
+        "alive_anomalies_max", 0, 100000, "alive-counter skips and repeats per window",
+        default=10,
+    )
+    node_rx_errors_max: int = count(
+        "node_rx_errors_max", 0, 100000, "frames the nodes rejected per window", default=10
+    )
+    exciter_window_hysteresis_m: float = q(
+        "exciter_window_hysteresis", "m", "0 in", "0.2 in",
+        "exciter_window clears this far inside the window",
+        default=0.02 * IN_M,
+    )  # fmt: skip
+    envelope_horizon_s: float = q(
+        "envelope_horizon", "s", "0 s", "5 s",
+        "withdraw the exciter when the oscillation's growth would leave the window this soon",
+        default=0.25,
+    )  # fmt: skip
+    overrun_factor: float = q(
+        "overrun_factor", "", 1.05, 10.0, "a cycle later than this many periods is late",
+        default=1.5,
+    )  # fmt: skip
+    overrun_fraction: float = q(
+        "overrun_fraction", "", 0.01, 1.0, "loop_overrun: fraction of a second's cycles late",
+        default=0.2,
+    )  # fmt: skip
+    stall_s: float = q(
+        "stall", "s", "10 ms", "10 s", "loop_overrun: one gap this long", default=0.1
+    )
+    pressure_switch_hysteresis_pa: float = q(
+        "pressure_switch_hysteresis", "Pa", "0 psi", "10 psi",
+        "transducer band around the switch point in which the switch may read either way",
+        default=2.0 * PSI_PA,
+    )  # fmt: skip
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -424,5 +568,6 @@ class StandConfig:
     control: ControlConfig = section("control")
     can: CanConfig = section("can")
     daemon: DaemonConfig = section("daemon", "airspringd: MAVLink, recording, real-time")
+    safety: SafetyConfig = section("safety", "interlock thresholds", SafetyConfig())
     sim: SimConfig | None = section("sim", "simulated plant; absent on the real stand", None)
     source: str = field(default="<memory>", metadata={"internal": True})

@@ -26,9 +26,12 @@ What the analog system did by hardware, done digitally (see the tests for each):
   of it (skipped cycles), so the hot path only multiplies.
 * Anti-windup: the integrator stops when the flow command is clamped and the error pushes
   further into the clamp (conditional integration); it is also bounded.
-* Bumpless start: at entry the active set-point is the *measured* height and it ramps to the
+* Bumpless start: at entry the active set-point is the centre of the vehicle's motion (the
+  measured height when it is still; a bounce's centre when it bounces) and it ramps to the
   target at ``start_slew``; the filter states are those of a loop at rest there. Arming at
-  height or on the stops does not kick the vehicle.
+  height does not kick the vehicle; on the stops the lift-off programme runs first.
+* Lift-off from the stops with a fill whose speed is bounded for every weight, and a bounce
+  damper the safety reactions and the landing engage (beyond the paper).
 * Bumpless type 0 ↔ type 1: the integrator (to type 1) or the bias and filter states (to
   type 0) are set so that the flow command is continuous.
 * Set-point slew limit (off for step tests).
@@ -51,6 +54,10 @@ from airspring_rt.config import StandConfig
 from airspring_rt.errors import DesignError
 
 ControlMode = Literal["type0", "type1"]
+
+LIFT_NONE = 0
+LIFT_FILL = 1  # constant volume, fast, up to lift_fill_fraction of the pressure W needs
+LIFT_FLOAT = 2  # no faster than would raise a floating vehicle at lift_rise_speed
 
 _MAX_CACHED_PERIODS = 64
 
@@ -124,8 +131,21 @@ class ControllerParams:
     start_slew_v_s: float
     integrator_limit_v: float
     on_stop_below_v: float  # measured height below this: the vehicle rests on the lower stop
-    start_lead_v: float  # how far the start ramp may lead the measured height
-    lift_flow_kg_s: float  # fill flow while lifting the vehicle off its stops
+    # lift-off (see step()): geometry and gas of eqs. (2), (4), (5)
+    lift_rise_speed_m_s: float
+    lift_fill_fraction: float
+    lift_fill_tau_s: float  # the fast fill approaches its pressure with this time constant
+    weight_min_n: float
+    area_at_lower_stop_m2: float  # A_H + l · stop travel
+    volume_at_lower_stop_m3: float
+    volume_slope_m2: float  # A_W
+    gamma: float
+    gas_constant: float
+    rt_cfg_m2_s2: float
+    gravity_m_s2: float
+    # the bounce damper (reactions and landing)
+    damper_zeta: float
+    omega_ref_rad_s: float
     lags: tuple[LagDiscretisation, ...]  # index k-1: k whole periods
 
     def lag_for(self, dt_s: float) -> LagDiscretisation:
@@ -179,8 +199,19 @@ class ControllerParams:
             integrator_limit_v=c.integrator_limit_v,
             on_stop_below_v=cfg.sensors.potentiometer.voltage_at_design_height_v
             - gf * (cfg.limits.stop_travel_m - 0.05 * 0.0254),
-            start_lead_v=gf * 0.05 * 0.0254,
-            lift_flow_kg_s=0.4 * cfg.supply.valve.flow_capacity_kg_s,
+            lift_rise_speed_m_s=c.lift_rise_speed_m_s,
+            lift_fill_fraction=c.lift_fill_fraction,
+            lift_fill_tau_s=1.0,
+            weight_min_n=cfg.vehicle.weight_min_n,
+            area_at_lower_stop_m2=s.effective_area_m2 + s.area_slope_m * cfg.limits.stop_travel_m,
+            volume_at_lower_stop_m3=s.volume_design_m3 - s.volume_slope_m2 * cfg.limits.stop_travel_m,
+            volume_slope_m2=s.volume_slope_m2,
+            gamma=s.gamma,
+            gas_constant=cfg.air.gas_constant_j_per_kg_k,
+            rt_cfg_m2_s2=cfg.air.rt_m2_s2,
+            gravity_m_s2=g,
+            damper_zeta=c.damper_damping_ratio,
+            omega_ref_rad_s=ref.omega_n_rad_s,
             lags=tuple(
                 LagDiscretisation.exact(ta, tb, k * period)
                 for k in range(1, _MAX_CACHED_PERIODS + 1)
@@ -201,7 +232,12 @@ class ControllerState:
     schedule_pressure_pa: float  # filtered gauge pressure for gain compensation
     ff_pressure_offset_pa: float  # ∫Ẇ dt / A_H since control started (feed-forward)
     entry_pressure_abs_pa: float  # where control started: reference of the gas-temperature estimate
-    lifting: bool = False  # on the lower stop, filling at lift flow until the vehicle lifts off
+    lift_phase: int = LIFT_NONE  # LIFT_FILL / LIFT_FLOAT while lifting off the lower stop
+    lift_weight_n: float = 0.0  # the weight the lift fills for (known, or the lightest)
+
+    @property
+    def lifting(self) -> bool:
+        return self.lift_phase != LIFT_NONE
 
 
 @dataclass(frozen=True, slots=True)
@@ -210,6 +246,10 @@ class ControlInput:
     spring_pressure_gauge_pa: float
     flow_limit_kg_s: float  # what the valve can pass now, full open
     weight_rate_n_s: float  # known programme weight rate (negative: drain); 0 if none
+    center_v: float = math.nan  # centre of the bounce (NaN: use height_v)
+    gas_temperature_k: float = math.nan  # the observer's T (NaN: the configured one)
+    damping: bool = False  # engage the bounce damper
+    oscillation_v: float = 0.0  # the bounce alone, G_f (h − centre), drift removed
 
 
 @dataclass(frozen=True, slots=True)
@@ -233,17 +273,28 @@ def enter(
     mode: ControlMode,
     meas: ControlInput,
     target_v: float,
+    lift_weight_n: float = math.nan,
 ) -> ControllerState:
-    """Start controlling from rest, bumplessly: the active set-point is the measured height,
-    the loop is at equilibrium there and the set-point ramps to ``target_v`` at start_slew."""
+    """Start controlling bumplessly: the active set-point is the *centre* of the vehicle's
+    motion (the measured height when nothing moves), the loop is at equilibrium there and the
+    set-point ramps to ``target_v`` at start_slew. Entering at the top of a bounce therefore
+    aims at the bounce's centre, not at its top, and never adds to the excursion.
+
+    On the lower stop with a target above it, the lift-off programme runs first
+    (:func:`step`); ``lift_weight_n`` is the weight it fills for (NaN: unknown, the lightest
+    configured vehicle: the slow phase then finds the float point)."""
     v = meas.height_v
+    c = meas.center_v if math.isfinite(meas.center_v) else v
     bias = p.bleed_coefficient_kg_s_per_pa * (
         meas.spring_pressure_gauge_pa + p.atmospheric_pressure_abs_pa
     )
-    integral = v * p.tau_i_s / p.G_i if mode == "type1" else 0.0
+    # type 1: E_0 = G_i (e_1 + I/τ_i) equals the set-point c with e_1 = c − v
+    integral = p.tau_i_s * (c / p.G_i - (c - v)) if mode == "type1" else 0.0
+    lifting = v < p.on_stop_below_v and target_v > v
+    w_lift = lift_weight_n if math.isfinite(lift_weight_n) else p.weight_min_n
     return ControllerState(
         mode=mode,
-        setpoint_v=v,
+        setpoint_v=c,
         target_v=target_v,
         slew_v_s=p.start_slew_v_s,
         lag1=0.0,
@@ -254,8 +305,73 @@ def enter(
         ff_pressure_offset_pa=0.0,
         entry_pressure_abs_pa=max(meas.spring_pressure_gauge_pa, 0.0)
         + p.atmospheric_pressure_abs_pa,
-        lifting=v < p.on_stop_below_v and target_v > v,
+        lift_phase=LIFT_FILL if lifting else LIFT_NONE,
+        lift_weight_n=max(w_lift, p.weight_min_n),
     )
+
+
+def _gas_rt(p: ControllerParams, meas: ControlInput) -> float:
+    t = meas.gas_temperature_k
+    return p.gas_constant * t if math.isfinite(t) and t > 0.0 else p.rt_cfg_m2_s2
+
+
+def lift_flow_kg_s(p: ControllerParams, s: ControllerState, meas: ControlInput) -> tuple[float, int]:
+    """The lift-off programme's inflow and phase, on the lower stop.
+
+    The danger of lifting a light vehicle is speed: once the spring floats, the volume grows
+    instead of the pressure, at ḣ = R T ṁ_net / (p A_W) (eqs. (4), (5) at constant p), so a
+    fill that is modest for 100,000 lb (p ≈ 196 psia) throws 8,000 lb (29 psia) up seven
+    times faster. So the programme fills in two phases:
+
+    * **fill**: the vehicle cannot float below the pressure the lightest possible weight
+      needs on the stop, W/A(h_stop); up to ``lift_fill_fraction`` of it the spring is a
+      constant volume and fills fast: ṁ = w_N + V (p_fill − p)/(γ R T τ) (eq. 4), as the
+      valve allows;
+    * **float**: beyond, the inflow is the bleed flow plus what raises a floating vehicle at
+      ``lift_rise_speed``, ṁ = w_N + v p A_W / (R T): whatever the weight, the vehicle
+      leaves the stop no faster than that. At constant volume this raises the pressure by
+      γ v A_W / V per second (4.8 %/s at 0.25 in/s), so a heavy vehicle whose weight is
+      unknown takes ≈ 40 s from 14 to 181 psig; a known weight (the last one airborne) fills
+      fast to 90 % of it.
+    """
+    pg = meas.spring_pressure_gauge_pa
+    p_abs = max(pg + p.atmospheric_pressure_abs_pa, 1.0)
+    rt = _gas_rt(p, meas)
+    bleed = ph.orifice_mass_flow_kg_s(
+        p.bleed_coefficient_kg_s_per_pa, p_abs, p.atmospheric_pressure_abs_pa
+    )
+    p_fill = p.lift_fill_fraction * s.lift_weight_n / p.area_at_lower_stop_m2
+    phase = s.lift_phase
+    if phase == LIFT_FILL and pg >= p_fill:
+        phase = LIFT_FLOAT
+    if phase == LIFT_FILL:
+        w = bleed + p.volume_at_lower_stop_m3 * (p_fill - pg) / (p.gamma * rt * p.lift_fill_tau_s)
+        # and never faster than the float rate at the pressure the fill aims for
+        w = max(w, bleed + p.lift_rise_speed_m_s * p_abs * p.volume_slope_m2 / rt)
+    else:
+        w = bleed + p.lift_rise_speed_m_s * p_abs * p.volume_slope_m2 / rt
+    return min(max(w, 0.0), meas.flow_limit_kg_s), phase
+
+
+def damper_flow_kg_s(p: ControllerParams, meas: ControlInput) -> float:
+    """The bounce damper's flow: air in while the vehicle is above the bounce's centre.
+
+    A mass flow in phase with the displacement, w = K (h − h_c), makes the pressure lag the
+    displacement by a quarter period, i.e. a force in phase with −ḣ: damping (flow in phase
+    with −h, what a plain height loop does at high gain, would *anti*-damp). For a force
+    c ω a at amplitude a the gain is K = c ω² V / (A γ R T) with c = 2 ζ m ω (the gas law at
+    constant volume, eq. 4); m from the pressure (W = p_g A), ω at the reference weight.
+    The valve cannot take air out, so below the centre the flow saturates at what the caller
+    adds it to: half-wave damping, about half the aimed ζ at large amplitudes."""
+    if not meas.damping or not math.isfinite(meas.oscillation_v):
+        return 0.0
+    osc_m = meas.oscillation_v / p.gain_v_per_m
+    m_kg = max(meas.spring_pressure_gauge_pa, 0.0) * p.area_m2 / p.gravity_m_s2
+    w = p.omega_ref_rad_s
+    k = 2.0 * p.damper_zeta * m_kg * w**3 * p.volume_at_lower_stop_m3 / (
+        p.area_m2 * p.gamma * _gas_rt(p, meas)
+    )
+    return k * osc_m
 
 
 def _clamp_integral(p: ControllerParams, integral_vs: float) -> float:
@@ -316,18 +432,25 @@ def step(
 
     Lift-off: armed with the vehicle on its lower stop, the loop has no height to act on
     (the stop carries the weight) and any integral or filter state built up while the spring
-    fills would throw the vehicle at the upper stop when it lifts. So the valve passes a fixed
-    fill flow (40 % of capacity) until the vehicle leaves the stop, and the controller then
-    starts bumplessly from there (:func:`enter`): set-point at the measured height, bias at
-    the bleed flow of the pressure that now carries the vehicle, ramp to the target.
+    fills would throw the vehicle at the upper stop when it lifts. So the lift-off programme
+    (:func:`lift_flow_kg_s`) fills until the vehicle leaves the stop, never faster than would
+    raise it at ``lift_rise_speed``, and the controller then starts bumplessly from there
+    (:func:`enter`): set-point at the measured height, bias at the bleed flow of the pressure
+    that now carries the vehicle, ramp to the target.
+
+    ``meas.damping``: the bounce damper's flow (:func:`damper_flow_kg_s`) is added.
     """
     if s.lifting:
         if meas.height_v < p.on_stop_below_v:
-            w = min(p.lift_flow_kg_s, meas.flow_limit_kg_s)
-            out = ControlOutput(w, p.lift_flow_kg_s, 0.0, s.target_v - meas.height_v,
-                                meas.height_v, 1.0, 0.0, w != p.lift_flow_kg_s)  # fmt: skip
+            w, phase = lift_flow_kg_s(p, s, meas)
+            if phase != s.lift_phase:
+                s = replace(s, lift_phase=phase)
+            out = ControlOutput(w, w, 0.0, s.target_v - meas.height_v, meas.height_v, 1.0,
+                                0.0, w >= meas.flow_limit_kg_s)  # fmt: skip
             return s, out
-        s = enter(p, s.mode, meas, s.target_v)
+        # off the stop: hand over to the loop, bumplessly, from the measured height (the
+        # vehicle rises at most lift_rise_speed; nothing to average over yet)
+        s = enter(p, s.mode, replace(meas, center_v=math.nan), s.target_v)
     # the active set-point moves toward the target
     sp = s.setpoint_v
     v = meas.height_v
@@ -338,12 +461,6 @@ def step(
             d = s.target_v - sp
             lim = s.slew_v_s * dt_s
             sp = s.target_v if abs(d) <= lim else sp + math.copysign(lim, d)
-            if s.slew_v_s == p.start_slew_v_s:
-                # the start ramp never leads the vehicle by more than start_lead: a vehicle
-                # still on its stops (the spring filling) is not asked to jump to height
-                sp = (
-                    min(max(sp, v - p.start_lead_v), v + p.start_lead_v) if sp != s.target_v else sp
-                )
     e1 = sp - v
     e0_cmd = p.G_i * (e1 + s.integral_vs / p.tau_i_s) if s.mode == "type1" else sp
     u = e0_cmd - v
@@ -366,7 +483,7 @@ def step(
             ff = p.ff_mass_per_weight_kg_per_n * meas.weight_rate_n_s / t_ratio
         ff += p.bleed_coefficient_kg_s_per_pa * ff_offset
     # the output uses the filter state reached so far (its input u is held over this period)
-    w = s.bias_kg_s + k * s.lag2 + ff
+    w = s.bias_kg_s + k * s.lag2 + ff + damper_flow_kg_s(p, meas)
     w_cmd = min(max(w, 0.0), meas.flow_limit_kg_s)
     saturated = w_cmd != w
     lag = p.lag_for(dt_s)
@@ -393,7 +510,8 @@ def step(
         schedule_pressure_pa=sched_p,
         ff_pressure_offset_pa=ff_offset,
         entry_pressure_abs_pa=s.entry_pressure_abs_pa,
-        lifting=False,
+        lift_phase=LIFT_NONE,
+        lift_weight_n=s.lift_weight_n,
     )
     out = ControlOutput(
         flow_command_kg_s=w_cmd,

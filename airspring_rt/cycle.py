@@ -1,5 +1,5 @@
-"""One control cycle: read → interlocks → supervisor → controller → output shaping → write →
-report (ros2_control's read/update/write, DESIGN.md).
+"""One control cycle: read → estimators → interlocks → supervisor → controller → shaping (from
+the reaction table) → write → report (ros2_control's read/update/write, DESIGN.md).
 
 :meth:`ControlCycle.run` is called by a runner that owns time (the real-time runner on the
 stand, the lockstep runner in simulation) with the current time in integer nanoseconds and the
@@ -7,34 +7,41 @@ operator commands that arrived since the last cycle. It never reads a clock for 
 injected ``exec_clock`` only measures how long the cycle itself took. It never raises: an
 exception from a port or a stage becomes a fault and safe outputs.
 
-Safety: :mod:`airspring_rt.interlocks` (the declarative interlock table, evaluated on every
-cycle before any command) and :mod:`airspring_rt.supervisor` (the state machine as data, the
-pre-arm checks, the latched fault and its reaction, the exciter permission). Trips, clears,
-refusals and withdrawals are reported on their edges in :attr:`CycleReport.events`; the
-active trips in :attr:`CycleReport.trips` on every cycle. ``docs/SAFETY.md`` has the tables.
+Safety lives in :mod:`airspring_rt.safety` (estimators and the gas observer, the interlock
+table, its evaluation, the reactions) and :mod:`airspring_rt.supervisor` (the state machine
+as data, the latched fault, the exciter permission). Every command is checked against the one
+bounds table (:mod:`airspring_rt.commands`). Trips, clears, refusals and withdrawals are
+reported on their edges in :attr:`CycleReport.events`; the active trips in
+:attr:`CycleReport.trips` and the reaction the outputs follow in :attr:`CycleReport.reaction`
+on every cycle. ``docs/SAFETY.md`` has the tables.
+
+State a command leaves behind — the height target, the announced weight rate, the exciter
+request — is cleared on every latching trip, on disarm and on reset, and shown in every report.
 """
 
 from __future__ import annotations
 
-import enum
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import NamedTuple, cast
 
 from airspring_rt import control as ctl
-from airspring_rt import interlocks as il
-from airspring_rt.config import StandConfig
-from airspring_rt.interlocks import Action, Derived, InterlockBank, InterlockParams, Tracker
+from airspring_rt.commands import Command, CommandBounds, CommandKind, CommandResult, Mode
+from airspring_rt.config import IN_M, LB_N, StandConfig
 from airspring_rt.io import IoPort, Measurements, Outputs
-from airspring_rt.supervisor import (
-    TRANSITIONS,
-    Event,
-    State,
-    Supervisor,
-    design_blockers,
-    prearm_failures,
+from airspring_rt.safety.actions import (
+    HOLD_OUTPUTS,
+    Action,
+    Context,
+    Reaction,
+    choose_reaction,
 )
+from airspring_rt.safety.bank import InterlockBank
+from airspring_rt.safety.design import design_blockers
+from airspring_rt.safety.estimators import Estimators
+from airspring_rt.safety.params import SafetyParams
+from airspring_rt.supervisor import TRANSITIONS, Event, State, Supervisor
 from airspring_rt.valve import ValveModel
 
 __all__ = [
@@ -48,51 +55,19 @@ __all__ = [
     "State",
 ]
 
-
-class Mode(enum.StrEnum):
-    STANDBY = "standby"  # safe outputs even when armed
-    TYPE0 = "type0"
-    TYPE1 = "type1"
-    SEALED = "sealed"  # valve closed, bleed closed: the bounce test of figure 9
-
-
-class CommandKind(enum.StrEnum):
-    ARM = "arm"
-    DISARM = "disarm"
-    MODE = "mode"
-    SET_HEIGHT = "set_height"  # value: height relative to H, metres
-    STEP = "step"  # value: change of the height command, metres
-    WEIGHT_RATE = "weight_rate"  # value: known weight rate, N/s (negative: drain)
-    EXCITER_REQUEST = "exciter_request"
-    EXCITER_RELEASE = "exciter_release"
-    RESET = "reset"
+#: How far the feed-forward may move the vehicle before the measurements decide it is wrong.
+FEEDFORWARD_MARGIN_M = 0.05 * IN_M
 
 
 def _ctl_mode(mode: Mode) -> ctl.ControlMode:
     return "type0" if mode is Mode.TYPE0 else "type1"
 
 
-@dataclass(frozen=True, slots=True)
-class Command:
-    kind: CommandKind
-    value: float = 0.0
-    mode: Mode | None = None
-    source: str = "operator"
-    seq: int = 0
-
-
-@dataclass(frozen=True, slots=True)
-class CommandResult:
-    command: Command
-    accepted: bool
-    reason: str
-
-
 class SafetyEvent(NamedTuple):
     """An edge the supervisor reports: kind ``trip`` | ``clear`` | ``refused`` | ``withdrawn``
-    | ``reset``; ``name`` the interlock (or the command refused); ``action`` the interlock's
-    action label; ``detail`` the plain-language reason and the values, rendered on the edge.
-    The time is the report's ``t_ns``. All strings, so the report stays plain data."""
+    | ``reset`` | ``dropped`` | ``reaction``; ``name`` the interlock (or the command);
+    ``action`` the interlock's action label; ``detail`` the plain-language reason and the
+    values, rendered on the edge. The time is the report's ``t_ns``. All strings."""
 
     kind: str
     name: str
@@ -120,6 +95,7 @@ class CycleReport:
     flow_command_kg_s: float
     flow_limit_kg_s: float
     bleed_open: bool
+    isolation_open: bool
     exciter_enabled: bool
     exciter_requested: bool
     error_v: float
@@ -127,14 +103,22 @@ class CycleReport:
     integral_vs: float
     gain_scale: float
     feedforward_kg_s: float
-    weight_rate_n_s: float
+    weight_rate_n_s: float  # the announced weight rate in force
     saturated: bool
     io_errors: int
     faults: tuple[str, ...]
     results: tuple[CommandResult, ...]
     exec_ns: int
     trips: tuple[str, ...] = ()  # active interlock trips, table order
-    safety_action: str = "none"  # the reaction the outputs follow: none … vent
+    safety_action: str = "none"  # the highest action in force: none … vent
+    reaction: str = "vent"  # what the outputs do (the action shaped by the situation)
+    lift_phase: int = 0  # 0 none, 1 fill, 2 float
+    weight_estimate_n: float = math.nan
+    weight_rate_estimate_n_s: float = 0.0
+    gas_residual_m: float = 0.0
+    leak_m2_s: float = 0.0
+    gas_temperature_k: float = math.nan
+    bounce_amplitude_m: float = 0.0
     # SafetyEvent rows (typed as plain string tuples so recorders see plain data)
     events: tuple[tuple[str, ...], ...] = ()
 
@@ -147,17 +131,18 @@ class CycleReport:
 class ControlCycle:
     """The cycle and its state. One instance per run; not thread-safe (one runner calls it).
 
-    ``design_blocking``: the failing blocking design checks, as the composition root computed
-    them (``airspringctl design``); ``None`` (default): the core's own safety-relevant subset
-    (:func:`airspring_rt.supervisor.design_blockers`)."""
+    ``extra_blockers``: pre-arm failures only the composition root knows (real-time
+    requirements that did not take effect); the design checks are the core's own
+    (:func:`airspring_rt.safety.design.design_blockers`)."""
 
     cfg: StandConfig
     io: IoPort
     exec_clock: Callable[[], int]
-    design_blocking: tuple[str, ...] | None = None
+    extra_blockers: tuple[str, ...] = ()
     params: ctl.ControllerParams = field(init=False)
     valve: ValveModel = field(init=False)
-    safety: InterlockParams = field(init=False)
+    safety: SafetyParams = field(init=False)
+    bounds: CommandBounds = field(init=False)
     _sup: Supervisor = field(init=False, default_factory=Supervisor)
     _mode: Mode = field(init=False, default=Mode.TYPE1)
     _ctl: ctl.ControllerState | None = field(init=False, default=None)
@@ -169,6 +154,9 @@ class ControlCycle:
     _last_out: ctl.ControlOutput = field(init=False)
     _cmd_dh_m: float = field(init=False, default=0.0)
     _io_up: bool = field(init=False, default=False)
+    _landing: bool = field(init=False, default=False)  # disarmed while airborne: land it
+    _reaction: Reaction = field(init=False, default=Reaction.VENT)
+    _last_m: Measurements | None = field(init=False, default=None)
     write_failures: int = field(init=False, default=0)
 
     def __post_init__(self) -> None:
@@ -176,15 +164,14 @@ class ControlCycle:
         self.valve = ValveModel.from_config(self.cfg)
         self._h_design_m = self.cfg.spring.design_height_m
         self._p_atm = self.cfg.air.atmospheric_pressure_abs_pa
-        self.safety = InterlockParams.from_config(self.cfg, self.params.on_stop_below_v)
-        self._tracker = Tracker(self.safety)
+        self.safety = SafetyParams.from_config(self.cfg)
+        self.bounds = CommandBounds.from_config(self.cfg)
+        self._est = Estimators(self.safety)
         self._bank = InterlockBank(self.safety)
-        self._design = (
-            design_blockers(self.cfg) if self.design_blocking is None else self.design_blocking
-        )
+        self._design = design_blockers(self.cfg) + tuple(self.extra_blockers)
         self._last_out = _IDLE
 
-    # -- helpers ------------------------------------------------------------------------
+    # -- views --------------------------------------------------------------------------
 
     @property
     def state(self) -> State:
@@ -198,6 +185,24 @@ class ControlCycle:
     def interlocks(self) -> InterlockBank:
         return self._bank
 
+    @property
+    def estimators(self) -> Estimators:
+        return self._est
+
+    @property
+    def target_m(self) -> float:
+        return self._target_m
+
+    @property
+    def weight_rate_n_s(self) -> float:
+        return self._weight_rate_n_s
+
+    def prearm_failures(self) -> tuple[str, ...]:
+        """What refuses arming now (the last cycle's measurements), each named."""
+        return self._prearm(self._last_m) if self._last_m is not None else ("no measurement yet",)
+
+    # -- helpers ------------------------------------------------------------------------
+
     def _height_m(self, v: float) -> float:
         p = self.params
         return self._h_design_m + (v - p.voltage_at_design_height_v) / p.gain_v_per_m
@@ -207,20 +212,36 @@ class ControlCycle:
             self.params, self._h_design_m + self._target_m, self._h_design_m
         )
 
-    def _control_input(self, m: Measurements) -> ctl.ControlInput:
+    def _control_input(self, m: Measurements, damping: bool = False) -> ctl.ControlInput:
         limit = self.valve.max_flow_kg_s(
             m.spring_pressure_gauge_pa + self._p_atm, m.supply_pressure_gauge_pa + self._p_atm
         )
+        d = self._est.d
+        gf = self.params.gain_v_per_m
+        v0 = self.params.voltage_at_design_height_v
         return ctl.ControlInput(
             height_v=m.height_v,
             spring_pressure_gauge_pa=m.spring_pressure_gauge_pa,
             flow_limit_kg_s=limit,
             weight_rate_n_s=self._weight_rate_n_s,
+            center_v=v0 + gf * d.center_m,
+            gas_temperature_k=d.temperature_k,
+            damping=damping,
+            oscillation_v=gf * d.oscillation_m,
         )
 
     @staticmethod
-    def _controlling(mode: Mode) -> bool:
+    def _controlling_mode(mode: Mode) -> bool:
         return mode in (Mode.TYPE0, Mode.TYPE1)
+
+    def _prearm(self, m: Measurements) -> tuple[str, ...]:
+        return self._bank.prearm_failures(m, self._est.d) + self._design
+
+    def _clear_commands(self) -> None:
+        """Trip, disarm, reset: what commands left behind goes."""
+        self._target_m = 0.0
+        self._weight_rate_n_s = 0.0
+        self._sup.exciter_requested = False
 
     # -- supervisor: commands -------------------------------------------------------------
 
@@ -229,67 +250,80 @@ class ControlCycle:
         return CommandResult(cmd, False, reason)
 
     def _apply(
-        self, cmd: Command, m: Measurements, d: Derived, now_ns: int, events: list[SafetyEvent]
+        self, cmd: Command, m: Measurements, now_ns: int, events: list[SafetyEvent]
     ) -> CommandResult:
         sup = self._sup
         k = cmd.kind
+        why = self.bounds.check_shape(cmd)
+        if why:
+            return self._refuse(cmd, why, events)
         if k is CommandKind.ARM:
             tr = TRANSITIONS[(sup.state, Event.ARM)]
-            failing = prearm_failures(m, d, self.safety, self._bank, self._design)
+            failing = self._prearm(m)
             if tr.refused or failing:  # a refusal always names every failing check
                 why = "; ".join(((tr.refusal,) if tr.refused else ()) + failing)
                 return self._refuse(cmd, "arming refused: " + why, events)
             sup.fire(Event.ARM, guard_ok=True)
             self._ctl = None  # the controller enters bumplessly on this cycle
+            self._landing = False
             return CommandResult(cmd, True, f"armed in {self._mode.value}")
         if k is CommandKind.DISARM:
+            self._clear_commands()
             if sup.state is State.FAULT:
                 vented = sup.latched is Action.HOLD
-                sup.latched = Action.VENT
+                sup.latched = max(sup.latched, Action.VENT)
                 sup.fire(Event.DISARM)
                 return CommandResult(
                     cmd, True, "fault stays latched; venting" if vented else "fault stays latched"
                 )
+            was_armed = sup.state is State.ARMED
             sup.fire(Event.DISARM)
             self._ctl = None
-            return CommandResult(cmd, True, "disarmed")
+            self._landing = was_armed
+            return CommandResult(cmd, True, "disarmed" + ("; landing" if was_armed else ""))
         if k is CommandKind.MODE:
-            if cmd.mode is None:
-                return CommandResult(cmd, False, "no mode given")
+            assert cmd.mode is not None  # check_shape
             old = self._mode
             self._mode = cmd.mode
-            if sup.state is State.ARMED and self._controlling(old) and self._controlling(cmd.mode):
+            if (
+                sup.state is State.ARMED
+                and self._controlling_mode(old)
+                and self._controlling_mode(cmd.mode)
+            ):
                 if self._ctl is not None:
                     self._ctl = ctl.switch_mode(
-                        self.params,
-                        self._ctl,
-                        _ctl_mode(cmd.mode),
-                        self._control_input(m),
+                        self.params, self._ctl, _ctl_mode(cmd.mode), self._control_input(m)
                     )
-            elif not self._controlling(cmd.mode):
+            elif not self._controlling_mode(cmd.mode):
                 self._ctl = None
             return CommandResult(cmd, True, f"mode {cmd.mode.value}")
         if k in (CommandKind.SET_HEIGHT, CommandKind.STEP):
-            new = cmd.value if k is CommandKind.SET_HEIGHT else self._target_m + cmd.value
-            lim = self.safety.travel_limit_m  # a set-point the travel_limit interlock allows
-            if not math.isfinite(new) or abs(new) >= lim:
-                return CommandResult(
-                    cmd,
-                    False,
-                    f"height command {new * 1e3:.2f} mm outside the travel limit "
-                    f"±{lim * 1e3:.1f} mm",
+            if sup.state is not State.ARMED:
+                return self._refuse(
+                    cmd, f"height commands need the stand armed (state {sup.state.value})", events
                 )
+            new = cmd.value if k is CommandKind.SET_HEIGHT else self._target_m + cmd.value
+            why = self.bounds.check_setpoint(new, self._target_m)
+            if why:
+                return self._refuse(cmd, why, events)
             self._target_m = new
             if self._ctl is not None:
                 self._ctl = ctl.set_target(self.params, self._ctl, self._target_v())
-            return CommandResult(cmd, True, f"height command {new * 1e3:+.3f} mm")
+            return CommandResult(cmd, True, f"height command {self.bounds._h(new)}")
         if k is CommandKind.WEIGHT_RATE:
-            if not math.isfinite(cmd.value):
-                return CommandResult(cmd, False, "weight rate must be finite")
+            why = self.bounds.check_weight_rate(cmd.value)
+            if why:
+                return self._refuse(cmd, why, events)
+            if cmd.value != 0.0 and sup.state is not State.ARMED:
+                return self._refuse(
+                    cmd, f"a weight rate needs the stand armed (state {sup.state.value})", events
+                )
             self._weight_rate_n_s = cmd.value
-            return CommandResult(cmd, True, f"weight rate {cmd.value:.1f} N/s")
+            return CommandResult(cmd, True, f"weight rate {self.bounds._w(cmd.value)}")
         if k is CommandKind.EXCITER_REQUEST:
-            why = sup.exciter_refusal(d, self.safety, self._bank)
+            why = sup.exciter_refusal(self._est.d, self.safety, self._bank)
+            if not why and self._ctl is not None and self._ctl.lifting:
+                why = "exciter_window: still lifting off the stops"
             if why:
                 return self._refuse(cmd, why, events)
             sup.exciter_requested = True
@@ -298,22 +332,24 @@ class ControlCycle:
             sup.exciter_requested = False
             return CommandResult(cmd, True, "exciter released")
         if k is CommandKind.RESET:
-            return self._reset(cmd, m, d, now_ns, events)
+            return self._reset(cmd, m, now_ns, events)
         return CommandResult(cmd, False, f"unknown command {k}")
 
     def _reset(
-        self, cmd: Command, m: Measurements, d: Derived, now_ns: int, events: list[SafetyEvent]
+        self, cmd: Command, m: Measurements, now_ns: int, events: list[SafetyEvent]
     ) -> CommandResult:
         sup = self._sup
         bank = self._bank
+        d = self._est.d
         if sup.state is not State.FAULT:
-            for e in bank.reset(now_ns, m, d):  # latched trips below hold, if any
+            for e in bank.reset(now_ns, m, d):  # latched non-fault trips, if any
                 events.append(SafetyEvent(e.kind, e.name, e.action.label, e.detail))
             return CommandResult(cmd, True, "nothing to reset")
-        if sup.latched is Action.HOLD:
+        if self._reaction is not Reaction.VENT:
             return self._refuse(
                 cmd,
-                "the spring is sealed (hold): disarm to vent first; a reset opens no valve",
+                f"the outputs are not vented ({self._reaction.value}): disarm to vent first; "
+                "a reset opens no valve",
                 events,
             )
         still = bank.blocking_reset()
@@ -322,6 +358,8 @@ class ControlCycle:
         for e in bank.reset(now_ns, m, d):
             events.append(SafetyEvent(e.kind, e.name, e.action.label, e.detail))
         sup.fire(Event.RESET, guard_ok=True)
+        self._clear_commands()
+        self._landing = False
         events.append(SafetyEvent("reset", "fault", "none", "fault reset; disarmed"))
         return CommandResult(cmd, True, "fault reset; disarmed")
 
@@ -339,15 +377,18 @@ class ControlCycle:
             return self._failed(
                 now_ns, dt_ns, t0, f"io.read: {type(exc).__name__}: {exc}", commands
             )
+        self._last_m = m
         sup = self._sup
         bank = self._bank
-        cin = self._control_input(m)
-        # interlocks, on what was measured and what was commanded last cycle
         armed = sup.state is State.ARMED
-        d = self._tracker.update(
-            now_ns, dt_ns, m, armed, armed and self._controlling(self._mode), self._cmd_dh_m,
-            self._last_out.flow_command_kg_s, self._last_out.feedforward_kg_s,
-            cin.flow_limit_kg_s, self._weight_rate_n_s,
+        reacting = self._reaction.controlling and sup.state is not State.DISARMED
+        cs = self._ctl
+        d = self._est.update(
+            m, dt_ns, armed=armed, controlling=reacting and self._controlling_mode(self._mode),
+            lifting=cs is not None and cs.lifting, exciter_requested=sup.exciter_requested,
+            last=self._last_outputs, height_command_m=self._cmd_dh_m,
+            flow_command_kg_s=self._last_out.flow_command_kg_s,
+            weight_rate_cmd_n_s=self._weight_rate_n_s,
         )  # fmt: skip
         if not self._io_up:
             # boot: until the I/O has delivered one complete, fresh set of measurements nothing
@@ -360,7 +401,9 @@ class ControlCycle:
         if edges:
             for e in edges:
                 events.append(SafetyEvent(e.kind, e.name, e.action.label, e.detail))
-                if e.kind == "trip":
+                if e.kind == "trip" and e.action.latches:
+                    if sup.state is not State.FAULT:
+                        self._clear_commands()
                     sup.trip(e.action)
             if sup.exciter_requested and bank.highest >= Action.WITHDRAW_EXCITER:
                 sup.exciter_requested = False
@@ -369,39 +412,35 @@ class ControlCycle:
                                 "exciter permission withdrawn by " + ", ".join(bank.active_names))
                 )  # fmt: skip
         # supervisor: operator commands, after the interlocks had their say
-        results = tuple(self._apply(c, m, d, now_ns, events) for c in commands) if commands else ()
-        if sup.state is not State.ARMED:
-            self._ctl = None
-        out = _IDLE
-        outputs = Outputs.safe()
-        if sup.state is State.ARMED:
-            exciter = sup.exciter_requested and bank.highest < Action.WITHDRAW_EXCITER
-            if self._controlling(self._mode):
-                if self._ctl is None:
-                    self._ctl = ctl.enter(self.params, _ctl_mode(self._mode), cin, self._target_v())
-                self._ctl, out = ctl.step(self.params, self._ctl, cin, dt_s)
-                opening = self.valve.opening_for_flow(
-                    out.flow_command_kg_s,
-                    m.spring_pressure_gauge_pa + self._p_atm,
-                    m.supply_pressure_gauge_pa + self._p_atm,
-                )
-                outputs = Outputs(
-                    valve_opening=opening,
-                    valve_enable=True,
-                    bleed_energised=False,
-                    exciter_enable=exciter,
-                    beacon=True,
-                )
-            elif self._mode is Mode.SEALED:
-                outputs = Outputs(
-                    valve_opening=0.0,
-                    valve_enable=False,
-                    bleed_energised=True,
-                    exciter_enable=exciter,
-                    beacon=True,
-                )
-        elif sup.state is State.FAULT and sup.reaction(bank.highest) is Action.HOLD:
-            outputs = il.HOLD_OUTPUTS
+        results = tuple(self._apply(c, m, now_ns, events) for c in commands) if commands else ()
+        self._check_feedforward(d, events)
+        # the reaction: the action in force, shaped by the situation
+        action = sup.action(bank.highest)
+        ctx = Context(
+            weight_falling=d.weight_falling,
+            pressure_excess=d.pressure_excess,
+            moving=d.moving,
+            control_trusted=bank.control_trusted,
+        )
+        reaction, why = choose_reaction(action, ctx)
+        state = sup.state
+        if state is State.DISARMED:
+            if self._landing and not (action >= Action.HOLD) and bank.control_trusted:
+                reaction = Reaction.LAND
+            else:
+                reaction = Reaction.VENT
+        if reaction is Reaction.LAND and not d.moving:
+            reaction = Reaction.VENT  # nothing to damp: the bleed lands it
+            self._landing = False
+        elif state is State.ARMED and not self._controlling_mode(self._mode):
+            reaction = Reaction.HOLD if self._mode is Mode.SEALED else Reaction.VENT
+        elif reaction.controlling and not (self._ctl is not None or state is State.ARMED):
+            reaction = Reaction.HOLD  # in fault without a running loop: nothing to continue
+        if reaction is not self._reaction:
+            events.append(SafetyEvent("reaction", reaction.value, action.label, why or
+                                      f"{action.label} ({state.value})"))  # fmt: skip
+            self._reaction = reaction
+        outputs, out = self._shape(reaction, m, dt_s, state)
         try:
             self.io.write(outputs, now_ns)
         except Exception as exc:
@@ -409,20 +448,93 @@ class ControlCycle:
             faults = (f"io.write: {type(exc).__name__}: {exc}",)
         self._last_outputs = outputs
         self._last_out = out
-        return self._report(now_ns, dt_ns, m, cin, out, outputs, faults, results, t0, events)
+        return self._report(now_ns, dt_ns, m, out, outputs, faults, results, t0, events, action)
+
+    def _check_feedforward(self, d: object, events: list[SafetyEvent]) -> None:
+        """The announced weight rate drives the feed-forward; if the vehicle moves more than a
+        margin the way the feed-forward pushes it while the measured weight rate disagrees
+        with the announcement, the announcement is wrong: drop it."""
+        rate = self._weight_rate_n_s
+        if rate == 0.0 or self._ctl is None or self._ctl.lifting:
+            return
+        e = self._est.d
+        err = e.height_error_m
+        pushed = (rate < 0.0 and err < -FEEDFORWARD_MARGIN_M) or (
+            rate > 0.0 and err > FEEDFORWARD_MARGIN_M
+        )
+        measured = e.weight_rate_est_n_s
+        if pushed and abs(measured - rate) > 0.5 * abs(rate):
+            self._weight_rate_n_s = 0.0
+            us = self.safety.us_units
+            txt = (
+                f"announced {rate / LB_N:.0f} lb/s, measured {measured / LB_N:.0f} lb/s, height "
+                f"error {err / IN_M:+.3f} in"
+                if us
+                else f"announced {rate:.0f} N/s, measured {measured:.0f} N/s, height error "
+                f"{err * 1e3:+.1f} mm"
+            )
+            events.append(SafetyEvent("dropped", "weight_rate", "warn",
+                                      "feed-forward dropped: " + txt))  # fmt: skip
+        del d
+
+    def _shape(
+        self, reaction: Reaction, m: Measurements, dt_s: float, state: State
+    ) -> tuple[Outputs, ctl.ControlOutput]:
+        """The outputs of the reaction (the reaction table, applied)."""
+        sup = self._sup
+        if reaction.controlling and self._controlling_mode(self._mode):
+            damping = reaction is Reaction.DAMP
+            cin = self._control_input(m, damping)
+            if self._ctl is None:
+                lift_w = self._est.d.weight_known_n
+                self._ctl = ctl.enter(
+                    self.params, _ctl_mode(self._mode), cin, self._target_v(), lift_w
+                )
+            self._ctl, out = ctl.step(self.params, self._ctl, cin, dt_s)
+            exciter = (
+                reaction is Reaction.CONTROL
+                and state is State.ARMED
+                and sup.exciter_requested
+                and not self._ctl.lifting
+            )
+            return self._valve_outputs(out.flow_command_kg_s, m, exciter), out
+        self._ctl = None
+        if reaction is Reaction.HOLD:
+            return HOLD_OUTPUTS, _IDLE
+        if reaction is Reaction.LAND:
+            cin = self._control_input(m, damping=True)
+            w = min(max(ctl.damper_flow_kg_s(self.params, cin), 0.0), cin.flow_limit_kg_s)
+            out = replace(_IDLE, flow_command_kg_s=w)
+            return replace(self._valve_outputs(w, m, False), bleed_energised=False), out
+        return Outputs.safe(), _IDLE
+
+    def _valve_outputs(self, flow_kg_s: float, m: Measurements, exciter: bool) -> Outputs:
+        opening = self.valve.opening_for_flow(
+            flow_kg_s,
+            m.spring_pressure_gauge_pa + self._p_atm,
+            m.supply_pressure_gauge_pa + self._p_atm,
+        )
+        return Outputs(
+            valve_opening=opening,
+            valve_enable=True,
+            bleed_energised=False,
+            exciter_enable=exciter,
+            beacon=True,
+            supply_isolation_open=True,
+        )
 
     def _report(
         self,
         now_ns: int,
         dt_ns: int,
         m: Measurements,
-        cin: ctl.ControlInput,
         out: ctl.ControlOutput,
         outputs: Outputs,
         faults: tuple[str, ...],
         results: tuple[CommandResult, ...],
         t0: int,
         events: list[SafetyEvent],
+        action: Action,
     ) -> CycleReport:
         self._seq += 1
         cs = self._ctl
@@ -433,6 +545,7 @@ class ControlCycle:
             cmd_m = self._h_design_m + self._target_m
         self._cmd_dh_m = cmd_m - self._h_design_m
         sup = self._sup
+        d = self._est.d
         trips = self._bank.active_names
         return CycleReport(
             seq=self._seq,
@@ -449,8 +562,11 @@ class ControlCycle:
             valve_command=outputs.valve_opening,
             valve_position=m.valve_position,
             flow_command_kg_s=out.flow_command_kg_s,
-            flow_limit_kg_s=cin.flow_limit_kg_s,
+            flow_limit_kg_s=self.valve.max_flow_kg_s(
+                m.spring_pressure_gauge_pa + self._p_atm, m.supply_pressure_gauge_pa + self._p_atm
+            ),
             bleed_open=outputs.bleed_open,
+            isolation_open=outputs.supply_isolation_open,
             exciter_enabled=outputs.exciter_enable,
             exciter_requested=sup.exciter_requested,
             error_v=out.error_v,
@@ -465,7 +581,15 @@ class ControlCycle:
             results=results,
             exec_ns=self.exec_clock() - t0,
             trips=trips,
-            safety_action=sup.reaction(self._bank.highest).label,
+            safety_action=action.label,
+            reaction=self._reaction.value,
+            lift_phase=cs.lift_phase if cs is not None else 0,
+            weight_estimate_n=d.weight_est_n,
+            weight_rate_estimate_n_s=d.weight_rate_est_n_s,
+            gas_residual_m=d.gas_residual_m,
+            leak_m2_s=d.leak_m2_s,
+            gas_temperature_k=d.temperature_k,
+            bounce_amplitude_m=d.amplitude_m,
             events=tuple(events) if events else (),
         )
 
@@ -475,10 +599,14 @@ class ControlCycle:
         """A port raised: the measurement source is lost (``node_lost``, vent, on reset)."""
         sup = self._sup
         ev = self._bank.force("node_lost", now_ns, why)
+        if sup.state is not State.FAULT:
+            self._clear_commands()
         sup.trip(ev.action)
         sup.latched = Action.VENT
         self._ctl = None
         self._last_out = _IDLE
+        self._reaction = Reaction.VENT
+        self._last_outputs = Outputs.safe()
         try:
             self.io.write(Outputs.safe(), now_ns)
         except Exception:  # the nodes' own watchdogs bring the outputs safe when writes fail
@@ -492,11 +620,12 @@ class ControlCycle:
             height_m=nan, height_command_m=nan, height_target_m=self._h_design_m + self._target_m,
             height_error_m=nan, pressure_gauge_pa=nan, supply_pressure_gauge_pa=nan,
             valve_command=0.0, valve_position=nan, flow_command_kg_s=0.0, flow_limit_kg_s=0.0,
-            bleed_open=True, exciter_enabled=False, exciter_requested=False, error_v=0.0,
-            e0_command_v=0.0, integral_vs=0.0, gain_scale=1.0, feedforward_kg_s=0.0,
-            weight_rate_n_s=self._weight_rate_n_s, saturated=False, io_errors=0,
-            faults=(why,), results=results, exec_ns=self.exec_clock() - t0,
-            trips=self._bank.active_names, safety_action=Action.VENT.label, events=events,
+            bleed_open=True, isolation_open=False, exciter_enabled=False,
+            exciter_requested=False, error_v=0.0, e0_command_v=0.0, integral_vs=0.0,
+            gain_scale=1.0, feedforward_kg_s=0.0, weight_rate_n_s=self._weight_rate_n_s,
+            saturated=False, io_errors=0, faults=(why,), results=results,
+            exec_ns=self.exec_clock() - t0, trips=self._bank.active_names,
+            safety_action=Action.VENT.label, reaction=Reaction.VENT.value, events=events,
         )  # fmt: skip
 
 

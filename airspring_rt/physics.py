@@ -375,3 +375,43 @@ def voltage_from_height_v(cfg: StandConfig, height_m: float) -> float:
     return pot.voltage_at_design_height_v + pot.gain_v_per_m * (
         height_m - cfg.spring.design_height_m
     )
+
+
+# ---------------------------------------------------------------------------------------------
+# Orifice flow (eq. (8) and beyond): the bleed nozzle and a leak, shared by the plant model and
+# the safety observer so the two agree on what a vented spring does.
+
+#: Critical pressure ratio of air, (2/(γ+1))^(γ/(γ−1)) at γ = 1.4.
+AIR_CRITICAL_PRESSURE_RATIO = 0.528
+#: |1 − p_down/p_up| below which the orifice flow is linear in Δp (a laminar band).
+LAMINAR_PRESSURE_RATIO_BAND = 1e-3
+
+
+def orifice_psi(r: float, b: float = AIR_CRITICAL_PRESSURE_RATIO) -> float:
+    """Flow function at pressure ratio r = p_down/p_up ≤ 1: 1 choked (r ≤ b), the subsonic
+    ellipse √(1 − ((r − b)/(1 − b))²) above, linear in (1 − r) inside the laminar band."""
+    if r <= b:
+        return 1.0
+    one_minus_r = 1.0 - r
+    if one_minus_r < LAMINAR_PRESSURE_RATIO_BAND:
+        if one_minus_r <= 0.0:
+            return 0.0
+        z = (1.0 - LAMINAR_PRESSURE_RATIO_BAND - b) / (1.0 - b)
+        return math.sqrt(1.0 - z * z) * one_minus_r / LAMINAR_PRESSURE_RATIO_BAND
+    z = (r - b) / (1.0 - b)
+    return math.sqrt(1.0 - z * z)
+
+
+def orifice_mass_flow_kg_s(
+    k_kg_s_per_pa: float,
+    pressure_abs_pa: float,
+    atmospheric_abs_pa: float,
+    b: float = AIR_CRITICAL_PRESSURE_RATIO,
+) -> float:
+    """Mass flow out of the spring through an orifice to atmosphere: k p ψ(p_atm/p) with
+    k = K/g (K in K_N's weight-flow units), eq. (8) when choked; negative (inflow) below
+    atmospheric."""
+    p = pressure_abs_pa
+    if p >= atmospheric_abs_pa:
+        return k_kg_s_per_pa * p * orifice_psi(atmospheric_abs_pa / p, b)
+    return -k_kg_s_per_pa * atmospheric_abs_pa * orifice_psi(p / atmospheric_abs_pa, b)

@@ -6,9 +6,12 @@ The state machine is data: :data:`TRANSITIONS` maps (state, event) to a :class:`
 ``State × Event`` (the tests check every pair) and ``docs/SAFETY.md`` prints it.
 
 * Start is always ``disarmed``.
-* ``arm`` runs the pre-arm checks (:func:`prearm_failures`); a refusal names every failing one.
-* Any trip whose action is hold or vent moves every state to ``fault`` (latched); the outputs
-  then follow the latched reaction (the highest action seen since the fault began).
+* ``arm`` runs the pre-arm checks (the interlock rows whose arming rule blocks, plus the
+  blocking design checks: :meth:`airspring_rt.safety.bank.InterlockBank.prearm_failures`); a
+  refusal names every failing one.
+* Any trip whose action latches (hold, land, vent) moves every state to ``fault``; the outputs
+  then follow the latched action (the highest seen since the fault began), shaped by the
+  situation (:func:`airspring_rt.safety.actions.choose_reaction`).
 * ``reset`` leaves ``fault`` for ``disarmed`` only when no trip is active and the outputs are
   already the vent state, so a reset never changes an output: it never arms, never moves a
   set-point and never opens a valve (from a *hold*, the operator disarms first, which vents).
@@ -23,18 +26,11 @@ import enum
 import math
 from dataclasses import dataclass
 
-from airspring_rt import physics as ph
-from airspring_rt.config import StandConfig
-from airspring_rt.interlocks import (
-    IN_M,
-    LB_N,
-    PSI_PA,
-    Action,
-    Derived,
-    InterlockBank,
-    InterlockParams,
-)
-from airspring_rt.io import Measurements
+from airspring_rt.config import IN_M
+from airspring_rt.safety.actions import Action
+from airspring_rt.safety.bank import InterlockBank
+from airspring_rt.safety.estimators import Derived
+from airspring_rt.safety.params import SafetyParams
 
 
 class State(enum.StrEnum):
@@ -93,119 +89,6 @@ def next_state(state: State, event: Event, guard_ok: bool) -> State:
     return tr.target
 
 
-# -- pre-arm checks -------------------------------------------------------------------------
-
-
-def design_blockers(cfg: StandConfig) -> tuple[str, ...]:
-    """The design checks that block arming: those that bear on safety. (The full list with
-    advice is ``airspringctl design``.) Not blocking: the natural-frequency and tau-ratio
-    requirements (performance, not safety) and the bleed nozzle's drain capacity: an
-    undersized nozzle limits drain tests, and ``bleed_capacity`` guards the drain at run time,
-    so constant-weight work stays possible."""
-    v, lim = cfg.vehicle, cfg.limits
-    out: list[str] = []
-    stop = lim.stop_travel_m
-    p_upper = ph.pressure_gauge_at_height_pa(cfg, v.weight_max_n, stop)
-    relief = lim.relief.setpoint_gauge_pa
-    if not (
-        1.0 - p_upper / relief >= lim.pressure_margin_fraction
-        and relief < lim.pressure_rating_gauge_pa
-    ):
-        out.append(
-            f"design pressure_margin: max weight on the upper stop needs {p_upper / PSI_PA:.1f}"
-            f" psig, relief {relief / PSI_PA:.1f} psig, rating "
-            f"{lim.pressure_rating_gauge_pa / PSI_PA:.0f} psig"
-        )
-    if not cfg.supply.pressure_low_gauge_pa > p_upper:
-        out.append(
-            f"design supply_pressure: low limit {cfg.supply.pressure_low_gauge_pa / PSI_PA:.0f}"
-            f" psig does not exceed the {p_upper / PSI_PA:.1f} psig max weight needs"
-        )
-    op_max = ph.operating_point(cfg, v.weight_max_n)
-    if not cfg.supply.valve.flow_capacity_kg_s >= 2.0 * op_max.bleed_flow_kg_s:
-        out.append("design valve_capacity: valve below twice the bleed flow at max weight")
-    if not lim.exciter_travel_m < stop:
-        out.append("design exciter_inside_stops: exciter travel not inside the stops")
-    pot = cfg.sensors.potentiometer
-    v_lo = ph.voltage_from_height_v(cfg, cfg.spring.design_height_m - stop)
-    v_hi = ph.voltage_from_height_v(cfg, cfg.spring.design_height_m + stop)
-    if not (v_lo > 0.0 and v_hi < min(pot.adc_full_scale_v, pot.supply_v)):
-        out.append("design height_sensor_span: the stops do not map inside the ADC range")
-    if not cfg.sensors.spring_pressure.range_gauge_pa > relief:
-        out.append("design pressure_sensor_range: transducer range below the relief set-point")
-    tau_n = min(ph.operating_point(cfg, v.weight_min_n).tau_n_s, op_max.tau_n_s)
-    if not 1.0 / cfg.control.loop_rate_hz <= tau_n / 10.0:
-        out.append("design loop_rate: period longer than tau_n/10")
-    return tuple(out)
-
-
-def weight_for_arming(m: Measurements, d: Derived, p: InterlockParams) -> tuple[float, str]:
-    """The weight the spring must carry once armed: from the measured pressure at the measured
-    height; on the stops (the stop carries part of it) or with a bad reading, the heaviest
-    configured vehicle (fail closed)."""
-    if d.on_stops or not m.pressure_valid or not m.height_valid:
-        return p.weight_max_n, "resting on its stops: assumed the heaviest configured vehicle"
-    w = m.spring_pressure_gauge_pa * (p.area_m2 - p.area_slope_m * d.dh_m)
-    return w, "estimated from the measured pressure"
-
-
-def prearm_failures(
-    m: Measurements,
-    d: Derived,
-    p: InterlockParams,
-    bank: InterlockBank,
-    design: tuple[str, ...],
-) -> tuple[str, ...]:
-    """Every failing pre-arm check, each named; empty means ready to arm. Fails closed: a
-    check that cannot be evaluated (invalid reading) fails."""
-    out: list[str] = []
-    if not m.estop_ok:
-        out.append("estop: E-stop pressed")
-    w, how = weight_for_arming(m, d, p)
-    p_need = p.pressure_for_weight_pa(w, 0.0)
-    if not m.zone_clear and (
-        p_need > p.personnel_pressure_pa
-        or m.spring_pressure_gauge_pa > p.personnel_pressure_pa
-        or not m.pressure_valid
-    ):
-        out.append(
-            f"personnel_zone: zone not clear and the vehicle ({w / LB_N:.0f} lb, {how}) needs "
-            f"{p_need / PSI_PA:.1f} psig, above {p.personnel_pressure_pa / PSI_PA:.0f} psig"
-        )
-    lost = [
-        n
-        for n, ok in (
-            ("adc", m.adc_node_ok),
-            ("valve", m.valve_node_ok),
-            ("io", m.io_node_ok),
-            ("bus", m.bus_ok),
-        )
-        if not ok
-    ]
-    ages = max(m.height_age_ns, m.pressure_age_ns, m.valve_age_ns, m.io_age_ns)
-    if lost or not m.nodes_ok or ages > p.stale_ns:
-        out.append(
-            f"node_lost: {'/'.join(lost) or 'a'} node silent (oldest data {ages * 1e-6:.0f} ms)"
-        )
-    if not m.height_valid or not p.height_v_min <= m.height_v <= p.height_v_max:
-        out.append(f"height_sensor: reading invalid ({m.height_v:.3f} V)")
-    if not m.pressure_valid or not p.pressure_min_pa <= m.spring_pressure_gauge_pa <= (
-        p.pressure_max_pa
-    ):
-        out.append("pressure_sensor: spring pressure reading invalid")
-    if not m.supply_pressure_valid or m.supply_pressure_gauge_pa < p.supply_low_pa:
-        out.append(
-            f"supply_pressure_low: supply {m.supply_pressure_gauge_pa / PSI_PA:.1f} psig below "
-            f"{p.supply_low_pa / PSI_PA:.0f} psig"
-        )
-    if m.relief_open or m.spring_pressure_gauge_pa > p.overpressure_pa:
-        out.append("overpressure: spring pressure at the relief set-point")
-    if bank.highest >= Action.HOLD:
-        out.append("active trips: " + ", ".join(bank.active_names))
-    out.extend(design)
-    return tuple(out)
-
-
 # -- the supervisor's run-time state --------------------------------------------------------
 
 
@@ -229,17 +112,17 @@ class Supervisor:
         return self.state
 
     def trip(self, action: Action) -> None:
-        if action >= Action.HOLD:
+        if action.latches:
             self.fire(Event.TRIP)
             self.latched = max(self.latched, action)
 
-    def reaction(self, bank_highest: Action) -> Action:
-        """The action the outputs follow now."""
+    def action(self, bank_highest: Action) -> Action:
+        """The action the outputs follow now (before the situation shapes it)."""
         if self.state is State.FAULT:
-            return max(self.latched, bank_highest if bank_highest >= Action.HOLD else Action.NONE)
+            return max(self.latched, bank_highest)
         return bank_highest
 
-    def exciter_refusal(self, d: Derived, p: InterlockParams, bank: InterlockBank) -> str:
+    def exciter_refusal(self, d: Derived, p: SafetyParams, bank: InterlockBank) -> str:
         """Why an exciter request cannot be granted now ('' if it can)."""
         if self.state is not State.ARMED:
             return f"exciter needs the stand armed (state {self.state.value})"

@@ -10,9 +10,19 @@ Reading (:meth:`CanIo.read`)
     Drains the frames pending on the bus without blocking (``recv(timeout=0)``), at most
     ``max_frames_per_read`` per call so that a flooding bus cannot stall the loop (the rest stay
     queued for the next call; ``drain_limit_hits`` counts such calls). Remote, error and CAN FD
-    frames are dropped before the codec and counted; frames under an ID this controller itself
-    sends (``udp_multicast`` echoes every sender's frames back to it) are dropped and counted as
-    ``own_id_frames``. Every other frame goes through :meth:`RxChecker.decode_checked`; each
+    frames are dropped before the codec and counted. Frames under an ID only this controller
+    sends (``Valve_Command``, ``IO_Command``, ``CTRL_Heartbeat``) are never used: one whose
+    payload equals one of the last :data:`ECHO_MEMORY` payloads this driver sent under that ID
+    is its own echo (``udp_multicast`` echoes every sender's frames back to it) and is counted as
+    ``own_id_frames`` (each sent payload matches one echo); any other is **foreign** — someone
+    else on the bus sends under our ID — and is counted as ``foreign_frames``. Only a bus that
+    echoes gets the payload comparison (``own_echo``: ``None`` detects it, true for
+    ``udp_multicast`` and for a bus opened with ``receive_own_messages``); on SocketCAN,
+    ``virtual`` and the in-process bus nothing is echoed, so every own-ID frame is foreign, a
+    verbatim replay of one of ours included. (On an echoing bus, a verbatim replay of one of our
+    last few frames that arrives before its echo cannot be told from it; the echo then counts as
+    foreign.) Every other frame goes through
+    :meth:`RxChecker.decode_checked`; each
     :class:`~drivers.can_codec.FrameError` kind is counted, nothing raises. Of each message the
     driver keeps the newest good values and **the time it received them, which is the**
     ``now_ns`` **of the read that drained the frame**: ages and timeouts are in controller time,
@@ -22,8 +32,9 @@ Reading (:meth:`CanIo.read`)
     Stale data keep their last values (never NaN, never an exception); validity and the node
     flags say what may be trusted, and the interlocks decide. Before the first good frame of a
     message its values are the fail-safe defaults (0 V, 0 Pa, E-stop chain and personnel zone
-    read *not ok*, relief valve reads *open*, node state ``boot``) and its age is
-    :data:`AGE_NEVER_NS`.
+    read *not ok*, relief valve reads *open*, the spring pressure switch reads *above*, the
+    supply isolation valve reads *closed*, no valve fault bit, node state ``boot``) and its age
+    is :data:`AGE_NEVER_NS`.
 
     * ``height_valid``: ``ADC_Measurement`` younger than its DBC ``RxTimeoutMs`` and none of
       ``AdcFault``, ``PotWireFault``, ``PotAtRail``, ``PotSupplyFault``. ``pressure_valid`` and
@@ -33,12 +44,26 @@ Reading (:meth:`CanIo.read`)
       ``operational`` (``boot``, ``safe_state`` and ``fault`` are not ok: fail closed, see
       ``docs/CAN.md``, "The controller's side"). For the I/O node a set
       ``IO_Status.WatchdogTrip`` also makes it not ok (``Measurements`` has no other field for
-      it); the valve node's ``WatchdogTrip`` is reported in ``valve_fault``.
+      it); the valve node's ``WatchdogTrip`` is reported in ``valve_faults``.
+    * ``valve_faults``: the bits of ``Valve_Feedback`` as :data:`~airspring_rt.io.VALVE_FAULT_STUCK`
+      (``FaultStuck``), ``_NO_SUPPLY`` (``FaultNoSupply``), ``_OVERTEMP`` (``FaultOvertemp``),
+      ``_WATCHDOG`` (``WatchdogTrip``); the last values received, however old (see
+      ``valve_age_ns``).
+    * ``supply_isolation_open``, ``pressure_switch_high``: ``IO_Status.SupplyIsolationOpenFb``
+      and ``IO_Status.SpringPressureSwitchHigh`` as received.
     * "Younger than the timeout" means ``age < RxTimeoutMs``: after that long without a good
       frame the receiver acts (``docs/CAN.md``).
     * ``io_errors``: received frames rejected so far: error, remote and FD frames, unknown ID,
       wrong DLC, bad CRC, out of range, repeated alive counter. ``ALIVE_SKIP`` frames are used
-      (the data are good) and counted in :meth:`CanIo.stats` only; so are own-ID frames.
+      (the data are good) and counted in :meth:`CanIo.stats` only; own-ID frames (echoes and
+      foreign) are not in ``io_errors`` either.
+    * Integrity counters, cumulative since construction (across reconnects):
+      ``foreign_frames`` (above); ``alive_anomalies``: ``ALIVE_SKIP`` + ``ALIVE_REPEAT`` over
+      every received message (a second sender of a node's ID interleaves two counters; a
+      replayed frame breaks the sequence); ``node_rx_errors``: what the valve and I/O nodes
+      themselves rejected — the increments of their heartbeats' 8-bit ``RxErrorCount``, unwrapped
+      modulo 256 from each node's first heartbeat, a decrease in or right after a ``boot``
+      heartbeat being a reboot (its counter restarted at 0), not a wrap.
 
     The receiver's alive-counter state is *not* reset on a timeout: a sender stuck on one
     counter value would otherwise be accepted once per timeout and flap its node to "ok". A
@@ -78,6 +103,7 @@ Fault injection
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import random
 from collections.abc import Callable
@@ -89,13 +115,21 @@ from can import BusState
 
 from airspring_rt.config import CanConfig, StandConfig
 from airspring_rt.errors import AirspringError
-from airspring_rt.io import Measurements, Outputs
+from airspring_rt.io import (
+    VALVE_FAULT_NO_SUPPLY,
+    VALVE_FAULT_OVERTEMP,
+    VALVE_FAULT_STUCK,
+    VALVE_FAULT_WATCHDOG,
+    Measurements,
+    Outputs,
+)
 from drivers.can_codec import EncodeError, FrameCodec, FrameError, RxChecker, TxSequencer
 
 __all__ = [
     "AGE_NEVER_NS",
     "DEFAULT_MAX_FRAMES_PER_READ",
     "DEFAULT_RECONNECT_BACKOFF_NS",
+    "ECHO_MEMORY",
     "RECV_FAILURE_STREAK",
     "BusFaults",
     "CanIo",
@@ -112,17 +146,23 @@ DEFAULT_RECONNECT_BACKOFF_NS: Final = 500_000_000
 """Controller time between reconnect attempts while the bus is failed."""
 RECV_FAILURE_STREAK: Final = 3
 """Consecutive reads whose ``recv`` raised before the bus counts as failed."""
+ECHO_MEMORY: Final = 4
+"""Payloads remembered per own ID to recognise their echoes (4 loop periods of latency)."""
 
 _CTRL_NODE: Final = "CTRL"
 _NODE_OPERATIONAL: Final = "operational"
+_NODE_BOOT: Final = "boot"
+_RX_ERROR_MODULUS: Final = 256
 # SocketCAN error-frame classes (linux/can/error.h), in the error frame's arbitration ID.
+_ALIVE_SKIP: Final = FrameError.ALIVE_SKIP
+_ALIVE_REPEAT: Final = FrameError.ALIVE_REPEAT
 _CAN_ERR_BUSOFF: Final = 0x40
 _CAN_ERR_RESTARTED: Final = 0x100
 
 # Fail-safe values of each received message before its first good frame (raw = physical here:
 # every default is 0 except the ones a broken wire reads as set).
 _DEFAULTS: Final[dict[str, dict[str, int | float]]] = {
-    "IO_Status": {"ReliefValveOpen": 1},
+    "IO_Status": {"ReliefValveOpen": 1, "SpringPressureSwitchHigh": 1},
 }
 
 
@@ -266,6 +306,39 @@ class FaultableBus(can.BusABC):
 
 
 @dataclass(slots=True)
+class _RxErrorCount:
+    """A node's heartbeat ``RxErrorCount`` (8 bits, wrapping) unwrapped into increments.
+
+    The first heartbeat is the reference. Afterwards each heartbeat adds its difference to the
+    previous one modulo 256, except that a *decrease* in a ``NodeState = boot`` heartbeat, or in
+    the first heartbeat after one, is a restart (a rebooted node counts from 0 again): it adds
+    the new count itself. A reboot whose boot heartbeats were all lost reads as a wrap (up to
+    255 increments): the honest reading of what arrived."""
+
+    boot_code: int
+    last: int | None = None
+    boot_seen: bool = False
+
+    def update(self, values: dict[str, int | float]) -> int:
+        """The increments this heartbeat reports."""
+        count = int(values["RxErrorCount"])
+        booting = values["NodeState"] == self.boot_code
+        last = self.last
+        self.last = count
+        if booting:
+            self.boot_seen = True
+        if last is None:
+            delta = 0
+        elif count < last and self.boot_seen:
+            delta = count
+        else:
+            delta = (count - last) % _RX_ERROR_MODULUS
+        if not booting:
+            self.boot_seen = False
+        return delta
+
+
+@dataclass(slots=True)
 class _Rx:
     """One received message's newest good values and when (controller time) they came."""
 
@@ -273,6 +346,8 @@ class _Rx:
     timeout_ns: int
     values: dict[str, int | float]
     t_ns: int | None = None
+    rx_errors: _RxErrorCount | None = None
+    """For the command nodes' heartbeats: their ``RxErrorCount``, unwrapped."""
 
     def age(self, now_ns: int) -> int:
         return AGE_NEVER_NS if self.t_ns is None else now_ns - self.t_ns
@@ -298,7 +373,8 @@ class CanIo:
     ``max_frames_per_read`` bounds one read's drain; ``reconnect_backoff_ns`` is the controller
     time between reconnect attempts; ``socketcan_error_frames`` says whether error frames carry
     SocketCAN's error classes in their ID (bus-off, restarted): ``None`` detects it from the
-    bus's class, which is right for python-can's SocketCAN interface.
+    bus's class, which is right for python-can's SocketCAN interface. ``own_echo`` says whether
+    the bus hands this driver its own frames back (``None``: detected, see the module doc).
     """
 
     def __init__(
@@ -311,6 +387,7 @@ class CanIo:
         max_frames_per_read: int = DEFAULT_MAX_FRAMES_PER_READ,
         reconnect_backoff_ns: int = DEFAULT_RECONNECT_BACKOFF_NS,
         socketcan_error_frames: bool | None = None,
+        own_echo: bool | None = None,
     ) -> None:
         if max_frames_per_read < 1:
             raise ValueError("max_frames_per_read must be at least 1")
@@ -327,6 +404,8 @@ class CanIo:
         self._socketcan_error_frames = (
             _is_socketcan(bus) if socketcan_error_frames is None else socketcan_error_frames
         )
+        self._own_echo_cfg = own_echo
+        self._own_echo = _echoes_own_frames(bus) if own_echo is None else own_echo
 
         pot = cfg.sensors.potentiometer
         pot_sig = codec.message("ADC_Measurement").signal("PotCounts")
@@ -365,6 +444,13 @@ class CanIo:
         self._own_ids = frozenset(
             m.frame_id for m in codec.messages if _CTRL_NODE in m.senders and not m.is_extended_id
         )
+        # The payloads last sent under each own ID: a frame under an own ID whose data equal one
+        # of them is our echo (udp_multicast), anything else was sent by someone else.
+        self._sent: dict[int, collections.deque[bytes | bytearray]] = {
+            fid: collections.deque(maxlen=ECHO_MEMORY) for fid in self._own_ids
+        }
+        for hb, name in ((self._valve_hb, "Valve_Heartbeat"), (self._io_hb, "IO_Heartbeat")):
+            hb.rx_errors = _RxErrorCount(_choice_code(codec, name, "NodeState", _NODE_BOOT))
         self._op_adc = _choice_code(codec, "ADC_Heartbeat", "NodeState", _NODE_OPERATIONAL)
         self._op_valve = _choice_code(codec, "Valve_Heartbeat", "NodeState", _NODE_OPERATIONAL)
         self._op_io = _choice_code(codec, "IO_Heartbeat", "NodeState", _NODE_OPERATIONAL)
@@ -398,6 +484,8 @@ class CanIo:
         self._remote_frames = 0
         self._fd_frames = 0
         self._own_id_frames = 0
+        self._foreign_frames = 0
+        self._node_rx_errors = 0
         self._send_failures = 0
         self._encode_failures = 0
         self._recv_failures = 0
@@ -417,6 +505,8 @@ class CanIo:
         decode = self._rx.decode_checked
         by_id = self._by_id
         own_ids = self._own_ids
+        sent = self._sent
+        echo = self._own_echo
         errors = self._frame_errors
         n = 0
         good = 0
@@ -449,7 +539,14 @@ class CanIo:
                 continue
             fid = msg.arbitration_id
             if fid in own_ids and not msg.is_extended_id:
-                self._own_id_frames += 1
+                if echo:
+                    mine = sent[fid]
+                    data = msg.data
+                    if data in mine:  # our own frame, echoed: each echo matches once
+                        mine.remove(data)
+                        self._own_id_frames += 1
+                        continue
+                self._foreign_frames += 1
                 continue
             error, values = decode(fid, msg.data, msg.is_extended_id)
             if error is not None:
@@ -462,6 +559,8 @@ class CanIo:
             if slot is not None:
                 slot.values = values
                 slot.t_ns = now_ns
+                if slot.rx_errors is not None:
+                    self._node_rx_errors += slot.rx_errors.update(values)
         else:
             self._drain_limit_hits += 1
         self._frames_rx += n
@@ -495,6 +594,7 @@ class CanIo:
                 "BleedSolenoidEnergise": 1 if outputs.bleed_energised else 0,
                 "ExciterEnable": 1 if outputs.exciter_enable else 0,
                 "WarningBeacon": 1 if outputs.beacon else 0,
+                "SupplyIsolationOpen": 1 if outputs.supply_isolation_open else 0,
             },
         )
         next_hb = self._next_hb_ns
@@ -532,8 +632,10 @@ class CanIo:
         """Every counter, since construction.
 
         ``frames_rx`` = ``frames_good`` + ``error_frames`` + ``remote_frames`` + ``fd_frames``
-        + ``own_id_frames`` + ``unknown_id`` + ``wrong_dlc`` + ``bad_checksum`` +
-        ``out_of_range`` + ``alive_repeat``; ``alive_skip`` frames are among the good ones.
+        + ``own_id_frames`` + ``foreign_frames`` + ``unknown_id`` + ``wrong_dlc`` +
+        ``bad_checksum`` + ``out_of_range`` + ``alive_repeat``; ``alive_skip`` frames are among
+        the good ones. ``alive_anomalies`` = ``alive_skip`` + ``alive_repeat``;
+        ``node_rx_errors`` is the nodes' own count (their heartbeats), not frames we received.
         """
         out = {
             "frames_rx": self._frames_rx,
@@ -543,6 +645,7 @@ class CanIo:
             "remote_frames": self._remote_frames,
             "fd_frames": self._fd_frames,
             "own_id_frames": self._own_id_frames,
+            "foreign_frames": self._foreign_frames,
         }
         for kind, n in self._frame_errors.items():
             out[kind.value] = n
@@ -555,6 +658,8 @@ class CanIo:
             reconnect_failures=self._reconnect_failures,
             drain_limit_hits=self._drain_limit_hits,
             io_errors=self._rejected,
+            alive_anomalies=out["alive_skip"] + out["alive_repeat"],
+            node_rx_errors=self._node_rx_errors,
         )
         return out
 
@@ -592,6 +697,7 @@ class CanIo:
             self._send_failures += 1
             return False
         self._frames_tx += 1
+        self._sent[frame_id].append(data)
         return True
 
     def _note_error_frame(self, error_class: int) -> None:
@@ -622,6 +728,8 @@ class CanIo:
         self._bus = bus
         if self._socketcan_error_frames_cfg is None:
             self._socketcan_error_frames = _is_socketcan(bus)
+        if self._own_echo_cfg is None:
+            self._own_echo = _echoes_own_frames(bus)
         self._reconnects += 1
         self._rx_fail_streak = 0
         self._errframe_bus_off = False
@@ -644,6 +752,7 @@ class CanIo:
         t = io_hb.t_ns
         io_hb_fresh = t is not None and now_ns - t < io_hb.timeout_ns
         a, s, v = adc.values, io.values, vfb.values
+        errors = self._frame_errors
         adc_fresh = adc_age < adc.timeout_ns
         adc_fault = a["AdcFault"]
         adc_ok = adc_fresh and adc_hb_fresh and adc_hb.values["NodeState"] == self._op_adc
@@ -666,9 +775,11 @@ class CanIo:
             supply_pressure_gauge_pa=float(a["SupplyPressureGauge"]),
             valve_position=float(v["ValvePosition"]),
             bleed_closed=s["BleedClosedFb"] != 0,
+            supply_isolation_open=s["SupplyIsolationOpenFb"] != 0,
             estop_ok=s["EstopChainOk"] != 0,
             zone_clear=s["PersonnelZoneClear"] != 0,
             relief_open=s["ReliefValveOpen"] != 0,
+            pressure_switch_high=s["SpringPressureSwitchHigh"] != 0,
             exciter_on=s["ExciterEnabledFb"] != 0,
             height_age_ns=adc_age,
             pressure_age_ns=adc_age,
@@ -678,16 +789,31 @@ class CanIo:
             and not (adc_fault or a["PotWireFault"] or a["PotAtRail"] or a["PotSupplyFault"]),
             pressure_valid=adc_fresh and not (adc_fault or a["SpringPressureFault"]),
             supply_pressure_valid=adc_fresh and not (adc_fault or a["SupplyPressureFault"]),
-            valve_fault=bool(
-                v["FaultStuck"] or v["FaultNoSupply"] or v["FaultOvertemp"] or v["WatchdogTrip"]
-            ),
+            valve_faults=(VALVE_FAULT_STUCK if v["FaultStuck"] else 0)
+            | (VALVE_FAULT_NO_SUPPLY if v["FaultNoSupply"] else 0)
+            | (VALVE_FAULT_OVERTEMP if v["FaultOvertemp"] else 0)
+            | (VALVE_FAULT_WATCHDOG if v["WatchdogTrip"] else 0),
             adc_node_ok=adc_ok,
             valve_node_ok=valve_ok,
             io_node_ok=io_ok,
             bus_ok=self._bus_ok,
             nodes_ok=adc_ok and valve_ok and io_ok,
             io_errors=self._rejected,
+            foreign_frames=self._foreign_frames,
+            alive_anomalies=errors[_ALIVE_SKIP] + errors[_ALIVE_REPEAT],
+            node_rx_errors=self._node_rx_errors,
         )
+
+
+def _echoes_own_frames(bus: can.BusABC) -> bool:
+    """Whether ``bus`` hands the sender its own frames back: ``udp_multicast`` always does; other
+    interfaces when opened with ``receive_own_messages`` (python-can's ``virtual`` and
+    :class:`~drivers.inprocess_bus.InProcessBus` keep that attribute)."""
+    if isinstance(bus, FaultableBus):
+        return _echoes_own_frames(bus.inner)
+    if type(bus).__module__.startswith("can.interfaces.udp_multicast"):
+        return True
+    return getattr(bus, "receive_own_messages", False) is True
 
 
 def _is_socketcan(bus: can.BusABC) -> bool:

@@ -29,6 +29,8 @@ class InProcessBus(can.BusABC):
         self.channel_info = f"in-process channel {channel}"
         self._channel = channel
         self._own = receive_own_messages
+        self.receive_own_messages = receive_own_messages
+        """Whether this end receives the frames it sends (python-can's ``virtual`` attribute)."""
         self._queue: collections.deque[can.Message] = collections.deque()
         self._open = True
         with _lock:

@@ -46,19 +46,26 @@ VALVE node
     ``stuck_time_ns`` (the DBC's "position error beyond tolerance for too long"; a stem that is
     still travelling is not stuck); ``FaultNoSupply`` when the plant's supply pressure is below
     ``instrument_air_min_gauge_pa`` (the positioner's instrument air is assumed to come from
-    the same receiver); ``FaultOvertemp`` from :attr:`valve_overtemp`. ``Valve_Heartbeat`` every
-    100 ms with ``NodeState`` and ``RxErrorCount`` (wrapping 0..255).
+    the same receiver, upstream of the isolation valve); ``FaultOvertemp`` from
+    :attr:`valve_overtemp`. The stuck and no-supply rules live in :mod:`sim_plant.diagnostics`,
+    shared with ``DirectIo``. ``Valve_Heartbeat`` every 100 ms with ``NodeState`` and
+    ``RxErrorCount`` (frames rejected since power-up, wrapping 0..255; it restarts at 0 when the
+    node reboots).
 IO node
-    Follows each good ``IO_Command`` (``BleedSolenoidEnergise`` 0 = bleed open, the safe state).
+    Follows each good ``IO_Command`` (``BleedSolenoidEnergise`` 0 = bleed open, the safe state;
+    ``SupplyIsolationOpen`` 0 = supply isolation valve closed, the safe state).
     Watchdog: no good ``IO_Command`` for 20 ms or no good ``CTRL_Heartbeat`` for 300 ms →
-    de-energise (bleed open, exciter off), beacon on, ``WatchdogTrip`` = 1, ``NodeState`` =
-    ``safe_state``, latched until a good ``IO_Command`` with ``BleedSolenoidEnergise`` = 0 and
-    ``ExciterEnable`` = 0. ``IO_Status`` every period: ``EstopChainOk`` / ``PersonnelZoneClear``
+    de-energise (bleed open, isolation valve closed, exciter off), beacon on, ``WatchdogTrip`` =
+    1, ``NodeState`` = ``safe_state``, latched until a good ``IO_Command`` with
+    ``BleedSolenoidEnergise``, ``ExciterEnable`` and ``SupplyIsolationOpen`` all 0.
+    ``IO_Status`` every period: ``EstopChainOk`` / ``PersonnelZoneClear``
     from the settable attributes :attr:`estop_ok` / :attr:`zone_clear` (scenarios drive them),
     ``ReliefValveOpen`` when the plant's spring pressure is above the relief set-point,
-    ``BleedClosedFb`` / ``ExciterEnabledFb`` what the plant is actually doing (so they lag a
-    command by one plant step, like a real feedback contact), ``WatchdogTrip``.
-    ``IO_Heartbeat`` every 100 ms.
+    ``BleedClosedFb`` / ``ExciterEnabledFb`` / ``SupplyIsolationOpenFb`` what the plant is
+    actually doing (so they lag a command by one plant step, like a real feedback contact),
+    ``WatchdogTrip``, ``SpringPressureSwitchHigh`` from the stand's pressure switch
+    (:meth:`SimulatedStand.pressure_switch_high`: up at the personnel pressure, down 0.5 psi
+    below). ``IO_Heartbeat`` every 100 ms, ``RxErrorCount`` as the valve node's.
 
 Start-up ("The first frame after start-up is accepted whatever its counter"): a node starts in
 ``NodeState`` = ``boot`` and treats its first call (``transmit`` or ``receive``) as the instant of
@@ -70,9 +77,10 @@ so the first frame after a gap is not an ``ALIVE_SKIP``.
 
 Faults (names in :mod:`sim_plant.faults`): ``adc_node_silent`` / ``valve_node_silent`` /
 ``io_node_silent`` → that node sends nothing and processes no command; a silent valve or IO
-node's outputs are de-energised (the stand does it physically; the node also sets the stand's
-commands to the safe state so that it comes back de-energised); when the fault clears, the node
-reboots: counters from 0, ``boot`` state, fresh watchdog references (a reset, per the table's
+node's outputs are de-energised (the IO node's: bleed open, isolation valve closed, exciter
+off; the stand does it physically; the node also sets the stand's commands to the safe state so
+that it comes back de-energised); when the fault clears, the node reboots: alive counters and
+``RxErrorCount`` from 0, ``boot`` state, fresh watchdog references (a reset, per the table's
 "any: power loss, reset, software crash" row). ``frame_corruption`` (value: rate 0..1) → that
 fraction of the frames the nodes send get one bit flipped at a random position of the payload
 (``random.Random`` seeded from ``sim.seed``, so runs repeat). ``bus_off`` is the controller's
@@ -80,10 +88,13 @@ interface; the nodes keep going.
 
 Receiving: the nodes accept only ``Valve_Command``, ``IO_Command`` and ``CTRL_Heartbeat`` (their
 acceptance filter, which also drops the frames they sent themselves where the interface echoes
-them, e.g. ``udp_multicast``). Other IDs of the map are counted as ``ignored``, IDs outside the
-map as ``unknown_id``, remote/error/FD frames as ``dropped``; frames of an accepted ID that fail
-a check are counted per node and error kind (``rejected``) and never used, and nothing raises:
-``recv`` and ``send`` errors of the interface are counted too.
+them, e.g. ``udp_multicast``). A second sender of those IDs (:mod:`sim_plant.rogue`) interleaves
+its own alive counter with the controller's: the node counts each break of the sequence
+(``alive_skip``, ``alive_repeat``) in ``rejected`` and so in its heartbeat's ``RxErrorCount``;
+CAN cannot tell it who sent a frame. Other IDs of the map are counted as ``ignored``, IDs
+outside the map as ``unknown_id``, remote/error/FD frames as ``dropped``; frames of an accepted
+ID that fail a check are counted per node and error kind (``rejected``) and never used, and
+nothing raises: ``recv`` and ``send`` errors of the interface are counted too.
 
 Not thread-safe: in real-time mode the loop's thread owns the stand and the nodes; other
 threads should act through the ``on_period`` hook of :meth:`run_realtime`.
@@ -103,6 +114,16 @@ from typing import Any, Final
 import can
 
 from drivers.can_codec import FrameCodec, FrameError, RxChecker, TxSequencer
+from sim_plant.diagnostics import (
+    INSTRUMENT_AIR_MIN_GAUGE_PA,
+    POT_COUNTS_FULL_SCALE_V,
+    STUCK_TIME_NS,
+    STUCK_TOLERANCE,
+    StuckMonitor,
+    no_instrument_air,
+    pot_at_rail,
+    pot_counts,
+)
 from sim_plant.stand import SimulatedStand
 
 __all__ = [
@@ -113,14 +134,9 @@ __all__ = [
     "SimulatedEcus",
 ]
 
-POT_COUNTS_FULL_SCALE_V: Final = 100.0
-"""``PotCounts`` convention (docs/CAN.md, scaling notes): volts = counts × 100 V / 65536."""
-_POT_COUNTS: Final = 65536
-_POT_RAIL_COUNTS: Final = 16
 _POT_SUPPLY_NOMINAL_V: Final = 100.0
 _POT_SUPPLY_TOLERANCE: Final = 0.01
 _HEARTBEAT_DEFAULT_NS: Final = 100_000_000
-_PSI_PA: Final = 6894.757293168
 _MAX_RECV_ERRORS_PER_RECEIVE: Final = 16
 
 _ADC_MEAS = "ADC_Measurement"
@@ -213,6 +229,14 @@ class _Node:
         self.silent = False
         self.next_heartbeat_ns: int | None = None
         self.started = False
+        self.rx_error_base = 0
+        """``counters.rx_errors`` at the last reboot: ``RxErrorCount`` restarts at 0."""
+
+    @property
+    def rx_error_count(self) -> int:
+        """What the heartbeat's ``RxErrorCount`` carries: rejected frames since power-up,
+        wrapping 0..255."""
+        return (self.counters.rx_errors - self.rx_error_base) & 0xFF
 
     def count_error(self, error: FrameError) -> None:
         key = error.value
@@ -225,6 +249,7 @@ class _Node:
         self.state = NodeState.BOOT
         self.next_heartbeat_ns = None
         self.started = False
+        self.rx_error_base = self.counters.rx_errors
         self.counters.reboots += 1
 
 
@@ -296,9 +321,9 @@ class SimulatedEcus:
         *,
         period_ns: int,
         seed: int | None = None,
-        stuck_tolerance: float = 0.05,
-        stuck_time_ns: int = 200_000_000,
-        instrument_air_min_gauge_pa: float = 20.0 * _PSI_PA,
+        stuck_tolerance: float = STUCK_TOLERANCE,
+        stuck_time_ns: int = STUCK_TIME_NS,
+        instrument_air_min_gauge_pa: float = INSTRUMENT_AIR_MIN_GAUGE_PA,
         max_frames_per_receive: int = 10_000,
     ) -> None:
         if period_ns <= 0:
@@ -359,11 +384,13 @@ class SimulatedEcus:
         self.valve_opening_cmd = 0.0
         """The opening the positioner is driving to (0 when disabled or tripped)."""
         self.valve_enable_cmd = False
-        self._stuck_ref: tuple[float, int] | None = None
+        self._stuck = StuckMonitor(stuck_tolerance, stuck_time_ns)
         self.valve_stuck_flag = False
         # IO node state.
         self.bleed_energised_cmd = False
         self.exciter_enable_cmd = False
+        self.isolation_open_cmd = False
+        """The supply isolation valve's solenoid (True: energised open)."""
         self.beacon_on = False
         # Last controller heartbeat seen (informational).
         self.ctrl_state: int | None = None
@@ -389,7 +416,7 @@ class SimulatedEcus:
                 if node is self.valve:
                     self._drive_valve(0.0, False)
                 elif node is self.io:
-                    self._drive_io(False, False, beacon=False)
+                    self._drive_io(False, False, beacon=False)  # isolation closed too
             elif not silent and node.silent:
                 node.silent = False
                 node.reboot()
@@ -454,9 +481,8 @@ class SimulatedEcus:
         st = self.stand
         v, p_spring, p_supply = st.sensed()
         pot_ok, spring_ok, supply_ok = st.sensor_flags()
-        counts = round(v * _POT_COUNTS / POT_COUNTS_FULL_SCALE_V)
-        counts = min(max(counts, 0), _POT_COUNTS - 1)
-        at_rail = counts < _POT_RAIL_COUNTS or counts > _POT_COUNTS - 1 - _POT_RAIL_COUNTS
+        counts = pot_counts(v)
+        at_rail = pot_at_rail(counts)
         supply_fault = (
             abs(self.pot_supply_v - _POT_SUPPLY_NOMINAL_V)
             > _POT_SUPPLY_TOLERANCE * _POT_SUPPLY_NOMINAL_V
@@ -494,26 +520,22 @@ class SimulatedEcus:
         return {"NodeState": int(state), "PotSupplyVoltage": volts}
 
     def _heartbeat_values(self, node: _CommandNode) -> dict[str, float]:
-        return {"NodeState": int(node.state), "RxErrorCount": node.counters.rx_errors & 0xFF}
+        return {"NodeState": int(node.state), "RxErrorCount": node.rx_error_count}
 
     def _update_stuck(self, t_ns: int) -> None:
-        """``FaultStuck``: error beyond tolerance and the stem not moving, for too long."""
+        """``FaultStuck``: error beyond tolerance and the stem not moving, for too long (the
+        rule of :class:`~sim_plant.diagnostics.StuckMonitor`, shared with ``DirectIo``)."""
+        m = self._stuck
+        m.tolerance, m.time_ns = self.stuck_tolerance, self.stuck_time_ns
         pos = self.stand.state.valve_position
-        if abs(self.valve_opening_cmd - pos) <= self.stuck_tolerance:
-            self._stuck_ref = None
-            self.valve_stuck_flag = False
-            return
-        ref = self._stuck_ref
-        if ref is None or abs(pos - ref[0]) > 0.1 * self.stuck_tolerance:
-            self._stuck_ref = (pos, t_ns)
-            self.valve_stuck_flag = False
-            return
-        self.valve_stuck_flag = t_ns - ref[1] >= self.stuck_time_ns
+        self.valve_stuck_flag = m.update(self.valve_opening_cmd, pos, t_ns)
 
     def _valve_feedback_values(self) -> dict[str, float]:
         st = self.stand
         pos = min(max(st.state.valve_position, 0.0), 1.0)
-        no_supply = st.state.supply_pressure_gauge_pa < self.instrument_air_min_gauge_pa
+        no_supply = no_instrument_air(
+            st.state.supply_pressure_gauge_pa, self.instrument_air_min_gauge_pa
+        )
         return {
             "ValvePosition": pos,
             "FaultStuck": int(self.valve_stuck_flag),
@@ -532,6 +554,8 @@ class SimulatedEcus:
             "BleedClosedFb": int(not st.inputs.bleed_open),
             "ExciterEnabledFb": int(st.exciter_enabled),
             "WatchdogTrip": int(self.io.tripped),
+            "SupplyIsolationOpenFb": int(st.inputs.supply_isolation_open),
+            "SpringPressureSwitchHigh": int(st.pressure_switch_high()),
         }
 
     # ------------------------------------------------------------------ receive
@@ -616,14 +640,15 @@ class SimulatedEcus:
         bleed = bool(values["BleedSolenoidEnergise"])
         exciter = bool(values["ExciterEnable"])
         beacon = bool(values["WarningBeacon"])
+        isolation = bool(values["SupplyIsolationOpen"])
         if node.tripped:
-            # Leaving a trip: a good IO_Command with both outputs off (docs/CAN.md), taking
+            # Leaving a trip: a good IO_Command with every output off (docs/CAN.md), taking
             # effect at the end of this receive if no timeout is then active. The beacon is
             # left on until the first command after the trip.
-            node.clear_requested = not (bleed or exciter)
+            node.clear_requested = not (bleed or exciter or isolation)
             return
         node.state = NodeState.OPERATIONAL
-        self._drive_io(bleed, exciter, beacon=beacon)
+        self._drive_io(bleed, exciter, beacon=beacon, isolation=isolation)
 
     def _trip(self, node: _CommandNode) -> None:
         node.tripped = True
@@ -639,11 +664,14 @@ class SimulatedEcus:
         self.valve_opening_cmd = opening if enable else 0.0
         self.stand.set_valve(opening, enable)
 
-    def _drive_io(self, bleed_energised: bool, exciter_enable: bool, *, beacon: bool) -> None:
+    def _drive_io(
+        self, bleed_energised: bool, exciter_enable: bool, *, beacon: bool, isolation: bool = False
+    ) -> None:
         self.bleed_energised_cmd = bleed_energised
         self.exciter_enable_cmd = exciter_enable
+        self.isolation_open_cmd = isolation
         self.beacon_on = beacon
-        self.stand.set_io(bleed_energised, exciter_enable)
+        self.stand.set_io(bleed_energised, exciter_enable, supply_isolation_open=isolation)
 
     # ------------------------------------------------------------------ real time
 

@@ -92,8 +92,8 @@ call costs ≈ 16–20 µs (≈ 200× real time); bounce frequency vs eq. (9) wi
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
@@ -181,6 +181,12 @@ class PlantParams:
     # Derived (recomputed on every construction, also by dataclasses.replace)
     valve: ValveModel = field(init=False, repr=False, compare=False)
     nozzle_critical_pressure_ratio: float = field(init=False, repr=False, compare=False)
+    #: ψ at the edge of the orifices' laminar band (:func:`_psi_at_band_edge`).
+    orifice_psi_band: float = field(init=False, repr=False, compare=False)
+    #: The relief valve's rate γ R T cap/(V_H over) (1/s), part of :func:`substep_limit_s`.
+    relief_rate_per_s: float = field(init=False, repr=False, compare=False)
+    #: Weight from which on :func:`substep_limit_s` is ``max_step_s`` (∞: never).
+    full_step_weight_n: float = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(
@@ -196,9 +202,19 @@ class PlantParams:
             ),
         )
         g = self.gamma
+        b_n = (2.0 / (g + 1.0)) ** (g / (g - 1.0))
+        object.__setattr__(self, "nozzle_critical_pressure_ratio", b_n)
+        object.__setattr__(self, "orifice_psi_band", _psi_at_band_edge(b_n))
+        # Relief: dṗ/dp ≈ γ p/M · cap/over = γ R T cap/(V over), at the configured temperature.
         object.__setattr__(
-            self, "nozzle_critical_pressure_ratio", (2.0 / (g + 1.0)) ** (g / (g - 1.0))
+            self,
+            "relief_rate_per_s",
+            self.gamma
+            * self.rt_m2_s2
+            * self.relief_capacity_kg_s
+            / (self.volume_design_m3 * self.relief_full_open_overpressure_pa),
         )
+        object.__setattr__(self, "full_step_weight_n", _full_step_weight_n(self))
 
     @property
     def rt_m2_s2(self) -> float:
@@ -290,7 +306,10 @@ class PlantInputs:
     ``weight_rate_n_s`` changes the weight (negative = drain) until it reaches
     ``weight_target_n`` (``None``: no target; the weight never falls below
     ``PlantParams.weight_floor_n``). ``leak_coefficient_m2_s`` is a leak to atmosphere in the
-    units of K_N (fault injection). ``valve_stuck`` freezes the stem and actuator."""
+    units of K_N (fault injection). ``valve_stuck`` freezes the stem and actuator.
+    ``supply_isolation_open`` is the upstream shut-off valve between the supply receiver and
+    the control valve: when False the control valve passes no flow (the supply pressure
+    *reading* is upstream of it and unaffected)."""
 
     valve_command: float  # opening 0..1 asked of the positioner
     supply_pressure_gauge_pa: float  # 0 = supply lost
@@ -301,6 +320,7 @@ class PlantInputs:
     leak_coefficient_m2_s: float = 0.0
     relief_enabled: bool = True
     valve_stuck: bool = False
+    supply_isolation_open: bool = True
 
 
 @dataclass(frozen=True, slots=True)
@@ -440,10 +460,12 @@ def balancing_valve_opening(
 
 
 def default_inputs(params: PlantParams, valve_command: float = 0.0) -> PlantInputs:
-    """Rated supply, bleed open, no excitation, constant weight, no faults."""
+    """Rated supply (isolation valve open), bleed open, no excitation, constant weight, no
+    faults."""
     return PlantInputs(
         valve_command=valve_command,
         supply_pressure_gauge_pa=params.supply_pressure_rated_gauge_pa,
+        supply_isolation_open=True,
     )
 
 
@@ -536,6 +558,8 @@ def make_derivatives(params: PlantParams, inputs: PlantInputs) -> Derivatives:
     # Supply valve: w_c = cap_now * f(x) * φ(p/p_sup)
     p_sup = max(0.0, inputs.supply_pressure_gauge_pa + patm)
     cap_now = params.valve_flow_capacity_kg_s * p_sup / params.supply_pressure_rated_abs_pa
+    # Upstream isolation valve: multiplies the control valve's flow (shut: no flow at all).
+    cap_now *= 1.0 if inputs.supply_isolation_open else 0.0
     b_v = params.valve_critical_pressure_ratio
     # Relief
     relief_on = inputs.relief_enabled
@@ -706,14 +730,33 @@ def substep_limit_s(params: PlantParams, weight_n: float) -> float:
         math.sqrt(params.stop_stiffness_n_m / m)
         + (params.stop_damping_n_s_per_m + params.sidewall_damping_n_s_per_m) / m
     )
-    # Relief: dṗ/dp ≈ γ p/M · cap/over = γ R T cap/(V over), at the configured temperature.
-    rate += (
-        params.gamma
-        * params.rt_m2_s2
-        * params.relief_capacity_kg_s
-        / (params.volume_design_m3 * params.relief_full_open_overpressure_pa)
-    )
+    rate += params.relief_rate_per_s  # the relief valve's rate (PlantParams)
     return min(params.max_step_s, 0.5 / rate)
+
+
+def _full_step_weight_n(params: PlantParams) -> float:
+    """A weight from which on :func:`substep_limit_s` returns ``max_step_s`` exactly (∞ if
+    none is found): the contact rate falls with the mass, so the limit only grows with the
+    weight (also in floating point: every operation in it is monotonic). Solved from
+    √k s + c s² = 0.5/max_step − relief rate for s = 1/√m, then checked."""
+    try:
+        need = 0.5 / params.max_step_s - params.relief_rate_per_s
+        if need <= 0.0:
+            return math.inf
+        k = params.stop_stiffness_n_m
+        c = params.stop_damping_n_s_per_m + params.sidewall_damping_n_s_per_m
+        if c > 0.0:
+            s_inv = (math.sqrt(k + 4.0 * c * need) - math.sqrt(k)) / (2.0 * c)
+        else:
+            s_inv = need / math.sqrt(k)
+        w = params.gravity_m_s2 / (s_inv * s_inv) * (1.0 + 1e-6)
+        for _ in range(64):
+            if substep_limit_s(params, w) == params.max_step_s:
+                return w
+            w *= 1.01
+    except (ArithmeticError, ValueError):
+        pass
+    return math.inf
 
 
 def _ramp_weight(w0: float, change: float, target: float | None, floor: float) -> float:
@@ -897,12 +940,12 @@ def _split_at_contact_edges(
     )
 
 
-def step(state: PlantState, inputs: PlantInputs, dt_s: float, params: PlantParams) -> PlantState:
-    """Advance the plant by ``dt_s`` with ``inputs`` held (eqs. (1), (2), (4), (5), (7), (8)).
-
-    Sub-steps of equal length ≤ :func:`substep_limit_s`; RK4 on (h, ḣ, M, K). A sealed spring
-    (bleed shut, stem at 0, no leak, below the relief set-point) keeps M bit-exact.
-    """
+def _step_reference(
+    state: PlantState, inputs: PlantInputs, dt_s: float, params: PlantParams
+) -> PlantState:
+    """The readable form of :func:`step`, on the :func:`make_derivatives` closure: the
+    specification that :func:`step_chunks` inlines (and bit-for-bit agrees with; the tests
+    check), and the path it takes with the opt-in heat transfer."""
     if dt_s <= 0.0:
         if dt_s == 0.0:
             return state
@@ -983,6 +1026,342 @@ def step(state: PlantState, inputs: PlantInputs, dt_s: float, params: PlantParam
     )
 
 
+def step(state: PlantState, inputs: PlantInputs, dt_s: float, params: PlantParams) -> PlantState:
+    """Advance the plant by ``dt_s`` with ``inputs`` held (eqs. (1), (2), (4), (5), (7), (8)).
+
+    Sub-steps of equal length ≤ :func:`substep_limit_s`; RK4 on (h, ḣ, M, K). A sealed spring
+    (bleed shut, stem at 0, no leak, below the relief set-point) keeps M bit-exact.
+    """
+    return step_chunks(state, inputs, dt_s, 1, params)
+
+
+def step_chunks(
+    state: PlantState,
+    inputs: PlantInputs,
+    chunk_s: float,
+    n_chunks: int,
+    params: PlantParams,
+    forces: Sequence[float] | None = None,
+    heights: list[float] | None = None,
+    pressures: list[float] | None = None,
+) -> PlantState:
+    """``n_chunks`` consecutive :func:`step` calls of ``chunk_s`` each in one call, the
+    excitation of chunk i being ``forces[i]`` (``None``: ``inputs.excitation_force_n``
+    throughout); appends each chunk's final height and absolute pressure to ``heights`` and
+    ``pressures`` (what an ADC sampling at the chunk ends sees).
+
+    Bit-for-bit the same as those :func:`step` calls (K is recovered from the state at every
+    chunk boundary, as a new call would): one RK4 with the right-hand side of
+    :func:`make_derivatives` inlined, its constants hoisted, and the valve actuator and the
+    weight ramp skipped while they cannot change. The contact-edge splitting and the opt-in
+    heat transfer go through :func:`_step_reference`'s code."""
+    if chunk_s <= 0.0 or n_chunks < 1:
+        if chunk_s < 0.0:
+            raise ValueError(f"dt_s must not be negative, got {chunk_s}")
+        if n_chunks < 1:
+            raise ValueError(f"n_chunks must be at least 1, got {n_chunks}")
+        if heights is not None:
+            heights.extend([state.height_m] * n_chunks)
+        if pressures is not None:
+            pressures.extend([state.pressure_abs_pa] * n_chunks)
+        return state
+    if forces is not None and len(forces) != n_chunks:
+        raise ValueError(f"{len(forces)} forces for {n_chunks} chunks")
+    if math.isfinite(params.heat_transfer_time_constant_s):
+        for i in range(n_chunks):
+            inp = inputs
+            if forces is not None and forces[i] != inputs.excitation_force_n:
+                inp = replace(inputs, excitation_force_n=forces[i])
+            state = _step_reference(state, inp, chunk_s, params)
+            if heights is not None:
+                heights.append(state.height_m)
+            if pressures is not None:
+                pressures.append(state.pressure_abs_pa)
+        return state
+
+    # Constants (see make_derivatives; same expressions, so the same roundings)
+    H = params.design_height_m
+    A_H = params.effective_area_m2
+    ell = params.area_slope_m
+    V_H = params.volume_design_m3
+    A_W = params.volume_slope_m2
+    v_min = 1e-3 * V_H
+    gam = params.gamma
+    patm = params.atmospheric_pressure_abs_pa
+    g = params.gravity_m_s2
+    lam = params.sidewall_damping_n_s_per_m
+    s_stop = params.stop_travel_m
+    s_ramp = s_stop + params.stop_damping_ramp_m
+    k_stop = params.stop_stiffness_n_m
+    c_stop = params.stop_damping_n_s_per_m
+    ramp = params.stop_damping_ramp_m
+    c_ramp = c_stop / ramp if ramp > 0.0 else 0.0
+    b_n = params.nozzle_critical_pressure_ratio
+    psi_band = params.orifice_psi_band
+    band = LAMINAR_PRESSURE_RATIO_BAND
+    b_v = params.valve_critical_pressure_ratio
+    relief_crack_abs = params.relief_setpoint_gauge_pa + patm
+    relief_cap = params.relief_capacity_kg_s
+    relief_over = params.relief_full_open_overpressure_pa
+    max_step = params.max_step_s
+    w_full = params.full_step_weight_n
+    floor = params.weight_floor_n
+    tau = params.valve_actuator_time_constant_s
+    rate_lim = params.valve_actuator_rate_limit_per_s
+    db_half = 0.5 * params.valve_deadband
+    hys_half = 0.5 * params.valve_hysteresis
+    stick_half = 0.5 * params.valve_stiction
+    slip_back = 0.5 * (params.valve_stiction - params.valve_slip_jump)
+    # An ideal positioner (no deadband, backlash or stiction): _actuator_step reduces to a
+    # target fixed by the command, the lag and rate limit, and the stem = the actuator clipped.
+    ideal_positioner = db_half == 0.0 and hys_half == 0.0 and stick_half == 0.0
+    a_min = -hys_half
+    a_max = 1.0 + hys_half
+    char = params.valve.characteristic_fraction
+    # f(x) = x on [0, 1] for a linear valve (characteristic_fraction is the identity there, and
+    # _actuator_step keeps the stem in [0, 1])
+    linear_valve = params.valve.characteristic == "linear"
+    # Inputs
+    fe = inputs.excitation_force_n
+    k_out = (
+        (params.bleed_coefficient_m2_s if inputs.bleed_open else 0.0)
+        + max(0.0, inputs.leak_coefficient_m2_s)
+    ) / g
+    p_sup = max(0.0, inputs.supply_pressure_gauge_pa + patm)
+    cap_now = params.valve_flow_capacity_kg_s * p_sup / params.supply_pressure_rated_abs_pa
+    cap_now *= 1.0 if inputs.supply_isolation_open else 0.0
+    relief_on = inputs.relief_enabled
+    u = inputs.valve_command
+    stuck = inputs.valve_stuck
+    # _actuator_step's target for an ideal positioner (its "else: target = a" is the case u == a;
+    # a NaN command, which holds the actuator there, takes the general path)
+    a_target = a_min - _END_OVERDRIVE if u <= 0.0 else (a_max + _END_OVERDRIVE if u >= 1.0 else u)
+    ideal_positioner = ideal_positioner and not math.isnan(u)
+    rate = inputs.weight_rate_n_s
+    target = inputs.weight_target_n
+    ramping = rate != 0.0
+    falling = rate < 0.0
+
+    h = state.height_m
+    v = state.velocity_m_s
+    m_air = state.air_mass_kg
+    p_end = state.pressure_abs_pa
+    W = state.weight_n
+    a = state.valve_actuator_position
+    x = state.valve_position
+    f0 = char(x)
+    dt_ns = round(chunk_s * 1e9)
+    rhs: Derivatives | None = None  # the closure, built only if a sub-step must be split
+    rhs_fe = fe
+    n = 0
+    hs = half = sixth = decay = lag_gain = max_move = 0.0
+    dt_lim_prev = -1.0
+    moving_valve = False
+    for ci in range(n_chunks):
+        if forces is not None:
+            fe = forces[ci]
+        # K from the state, as a fresh step() call does
+        k_gas = p_end * ((V_H + A_W * (h - H)) / m_air) ** gam
+        # substep_limit_s(min(W, weight at the chunk's end)); the limit is max_step from
+        # w_full on, and the ramp never ends below W + rate·chunk (_ramp_weight only raises
+        # that, to the target or the floor), so the exact weight is needed only near w_full.
+        if w_full <= W and (not falling or W + rate * chunk_s >= w_full):
+            dt_lim = max_step
+        else:
+            w_lim = min(W, _ramp_weight(W, rate * chunk_s, target, floor)) if ramping else W
+            dt_lim = max_step if w_lim >= w_full else substep_limit_s(params, w_lim)
+        if dt_lim != dt_lim_prev:
+            dt_lim_prev = dt_lim
+            n = max(1, math.ceil(chunk_s / dt_lim - 1e-9))
+            hs = chunk_s / n
+            half = 0.5 * hs
+            sixth = hs / 6.0
+            decay = math.exp(-hs / tau) if tau > 0.0 else 0.0
+            lag_gain = 1.0 - decay
+            max_move = rate_lim * hs
+            moving_valve = not stuck
+        for _ in range(n):
+            # Valve stem over this sub-step; f(x) is interpolated linearly in time across it.
+            # A stem/actuator that the step leaves where they were is a fixed point of it:
+            # it stays there for the rest of this call (same command, same sub-step).
+            f1 = f0
+            if moving_valve:
+                if ideal_positioner:  # _actuator_step, inlined for this case
+                    a1 = a
+                    if a_target != a:
+                        move = (a_target - a) * lag_gain
+                        if move > max_move:
+                            move = max_move
+                        elif move < -max_move:
+                            move = -max_move
+                        a1 = a + move
+                        if a1 < a_min:
+                            a1 = a_min
+                        elif a1 > a_max:
+                            a1 = a_max
+                    x1 = 0.0 if a1 <= a_min else (1.0 if a1 >= a_max else a1)
+                else:
+                    a1, x1 = _actuator_step(
+                        a, x, u, decay, max_move, db_half, hys_half, stick_half, slip_back
+                    )
+                if x1 != x:
+                    f1 = x1 if linear_valve else char(x1)
+                elif a1 == a:
+                    moving_valve = False
+                a = a1
+                x = x1
+            fm = 0.5 * (f0 + f1)
+            if ramping:  # _ramp_weight at half and full sub-step, inlined
+                wm = W + rate * half
+                w1 = W + rate * hs
+                if target is not None:
+                    # (ternaries, not min/max: the same values without the builtin calls)
+                    if falling:
+                        lo = W if target > W else target
+                        wm = lo if lo > wm else wm
+                        w1 = lo if lo > w1 else w1
+                    else:
+                        hi = W if target < W else target
+                        wm = hi if hi < wm else wm
+                        w1 = hi if hi < w1 else w1
+                if falling:
+                    if wm < floor:
+                        wm = floor if floor <= W else W
+                    if w1 < floor:
+                        w1 = floor if floor <= W else W
+            else:
+                wm = w1 = W
+            # Classical RK4 on (h, ḣ, M); K̇ = 0 without heat transfer, so K stays exact.
+            # The four stages evaluate the right-hand side of make_derivatives at
+            # (hh, vv, mm, ww, ff); stage j's slopes go to (dh_j, dv_j, dm_j).
+            hh = h
+            vv = v
+            mm = m_air
+            ww = W
+            ff = f0
+            dh1 = dv1 = dm1 = dh2 = dv2 = dm2 = dh3 = dv3 = dm3 = 0.0
+            for stage in range(4):
+                dh = hh - H
+                vol = V_H + A_W * dh
+                vol = v_min if v_min > vol else vol
+                p = k_gas * (mm / vol) ** gam
+                force = (A_H - ell * dh) * (p - patm) + fe - ww - lam * vv
+                pen = dh - s_stop
+                if pen > 0.0:
+                    fs = k_stop * pen + (c_stop if pen >= ramp else c_ramp * pen) * vv
+                    if fs > 0.0:
+                        force -= fs
+                else:
+                    pen = -s_stop - dh
+                    if pen > 0.0:
+                        fs = k_stop * pen - (c_stop if pen >= ramp else c_ramp * pen) * vv
+                        if fs > 0.0:
+                            force += fs
+                acc = force * g / ww
+                mdot = 0.0
+                if ff > 0.0 and p < p_sup:
+                    r = p / p_sup
+                    if r <= b_v:
+                        mdot = cap_now * ff
+                    else:
+                        z = (r - b_v) / (1.0 - b_v)
+                        q = 1.0 - z * z
+                        mdot = cap_now * ff * math.sqrt(q if q > 0.0 else 0.0)
+                if k_out > 0.0:
+                    if p >= patm:
+                        r = patm / p
+                        if r <= b_n:
+                            mdot -= k_out * p  # choked: eq. (8)
+                        else:
+                            if 1.0 - r < band:
+                                psi = psi_band * (1.0 - r) / band
+                            else:
+                                z = (r - b_n) / (1.0 - b_n)
+                                psi = math.sqrt(1.0 - z * z)
+                            mdot -= k_out * p * psi
+                    else:
+                        r = p / patm
+                        if r <= b_n:
+                            psi = 1.0
+                        elif 1.0 - r < band:
+                            psi = psi_band * (1.0 - r) / band
+                        else:
+                            z = (r - b_n) / (1.0 - b_n)
+                            psi = math.sqrt(1.0 - z * z)
+                        mdot -= -1.0 * k_out * patm * psi
+                if relief_on and p > relief_crack_abs:
+                    over = (p - relief_crack_abs) / relief_over
+                    mdot -= relief_cap * (over if over < 1.0 else 1.0)
+                if stage == 0:
+                    dh1 = vv
+                    dv1 = acc
+                    dm1 = mdot
+                    hh = h + half * vv
+                    vv = v + half * acc
+                    mm = m_air + half * mdot
+                    ww = wm
+                    ff = fm
+                elif stage == 1:
+                    dh2 = vv
+                    dv2 = acc
+                    dm2 = mdot
+                    hh = h + half * vv
+                    vv = v + half * acc
+                    mm = m_air + half * mdot
+                elif stage == 2:
+                    dh3 = vv
+                    dv3 = acc
+                    dm3 = mdot
+                    hh = h + hs * vv
+                    vv = v + hs * acc
+                    mm = m_air + hs * mdot
+                    ww = w1
+                    ff = f1
+                else:
+                    hh = h + sixth * (dh1 + 2.0 * (dh2 + dh3) + vv)
+                    vv = v + sixth * (dv1 + 2.0 * (dv2 + dv3) + acc)
+                    mm = m_air + sixth * (dm1 + 2.0 * (dm2 + dm3) + mdot)
+            d0 = h - H
+            d1 = hh - H
+            if not (-s_stop <= d0 <= s_stop and -s_stop <= d1 <= s_stop) and _zone(
+                d0, s_stop, s_ramp
+            ) != _zone(d1, s_stop, s_ramp):
+                if rhs is None or rhs_fe != fe:
+                    rhs_fe = fe
+                    rhs = make_derivatives(
+                        params,
+                        inputs
+                        if fe == inputs.excitation_force_n
+                        else replace(inputs, excitation_force_n=fe),
+                    )
+                hh, vv, mm, k_gas = _split_at_contact_edges(
+                    rhs, h, v, m_air, k_gas, hs, W, rate, target, floor, f0, f1, H, s_stop, s_ramp
+                )
+            h = hh
+            v = vv
+            m_air = mm
+            W = w1
+            f0 = f1
+        vol = V_H + A_W * (h - H)
+        vol = v_min if v_min > vol else vol
+        p_end = k_gas * (m_air / vol) ** gam
+        if heights is not None:
+            heights.append(h)
+        if pressures is not None:
+            pressures.append(p_end)
+    return PlantState(
+        t_ns=state.t_ns + n_chunks * dt_ns,
+        height_m=h,
+        velocity_m_s=v,
+        pressure_abs_pa=p_end,
+        air_mass_kg=m_air,
+        valve_position=x,
+        valve_actuator_position=a,
+        weight_n=W,
+        supply_pressure_gauge_pa=inputs.supply_pressure_gauge_pa,
+    )
+
+
 # ---------------------------------------------------------------------------------------------
 # Sensors
 
@@ -994,6 +1373,57 @@ def _adc(value: float, full_scale: float, bits: int) -> tuple[float, int]:
     code = round(value / lsb)
     code = min(max(code, 0), n_codes - 1)
     return code * lsb, code
+
+
+def adc_boxcar(
+    params: PlantParams,
+    heights: Sequence[float],
+    pressures_abs: Sequence[float],
+    supply_gauge_pa: float,
+    normals: Sequence[float] | None = None,
+    start: int = 0,
+) -> tuple[float, float, float]:
+    """The mean of :func:`measure`'s three quantised readings (pot voltage, spring and supply
+    gauge pressures) over samples of the heights and absolute pressures given (the supply
+    held): the ADC node's boxcar over a control period. ``normals[start + 3 i : start + 3 i +
+    3]`` are sample i's standard normal draws in :func:`measure`'s order (pot, spring, supply),
+    so that with the draws :func:`measure` would take from the same generator the result is
+    bit-for-bit the mean of those :func:`measure` calls; ``None``: noiseless."""
+    E_H = params.pot_voltage_at_design_height_v
+    G_f = params.pot_gain_v_per_m
+    H = params.design_height_m
+    e_max = params.pot_supply_v
+    sd_e = params.pot_noise_rms_v
+    sd_p = params.spring_sensor_noise_rms_pa
+    sd_s = params.supply_sensor_noise_rms_pa
+    patm = params.atmospheric_pressure_abs_pa
+    top_e = (1 << params.pot_adc_bits) - 1
+    top_p = (1 << params.spring_sensor_adc_bits) - 1
+    top_s = (1 << params.supply_sensor_adc_bits) - 1
+    lsb_e = params.pot_adc_full_scale_v / (top_e + 1)
+    lsb_p = params.spring_sensor_range_gauge_pa / (top_p + 1)
+    lsb_s = params.supply_sensor_range_gauge_pa / (top_s + 1)
+    n = len(heights)
+    if len(pressures_abs) != n:
+        raise ValueError(f"{n} heights but {len(pressures_abs)} pressures")
+    if normals is None:
+        normals = [0.0] * (3 * n)
+        start = 0
+    acc_e = acc_p = acc_s = 0.0
+    j = start
+    for i in range(n):
+        # measure()'s arithmetic, with its min/max and _adc inlined (and summed in order)
+        e = E_H + G_f * (heights[i] - H)
+        e = 0.0 if e < 0.0 else e
+        e = e_max if e_max < e else e
+        code = round((e + sd_e * normals[j]) / lsb_e)
+        acc_e += (0 if code < 0 else (top_e if code > top_e else code)) * lsb_e
+        code = round((pressures_abs[i] - patm + sd_p * normals[j + 1]) / lsb_p)
+        acc_p += (0 if code < 0 else (top_p if code > top_p else code)) * lsb_p
+        code = round((supply_gauge_pa + sd_s * normals[j + 2]) / lsb_s)
+        acc_s += (0 if code < 0 else (top_s if code > top_s else code)) * lsb_s
+        j += 3
+    return acc_e / n, acc_p / n, acc_s / n
 
 
 def measure(

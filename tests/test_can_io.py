@@ -21,12 +21,21 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from airspring_rt.config import StandConfig
-from airspring_rt.io import IoPort, Measurements, Outputs
+from airspring_rt.io import (
+    VALVE_FAULT_NO_SUPPLY,
+    VALVE_FAULT_OVERTEMP,
+    VALVE_FAULT_STUCK,
+    VALVE_FAULT_WATCHDOG,
+    IoPort,
+    Measurements,
+    Outputs,
+)
 from airspring_rt.physics import height_from_voltage_m
 from drivers.can_codec import FrameCodec, FrameError, RxChecker, TxSequencer
 from drivers.can_io import (
     AGE_NEVER_NS,
     DEFAULT_MAX_FRAMES_PER_READ,
+    ECHO_MEMORY,
     RECV_FAILURE_STREAK,
     BusFaults,
     CanIo,
@@ -34,6 +43,7 @@ from drivers.can_io import (
     FaultableBus,
     open_bus,
 )
+from drivers.inprocess_bus import InProcessBus
 
 ROOT = Path(__file__).resolve().parents[1]
 MS = 1_000_000
@@ -107,6 +117,8 @@ class Nodes:
             "BleedClosedFb": 1,
             "ExciterEnabledFb": 0,
             "WatchdogTrip": 0,
+            "SupplyIsolationOpenFb": 0,
+            "SpringPressureSwitchHigh": 0,
         }
         values.update(flags)
         return self.send("IO_Status", values)
@@ -117,10 +129,10 @@ class Nodes:
         self.valve_fb()
 
     def heartbeats(self, adc: int = OPERATIONAL, valve: int = OPERATIONAL,
-                   io: int = OPERATIONAL) -> None:  # fmt: skip
+                   io: int = OPERATIONAL, valve_rx: int = 0, io_rx: int = 0) -> None:  # fmt: skip
         self.send("ADC_Heartbeat", {"NodeState": adc, "PotSupplyVoltage": 100.004})
-        self.send("Valve_Heartbeat", {"NodeState": valve, "RxErrorCount": 0})
-        self.send("IO_Heartbeat", {"NodeState": io, "RxErrorCount": 0})
+        self.send("Valve_Heartbeat", {"NodeState": valve, "RxErrorCount": valve_rx})
+        self.send("IO_Heartbeat", {"NodeState": io, "RxErrorCount": io_rx})
 
     def received(self) -> list[tuple[str, FrameError | None, dict[str, float] | None]]:
         out: list[tuple[str, FrameError | None, dict[str, float] | None]] = []
@@ -183,8 +195,10 @@ def check_accounting(stats: dict[str, int]) -> None:
             "alive_repeat",
         )
     )
-    assert stats["frames_rx"] == stats["frames_good"] + stats["own_id_frames"] + rejected
+    own = stats["own_id_frames"] + stats["foreign_frames"]
+    assert stats["frames_rx"] == stats["frames_good"] + own + rejected
     assert stats["io_errors"] == rejected
+    assert stats["alive_anomalies"] == stats["alive_skip"] + stats["alive_repeat"]
 
 
 # --------------------------------------------------------------------------- set-up
@@ -221,7 +235,11 @@ def test_before_any_frame_everything_is_invalid_and_fail_safe(rig: Rig) -> None:
     assert not (m.height_valid or m.pressure_valid or m.supply_pressure_valid)
     assert not (m.adc_node_ok or m.valve_node_ok or m.io_node_ok or m.nodes_ok)
     assert not m.estop_ok and not m.zone_clear and m.relief_open
+    assert m.pressure_switch_high  # the switch reads "above" until the I/O node says otherwise
+    assert not m.supply_isolation_open and not m.bleed_closed and not m.exciter_on
+    assert m.valve_faults == 0
     assert m.bus_ok
+    assert m.io_errors == m.foreign_frames == m.alive_anomalies == m.node_rx_errors == 0
     assert all(math.isfinite(x) for x in (m.height_v, m.pot_supply_v, m.valve_position))
 
 
@@ -245,10 +263,11 @@ def test_node_frames_become_measurements(rig: Rig, sim_cfg: StandConfig) -> None
     assert abs(m.valve_position - 0.3) <= 2**-16
     assert abs(m.pot_supply_v - 100.004) <= 0.001
     assert m.estop_ok and m.zone_clear and not m.relief_open and m.bleed_closed
-    assert not m.exciter_on
+    assert not m.exciter_on and not m.supply_isolation_open and not m.pressure_switch_high
     assert m.height_valid and m.pressure_valid and m.supply_pressure_valid
     assert m.adc_node_ok and m.valve_node_ok and m.io_node_ok and m.nodes_ok and m.bus_ok
-    assert not m.valve_fault
+    assert m.valve_faults == 0
+    assert m.foreign_frames == m.alive_anomalies == m.node_rx_errors == 0
     assert m.height_age_ns == m.pressure_age_ns == m.valve_age_ns == m.io_age_ns == 0
     assert m.t_ns == 10 * MS and m.io_errors == 0
 
@@ -263,7 +282,7 @@ def test_node_frames_become_measurements(rig: Rig, sim_cfg: StandConfig) -> None
 def test_write_sends_framed_commands(rig: Rig) -> None:
     outs = [
         Outputs(valve_opening=0.5, valve_enable=True, bleed_energised=True, beacon=True),
-        Outputs(valve_opening=0.25, exciter_enable=True),
+        Outputs(valve_opening=0.25, exciter_enable=True, supply_isolation_open=True),
         Outputs.safe(),
     ]
     got = []
@@ -282,15 +301,22 @@ def test_write_sends_framed_commands(rig: Rig) -> None:
     assert vc[0] is not None and ic[0] is not None
     assert vc[0]["ValveOpeningCmd"] == 0.5 and vc[0]["ValveEnable"] == 1
     assert ic[0]["BleedSolenoidEnergise"] == 1 and ic[0]["WarningBeacon"] == 1
-    assert ic[0]["ExciterEnable"] == 0
+    assert ic[0]["ExciterEnable"] == 0 and ic[0]["SupplyIsolationOpen"] == 0
     assert [v["AliveCounter"] for v in vc if v] == [0, 1, 2]
     assert [v["AliveCounter"] for v in ic if v] == [0, 1, 2]
     assert ic[1] is not None and ic[1]["ExciterEnable"] == 1
+    assert ic[1]["SupplyIsolationOpen"] == 1 and ic[1]["BleedSolenoidEnergise"] == 0
+    assert ic[2] is not None and not any(ic[2][k] for k in _IO_OUTPUT_SIGNALS)  # all off
     assert vc[2] is not None and vc[2]["ValveEnable"] == 0 and vc[2]["ValveOpeningCmd"] == 0
     hb = cmds[0]["CTRL_Heartbeat"]
     assert hb is not None and hb["CtrlState"] == 0 and hb["CtrlMode"] == 0  # disarmed, standby
     s = rig.io.stats()
     assert s["frames_tx"] == 7 and s["send_failures"] == 0
+
+
+_IO_OUTPUT_SIGNALS = (
+    "BleedSolenoidEnergise", "ExciterEnable", "WarningBeacon", "SupplyIsolationOpen",
+)  # fmt: skip
 
 
 def test_valve_command_is_clamped(rig: Rig) -> None:
@@ -388,13 +414,13 @@ def test_watchdog_trips_and_sensor_faults(rig: Rig) -> None:
     rig.nodes.valve_fb(WatchdogTrip=1)
     m = rig.io.read(0)
     assert not m.io_node_ok and not m.bleed_closed
-    assert m.valve_fault and m.valve_node_ok
+    assert m.valve_faults == VALVE_FAULT_WATCHDOG and m.valve_node_ok
     assert not m.height_valid and m.pressure_valid and m.supply_pressure_valid
     rig.nodes.io_status()
     rig.nodes.adc(AdcFault=1)
     rig.nodes.valve_fb(FaultStuck=1)
     m = rig.io.read(PERIOD)
-    assert m.io_node_ok and m.valve_fault
+    assert m.io_node_ok and m.valve_faults == VALVE_FAULT_STUCK
     assert not (m.height_valid or m.pressure_valid or m.supply_pressure_valid)
     for flag in ("PotAtRail", "PotSupplyFault"):
         rig.nodes.adc(**{flag: 1})
@@ -439,7 +465,8 @@ def test_each_bad_frame_is_counted_and_does_not_refresh(rig: Rig, codec: FrameCo
     hb = bytearray(nodes.frame("ADC_Heartbeat", {"NodeState": 1, "PotSupplyVoltage": 100.0}))
     hb[0] = (hb[0] & 0xF0) | 5
     nodes.send_raw(hb_id, _with_crc(codec, hb_id, hb))
-    # a controller frame ID on the bus (udp_multicast echoes our own frames)
+    # a controller frame ID on the bus, which this driver did not send (and virtual does not
+    # echo): foreign
     nodes.send_raw(codec.frame_id("Valve_Command"), b"\x00\x00\x00\x00")
 
     m = io.read(8 * MS)
@@ -454,8 +481,8 @@ def test_each_bad_frame_is_counted_and_does_not_refresh(rig: Rig, codec: FrameCo
     assert s["error_frames"] == 1
     assert s["fd_frames"] == 1
     assert s["out_of_range"] == 1
-    assert s["own_id_frames"] == 1
-    assert s["alive_skip"] == 0
+    assert s["own_id_frames"] == 0 and s["foreign_frames"] == 1 == m.foreign_frames
+    assert s["alive_skip"] == 0 and m.alive_anomalies == 1  # the repeat
     assert m.io_errors == s["io_errors"] == 10
     check_accounting(s)
 
@@ -463,7 +490,7 @@ def test_each_bad_frame_is_counted_and_does_not_refresh(rig: Rig, codec: FrameCo
     nodes.frame("ADC_Measurement", _adc_values(3000))  # lost on the way
     nodes.adc(counts=4000)
     m = io.read(12 * MS)
-    assert io.stats()["alive_skip"] == 1 and m.io_errors == 10
+    assert io.stats()["alive_skip"] == 1 and m.io_errors == 10 and m.alive_anomalies == 2
     assert m.height_age_ns == 0 and m.height_v == pytest.approx(4000 * 100 / 65536)
     check_accounting(io.stats())
 
@@ -754,3 +781,229 @@ def test_diagnostics_and_the_io_port_protocol(rig: Rig) -> None:
     assert d["Valve_Heartbeat_node_state"] == "safe_state"
     assert d["IO_Heartbeat_node_state"] == "operational"
     assert d["bus_ok"] is True
+
+
+# --------------------------------------------------------------------------- new signals
+
+
+@pytest.mark.parametrize(
+    ("flag", "bit"),
+    [
+        ("FaultStuck", VALVE_FAULT_STUCK),
+        ("FaultNoSupply", VALVE_FAULT_NO_SUPPLY),
+        ("FaultOvertemp", VALVE_FAULT_OVERTEMP),
+        ("WatchdogTrip", VALVE_FAULT_WATCHDOG),
+    ],
+)
+def test_each_valve_fault_flag_is_its_own_bit(rig: Rig, flag: str, bit: int) -> None:
+    rig.nodes.heartbeats()
+    rig.nodes.valve_fb(**{flag: 1})
+    assert rig.io.read(0).valve_faults == bit
+    rig.nodes.valve_fb(FaultStuck=1, FaultNoSupply=1, FaultOvertemp=1, WatchdogTrip=1)
+    assert rig.io.read(PERIOD).valve_faults == 15
+    rig.nodes.valve_fb()
+    assert rig.io.read(2 * PERIOD).valve_faults == 0
+
+
+def test_isolation_feedback_and_pressure_switch_are_reported(rig: Rig) -> None:
+    rig.nodes.heartbeats()
+    rig.nodes.io_status(SupplyIsolationOpenFb=1, SpringPressureSwitchHigh=0)
+    m = rig.io.read(0)
+    assert m.supply_isolation_open and not m.pressure_switch_high
+    rig.nodes.io_status(SupplyIsolationOpenFb=0, SpringPressureSwitchHigh=1)
+    m = rig.io.read(PERIOD)
+    assert not m.supply_isolation_open and m.pressure_switch_high
+    # a lost I/O node keeps its last values (flagged by age and io_node_ok), never NaN
+    for k in range(2, 80):
+        m = rig.io.read(k * PERIOD)
+    assert not m.io_node_ok and m.io_age_ns >= 20 * MS and m.pressure_switch_high
+
+
+# --------------------------------------------------------------------------- integrity counters
+
+
+@contextmanager
+def echo_rig(codec: FrameCodec, cfg: StandConfig) -> Iterator[tuple[CanIo, InProcessBus]]:
+    """The driver on a bus that echoes its own frames (as udp_multicast does), and another
+    sender on the same channel."""
+    channel = unique_channel("echo")
+    other = InProcessBus(channel)
+    io = CanIo(InProcessBus(channel, receive_own_messages=True), codec, cfg)
+    try:
+        yield io, other
+    finally:
+        io.close()
+        other.shutdown()
+
+
+def _frames(bus: can.BusABC) -> list[can.Message]:
+    out = []
+    while (msg := bus.recv(0.0)) is not None:
+        out.append(msg)
+    return out
+
+
+def test_echoes_are_own_frames_and_everything_else_on_our_ids_is_foreign(
+    codec: FrameCodec, sim_cfg: StandConfig
+) -> None:
+    with echo_rig(codec, sim_cfg) as (io, other):
+        for k in range(10):
+            io.write(Outputs.safe(), k * PERIOD)
+            m = io.read(k * PERIOD)
+        s = io.stats()
+        assert s["own_id_frames"] == s["frames_tx"] == 2 * 10 + 1  # + one heartbeat
+        assert s["foreign_frames"] == m.foreign_frames == 0
+        seen = _frames(other)
+        ours = [msg for msg in seen if msg.arbitration_id == codec.frame_id("Valve_Command")]
+        assert len(ours) == 10
+
+        # a second sender of Valve_Command, with a correct CRC and its own counter
+        rogue = TxSequencer(codec)
+        for _ in range(3):
+            data = rogue.encode("Valve_Command", {"ValveOpeningCmd": 1.0, "ValveEnable": 1})
+            other.send(can.Message(arbitration_id=0x030, data=data, is_extended_id=False))
+        # a verbatim copy of one of our own recent frames whose echo already came back, and
+        # one of an old frame no longer remembered
+        other.send(ours[-1])
+        other.send(ours[0])
+        m = io.read(10 * PERIOD)
+        assert m.foreign_frames == io.stats()["foreign_frames"] == 5
+        assert io.stats()["own_id_frames"] == 21
+        assert m.io_errors == 0  # foreign frames are counted apart, not as io_errors
+        check_accounting(io.stats())
+
+
+def test_late_echoes_are_recognised_within_the_echo_memory(
+    codec: FrameCodec, sim_cfg: StandConfig
+) -> None:
+    with echo_rig(codec, sim_cfg) as (io, _):
+        for k in range(ECHO_MEMORY):  # echoes read only after ECHO_MEMORY writes
+            io.write(Outputs.safe(), k * PERIOD)
+        io.read(ECHO_MEMORY * PERIOD)
+        assert io.stats()["foreign_frames"] == 0
+        assert io.stats()["own_id_frames"] == 2 * ECHO_MEMORY + 1
+        for k in range(ECHO_MEMORY + 1):  # one more: the oldest echo of each is forgotten
+            io.write(Outputs.safe(), (10 + k) * PERIOD)
+        m = io.read(20 * PERIOD)
+        assert m.foreign_frames == 2  # Valve_Command and IO_Command
+
+
+def test_without_echo_every_frame_on_our_ids_is_foreign(rig: Rig, codec: FrameCodec) -> None:
+    """virtual, SocketCAN, in-process: the bus never echoes, so even a verbatim copy of the
+    frame we have just sent is someone else's."""
+    rig.io.write(Outputs(valve_opening=0.5, valve_enable=True), 0)
+    sent = {name: values for name, _, values in rig.nodes.received()}
+    assert set(sent) == {"Valve_Command", "IO_Command", "CTRL_Heartbeat"}
+    data = codec.encode("Valve_Command", {**sent["Valve_Command"]})  # the very same bytes
+    rig.nodes.send_raw(codec.frame_id("Valve_Command"), data)
+    rig.nodes.send("CTRL_Heartbeat", {"CtrlState": 1, "CtrlMode": 2})
+    rig.nodes.send("IO_Command", {n: 1 for n in _IO_OUTPUT_SIGNALS})
+    m = rig.io.read(PERIOD)
+    assert m.foreign_frames == 3 and rig.io.stats()["own_id_frames"] == 0
+    check_accounting(rig.io.stats())
+
+
+def test_a_faultable_bus_is_looked_through_for_the_echo(
+    codec: FrameCodec, sim_cfg: StandConfig
+) -> None:
+    channel = unique_channel("faultable-echo")
+    io = CanIo(FaultableBus(InProcessBus(channel, receive_own_messages=True)), codec, sim_cfg)
+    try:
+        io.write(Outputs.safe(), 0)
+        assert io.read(0).foreign_frames == 0 and io.stats()["own_id_frames"] == 3
+    finally:
+        io.close()
+
+
+def test_alive_skips_repeats_and_replays_are_alive_anomalies(rig: Rig, codec: FrameCodec) -> None:
+    rig.nodes.heartbeats()
+    old = [rig.nodes.adc(counts=1000 + k) for k in range(3)]
+    m = rig.io.read(0)
+    assert m.alive_anomalies == 0 and m.height_v == pytest.approx(1002 * 100 / 65536)
+    # a replay of a frame seen two frames ago: good CRC, an old counter (a jump of 14)
+    rig.nodes.send_raw(codec.frame_id("ADC_Measurement"), old[0])
+    m = rig.io.read(PERIOD)
+    assert m.alive_anomalies == 1 and rig.io.stats()["alive_skip"] == 1
+    assert m.height_v == pytest.approx(1000 * 100 / 65536)  # CAN cannot tell: the data are used
+    # ... and the real node's next frame breaks the sequence again
+    rig.nodes.adc(counts=1003)
+    m = rig.io.read(2 * PERIOD)
+    assert m.alive_anomalies == 2
+    # an immediate duplicate: repeat, not used
+    dup = rig.nodes.adc(counts=1004)
+    rig.nodes.send_raw(codec.frame_id("ADC_Measurement"), dup)
+    m = rig.io.read(3 * PERIOD)
+    assert m.alive_anomalies == 3 and rig.io.stats()["alive_repeat"] == 1
+    assert m.io_errors == 1
+    check_accounting(rig.io.stats())
+
+
+def test_node_rx_error_counts_are_unwrapped_across_wraps_and_reboots(rig: Rig) -> None:
+    """RxErrorCount is 8 bits: differences modulo 256 from the first heartbeat; a decrease in
+    (or right after) a boot heartbeat is a reboot, whose counter restarted at 0."""
+    steps = [
+        # (valve state, valve count, io state, io count, expected total)
+        (OPERATIONAL, 250, OPERATIONAL, 7, 0),  # the first heartbeat is the reference
+        (OPERATIONAL, 253, OPERATIONAL, 7, 3),
+        (OPERATIONAL, 2, OPERATIONAL, 9, 3 + 5 + 2),  # the valve's counter wrapped: +5
+        (BOOT, 1, OPERATIONAL, 9, 10 + 1),  # valve rebooted: 1 error since power-up
+        (OPERATIONAL, 4, OPERATIONAL, 9, 11 + 3),
+        (OPERATIONAL, 4, BOOT, 0, 14),  # the I/O node rebooted without errors
+        (OPERATIONAL, 4, BOOT, 0, 14),  # still booting
+        (OPERATIONAL, 4, OPERATIONAL, 2, 14 + 2),
+        (OPERATIONAL, 3, OPERATIONAL, 2, 16 + 255),  # a decrease without a reboot: a wrap
+    ]
+    for k, (vs, vc, ios, ic, total) in enumerate(steps):
+        rig.nodes.heartbeats(valve=vs, valve_rx=vc, io=ios, io_rx=ic)
+        m = rig.io.read(k * 100 * MS)
+        assert m.node_rx_errors == total == rig.io.stats()["node_rx_errors"], k
+    # a reboot whose first heartbeat already shows errors, seen after the boot heartbeat
+    rig.nodes.heartbeats(valve=BOOT, valve_rx=3, io=OPERATIONAL, io_rx=2)
+    rig.nodes.heartbeats(valve=OPERATIONAL, valve_rx=1, io=OPERATIONAL, io_rx=2)
+    assert rig.io.read(2 * MS * 1000).node_rx_errors == 271 + 1
+
+
+def test_a_rebooted_node_counts_from_zero_end_to_end(sim_cfg: StandConfig) -> None:
+    """Through the simulated nodes: forged valve commands raise the valve node's RxErrorCount;
+    the node reboots (its counter restarts at 0): the driver's total does not jump."""
+    from airspring_rt.app.simrig import build_sim_can
+    from sim_plant.stand import SimulatedStand
+
+    stand = SimulatedStand(sim_cfg)
+    rig = build_sim_can(sim_cfg, stand, transport="inprocess")
+    try:
+        t = 0
+
+        def period() -> Measurements:
+            nonlocal t
+            rig.before_cycle(t)
+            m = rig.io.read(t)
+            rig.io.write(Outputs.safe(), t)
+            rig.after_cycle(t, "disarmed", "standby")
+            stand.advance(PERIOD * 1e-9)
+            t += PERIOD
+            return m
+
+        for _ in range(60):
+            m = period()
+        assert m.node_rx_errors == 0 and m.nodes_ok
+        stand.faults.set("rogue_valve_command", 0.5)
+        for _ in range(60):
+            m = period()
+        stand.faults.clear("rogue_valve_command")
+        for _ in range(30):
+            m = period()
+        before = m.node_rx_errors
+        node_count = rig.ecus.valve.counters.rx_errors
+        assert before > 0 and before == node_count + rig.ecus.io.counters.rx_errors
+        stand.faults.set("valve_node_silent")
+        for _ in range(100):
+            period()
+        stand.faults.clear("valve_node_silent")
+        for _ in range(60):
+            m = period()
+        assert rig.ecus.valve.rx_error_count < node_count  # restarted at 0
+        assert m.node_rx_errors == before  # no jump of ~256
+        assert m.valve_node_ok
+    finally:
+        rig.close()

@@ -8,6 +8,7 @@ test but the real-time smoke test runs in lockstep virtual time, in the runner's
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 import os
@@ -81,7 +82,7 @@ class Rig:
     def __init__(self, *, seed: int = 1) -> None:
         self.codec = _codec()
         self.stand = SimulatedStand(_cfg())
-        ch = _channel()
+        ch = self.channel = _channel()
         self.ecu_bus = can.Bus(interface="virtual", channel=ch, ignore_config=True)
         self.ctrl_bus = can.Bus(interface="virtual", channel=ch, ignore_config=True)
         self.ecus = SimulatedEcus(
@@ -92,7 +93,8 @@ class Rig:
         self.k = 0
         # The command the test controller sends each period (None: send nothing).
         self.valve_cmd: tuple[float, int] | None = (0.0, 0)
-        self.io_cmd: tuple[int, int, int] | None = (0, 0, 0)
+        # (bleed, exciter, beacon[, supply isolation open]); the isolation defaults to closed
+        self.io_cmd: tuple[int, ...] | None = (0, 0, 0)
         self.heartbeat = True
 
     @property
@@ -126,11 +128,12 @@ class Rig:
             opening, enable = self.valve_cmd
             self.send("Valve_Command", {"ValveOpeningCmd": opening, "ValveEnable": enable})
         if self.io_cmd is not None:
-            bleed, exciter, beacon = self.io_cmd
+            bleed, exciter, beacon, *rest = self.io_cmd
             self.send(
                 "IO_Command",
-                {"BleedSolenoidEnergise": bleed, "ExciterEnable": exciter, "WarningBeacon": beacon},
-            )
+                {"BleedSolenoidEnergise": bleed, "ExciterEnable": exciter, "WarningBeacon": beacon,
+                 "SupplyIsolationOpen": rest[0] if rest else 0},
+            )  # fmt: skip
         if self.heartbeat and self.k % 25 == 0:
             self.send("CTRL_Heartbeat", {"CtrlState": 0, "CtrlMode": 0})
 
@@ -664,3 +667,318 @@ def test_process_exits_0_on_sigterm(tmp_path: Path) -> None:
             proc.wait()
     c = json.loads(status.read_text())["counters"]
     assert c["adc"]["sent"] > 0
+
+
+# ------------------------------------------------------------------------------ (10) isolation
+
+
+def _set_spring_pressure(stand: SimulatedStand, gauge_pa: float) -> None:
+    stand.state = dataclasses.replace(
+        stand.state, pressure_abs_pa=gauge_pa + stand.params.atmospheric_pressure_abs_pa
+    )
+
+
+def test_isolation_valve_follows_the_command_and_reports_the_plant(rig: Rig) -> None:
+    rig.io_cmd = (1, 0, 0, 1)  # bleed closed, isolation open
+    rig.run(3)
+    assert rig.stand.inputs.supply_isolation_open and rig.ecus.isolation_open_cmd
+    assert rig.period().one("IO_Status")["SupplyIsolationOpenFb"] == 1
+    rig.io_cmd = (1, 0, 0, 0)
+    rig.run(1)
+    assert not rig.stand.truth()["supply_isolation_open"]  # the plant takes it next step
+    assert rig.period().one("IO_Status")["SupplyIsolationOpenFb"] == 0
+    assert not rig.stand.inputs.supply_isolation_open
+
+
+def test_closed_isolation_valve_stops_the_supply_flow(rig: Rig) -> None:
+    """With the valve wide open and the bleed sealed, the spring fills only while the
+    isolation valve is open."""
+    rig.valve_cmd = (1.0, 1)
+    rig.io_cmd = (1, 0, 0, 0)
+    rig.run(30)
+    m0 = rig.stand.state.air_mass_kg
+    rig.run(50)
+    assert rig.stand.state.air_mass_kg == pytest.approx(m0, rel=1e-6)
+    rig.io_cmd = (1, 0, 0, 1)
+    rig.run(50)
+    assert rig.stand.state.air_mass_kg > m0 * 1.001
+
+
+def test_io_watchdog_closes_the_isolation_valve_and_an_all_off_command_clears(rig: Rig) -> None:
+    rig.io_cmd = (1, 0, 0, 1)
+    rig.run(5)
+    assert rig.stand.inputs.supply_isolation_open
+    rig.io_cmd = None
+    while not rig.ecus.io.tripped:
+        rig.period()
+    rig.run(1)
+    assert not rig.stand.inputs.supply_isolation_open and not rig.ecus.isolation_open_cmd
+    rig.io_cmd = (0, 0, 1, 1)  # isolation still asked open: not all off, stays latched
+    for f in rig.run(5):
+        assert f.one("IO_Status")["SupplyIsolationOpenFb"] == 0
+    assert rig.ecus.io.tripped
+    rig.io_cmd = (0, 0, 1, 0)
+    rig.run(1)
+    assert not rig.ecus.io.tripped
+    rig.io_cmd = (1, 0, 0, 1)
+    rig.run(2)
+    assert rig.stand.inputs.supply_isolation_open
+
+
+def test_silent_io_node_closes_the_isolation_valve(rig: Rig) -> None:
+    rig.io_cmd = (1, 0, 0, 1)
+    rig.run(5)
+    rig.stand.faults.set("io_node_silent")
+    rig.run(2)
+    assert not rig.stand.inputs.supply_isolation_open
+
+
+# ------------------------------------------------------------------------------ (11) switch
+
+
+def test_pressure_switch_reads_above_the_personnel_pressure_with_hysteresis(rig: Rig) -> None:
+    setpoint = _cfg().limits.personnel_pressure_gauge_pa
+    psi = 6894.757293168
+
+    def switch_at(gauge_pa: float) -> int:
+        _set_spring_pressure(rig.stand, gauge_pa)
+        rig.ecus.transmit(rig.t_ns)
+        value = int(rig.read().one("IO_Status")["SpringPressureSwitchHigh"])
+        rig.controller()
+        rig.ecus.receive(rig.t_ns)
+        rig.k += 1
+        return value
+
+    # the sweep goes up through the band and back down (no plant step: pressure as set)
+    readings = [
+        (p, switch_at(setpoint + p * psi))
+        for p in (-5.0, -0.6, -0.4, 0.0, 0.1, 0.0, -0.3, -0.49, -0.51, -0.3, 0.0, 0.05)
+    ]
+    assert readings == [
+        (-5.0, 0), (-0.6, 0), (-0.4, 0), (0.0, 0), (0.1, 1), (0.0, 1), (-0.3, 1),
+        (-0.49, 1), (-0.51, 0), (-0.3, 0), (0.0, 0), (0.05, 1),
+    ]  # fmt: skip
+    # stuck low: reads below whatever the pressure
+    rig.stand.faults.set("pressure_switch_stuck_low")
+    assert switch_at(setpoint + 50 * psi) == 0
+    rig.stand.faults.clear("pressure_switch_stuck_low")
+    assert switch_at(setpoint + 50 * psi) == 1
+
+
+def test_pressure_switch_starts_from_the_initial_pressure() -> None:
+    cfg = _cfg()
+    assert SimulatedStand(cfg).pressure_switch_high()  # at height: ~75 psig
+    on_stops = SimulatedStand(cfg, start="on_stops")
+    p = on_stops.state.pressure_abs_pa - on_stops.params.atmospheric_pressure_abs_pa
+    assert p < cfg.limits.personnel_pressure_gauge_pa
+    assert not on_stops.pressure_switch_high()
+
+
+# ------------------------------------------------------------------------------ (12) new faults
+
+
+def _counts(frames: list[Frames]) -> list[int]:
+    return [int(f.one("ADC_Measurement")["PotCounts"]) for f in frames]
+
+
+def _flags(f: Frames) -> tuple[int, ...]:
+    m = f.one("ADC_Measurement")
+    return tuple(int(m[k]) for k in ("AdcFault", "PotWireFault", "PotAtRail", "PotSupplyFault",
+                                     "SpringPressureFault", "SupplyPressureFault"))  # fmt: skip
+
+
+def test_pressure_sensor_stuck_reads_the_value_plus_noise_without_a_flag(rig: Rig) -> None:
+    psi = 6894.757293168
+    rig.run(3)
+    rig.stand.faults.set("pressure_sensor_stuck", 35 * psi)
+    frames = rig.run(200)
+    readings = [f.one("ADC_Measurement")["SpringPressureGauge"] for f in frames]
+    noise = rig.stand.params.spring_sensor_noise_rms_pa
+    mean = sum(readings) / len(readings)
+    sd = (sum((r - mean) ** 2 for r in readings) / len(readings)) ** 0.5
+    assert mean == pytest.approx(35 * psi, abs=4 * noise / 200**0.5 + 16)
+    assert 0.7 * noise <= sd <= 1.3 * noise + 16  # the configured noise (and 32 Pa steps)
+    assert all(_flags(f) == (0,) * 6 for f in frames)
+    true_p = rig.stand.state.pressure_abs_pa - rig.stand.params.atmospheric_pressure_abs_pa
+    assert abs(true_p - 35 * psi) > 20 * psi  # the plant is far from what the sensor says
+    # a transducer isolation valve left shut: 0 psig (never below: no flag either)
+    rig.stand.faults.set("pressure_sensor_stuck", 0.0)
+    frames = rig.run(50)
+    assert all(f.one("ADC_Measurement")["SpringPressureGauge"] <= 3 * noise for f in frames)
+    assert all(_flags(f) == (0,) * 6 for f in frames)
+    rig.stand.faults.clear("pressure_sensor_stuck")
+    p = rig.run(2)[-1].one("ADC_Measurement")["SpringPressureGauge"]
+    true_p = rig.stand.state.pressure_abs_pa - rig.stand.params.atmospheric_pressure_abs_pa
+    assert p == pytest.approx(true_p, abs=0.1 * psi)
+
+
+def test_height_sensor_stuck_holds_its_onset_value_with_noise(rig: Rig) -> None:
+    rig.valve_cmd = (0.0, 1)  # the spring vents: the true height falls
+    rig.run(3)
+    rig.ecus.transmit(rig.t_ns)
+    onset = rig.read().one("ADC_Measurement")["PotCounts"]
+    rig.controller()
+    rig.ecus.receive(rig.t_ns)
+    rig.k += 1  # no advance: the onset value is this period's reading
+    h0 = rig.stand.state.height_m
+    rig.stand.faults.set("height_sensor_stuck")
+    frames = rig.run(150)
+    counts = _counts(frames)
+    assert rig.stand.state.height_m < h0 - 0.02 * IN_M  # the vehicle moved, the reading did not
+    noise_counts = rig.stand.params.pot_noise_rms_v / COUNT_V
+    mean = sum(counts) / len(counts)
+    assert mean == pytest.approx(onset, abs=4 * noise_counts / 150**0.5 + 1)
+    assert len(set(counts)) > 3  # noisy, not frozen
+    sd = (sum((c - mean) ** 2 for c in counts) / len(counts)) ** 0.5
+    assert 0.7 * noise_counts <= sd <= 1.3 * noise_counts + 0.5
+    assert all(_flags(f) == (0,) * 6 for f in frames)
+    # frozen, by contrast, repeats one exact value
+    rig.stand.faults.clear("height_sensor_stuck")
+    rig.stand.faults.set("height_sensor_frozen")
+    assert len(set(_counts(rig.run(20)))) == 1
+
+
+def _pot_counts_of_truth(stand: SimulatedStand) -> float:
+    p = stand.params
+    volts = p.pot_voltage_at_design_height_v + p.pot_gain_v_per_m * (
+        stand.state.height_m - p.design_height_m
+    )
+    return volts / COUNT_V
+
+
+def _offsets(rig: Rig, n: int) -> list[float]:
+    """Reading minus truth, in counts, for n periods (truth of the step the reading averaged)."""
+    out = []
+    for _ in range(n):
+        truth = _pot_counts_of_truth(rig.stand)
+        out.append(rig.period().one("ADC_Measurement")["PotCounts"] - truth)
+    return out
+
+
+def test_height_sensor_drift_grows_at_its_rate_from_the_onset(rig: Rig) -> None:
+    rig.valve_cmd = (_balancing(rig.stand), 1)
+    rig.run(5)
+    rate = 0.2 * IN_M  # per second
+    rig.stand.faults.set("height_sensor_drift", rate)
+    offsets = _offsets(rig, 250)  # 1 s
+    gain_counts = rig.stand.params.pot_gain_v_per_m / COUNT_V
+    noise = 4 * rig.stand.params.pot_noise_rms_v / COUNT_V + 1
+    for k in (0, 50, 125, 249):
+        assert offsets[k] == pytest.approx(rate * k * PERIOD_NS * 1e-9 * gain_counts, abs=noise)
+    assert all(_flags(f) == (0,) * 6 for f in rig.run(3))
+    rig.stand.faults.clear("height_sensor_drift")
+    assert abs(_offsets(rig, 3)[-1]) <= noise
+
+
+def test_height_sensor_jump_is_a_constant_offset(rig: Rig) -> None:
+    rig.valve_cmd = (_balancing(rig.stand), 1)
+    rig.run(5)
+    jump = -0.1 * IN_M
+    rig.stand.faults.set("height_sensor_jump", jump)
+    offsets = _offsets(rig, 100)
+    expected = jump * rig.stand.params.pot_gain_v_per_m / COUNT_V
+    noise = 4 * rig.stand.params.pot_noise_rms_v / COUNT_V + 1
+    assert all(o == pytest.approx(expected, abs=noise) for o in offsets)
+    assert all(_flags(f) == (0,) * 6 for f in rig.run(3))
+
+
+def test_a_drift_to_the_rail_is_flagged_by_the_adc_node(rig: Rig) -> None:
+    rig.run(3)
+    rig.stand.faults.set("height_sensor_jump", -10 * IN_M)  # beyond the electrical stroke
+    m = rig.run(2)[-1].one("ADC_Measurement")
+    assert m["PotCounts"] == 0 and m["PotAtRail"] == 1 and m["PotWireFault"] == 0
+
+
+def _balancing(stand: SimulatedStand) -> float:
+    from sim_plant.model import balancing_valve_opening
+
+    return balancing_valve_opening(stand.params, stand.state.pressure_abs_pa)
+
+
+def test_supply_valve_stuck_open_goes_there_at_the_actuator_rate_and_is_flagged(rig: Rig) -> None:
+    rig.valve_cmd = (0.0, 1)
+    rig.run(20)
+    assert rig.stand.state.valve_position == pytest.approx(0.0, abs=1e-3)
+    rig.stand.faults.set("supply_valve_stuck_open", 0.6)
+    positions = []
+    flags = []
+    for _ in range(120):
+        f = rig.period()
+        positions.append(rig.stand.state.valve_position)
+        flags.append(f.one("Valve_Feedback")["FaultStuck"])
+    rate = rig.stand.params.valve_actuator_rate_limit_per_s * PERIOD_NS * 1e-9
+    steps = [b - a for a, b in zip([0.0, *positions], positions, strict=False)]
+    assert max(steps) <= rate + 1e-9  # never faster than the actuator
+    assert positions[-1] == pytest.approx(0.6, abs=0.01)  # and it stays whatever commanded
+    assert rig.ecus.valve_opening_cmd == 0.0
+    first = flags.index(1)
+    # the node's own rule: not while the stem is travelling; stuck_time (200 ms = 50 periods)
+    # after it stopped moving by a tenth of the tolerance (it is within 1 % of 0.6 after ~30)
+    near = next(k for k, x in enumerate(positions) if abs(x - 0.6) < 0.006)
+    assert 200 / 4 < near + 200 / 4 <= first <= near + 200 / 4 + 10
+    assert all(flags[first:])
+    rig.valve_cmd = (0.6, 1)  # commanding where it is stuck: no error, no flag
+    assert rig.run(3)[-1].one("Valve_Feedback")["FaultStuck"] == 0
+
+
+def test_bleed_stuck_closed_stays_sealed_and_its_feedback_tells_the_truth(rig: Rig) -> None:
+    rig.io_cmd = (0, 0, 0)  # bleed open
+    rig.run(3)
+    assert rig.stand.inputs.bleed_open
+    rig.stand.faults.set("bleed_stuck_closed")
+    for f in rig.run(10)[1:]:
+        assert f.one("IO_Status")["BleedClosedFb"] == 1
+        assert not rig.stand.inputs.bleed_open
+    rig.stand.faults.set("io_node_silent")  # a dead node cannot open a stuck bleed either
+    rig.run(2)
+    assert not rig.stand.inputs.bleed_open
+    rig.stand.faults.clear("io_node_silent")
+    rig.stand.faults.clear("bleed_stuck_closed")
+    rig.run(3)
+    assert rig.stand.inputs.bleed_open
+
+
+def test_isolation_stuck_open_stays_open_and_reads_open(rig: Rig) -> None:
+    rig.run(3)
+    assert not rig.stand.inputs.supply_isolation_open
+    rig.stand.faults.set("isolation_stuck_open")
+    for f in rig.run(10)[1:]:
+        assert f.one("IO_Status")["SupplyIsolationOpenFb"] == 1
+    assert rig.stand.inputs.supply_isolation_open and not rig.ecus.isolation_open_cmd
+    rig.stand.faults.clear("isolation_stuck_open")
+    rig.run(2)
+    assert not rig.stand.inputs.supply_isolation_open
+
+
+# ------------------------------------------------------------------------------ (13) 2nd sender
+
+
+def test_a_second_sender_of_valve_commands_raises_rx_error_count(rig: Rig) -> None:
+    """Two senders of Valve_Command interleave two alive counters: the node counts the breaks
+    (CAN cannot tell it who sent what) and its heartbeat says so. After a reboot the node's
+    RxErrorCount starts from 0 again."""
+    rogue_bus = can.Bus(interface="virtual", channel=rig.channel, ignore_config=True)
+    rogue = TxSequencer(rig.codec)
+    try:
+        rig.valve_cmd = (0.2, 1)
+        rig.run(30)
+        base = rig.ecus.valve.counters.rx_errors
+        assert base == 0
+        counts = []
+        for _ in range(60):
+            data = rogue.encode("Valve_Command", {"ValveOpeningCmd": 0.9, "ValveEnable": 1})
+            rogue_bus.send(can.Message(arbitration_id=0x030, data=data, is_extended_id=False))
+            f = rig.period()
+            if f.count("Valve_Heartbeat"):
+                counts.append(f.one("Valve_Heartbeat")["RxErrorCount"])
+        rejected = rig.ecus.valve.counters.rejected
+        assert rejected.get("alive_skip", 0) + rejected.get("alive_repeat", 0) >= 60
+        assert counts == sorted(counts) and counts[-1] > counts[0] > 0
+        assert rig.ecus.io.counters.rx_errors == 0  # the I/O node does not take Valve_Command
+        rig.stand.faults.set("valve_node_silent")
+        rig.run(5)
+        rig.stand.faults.clear("valve_node_silent")
+        hb = [f.one("Valve_Heartbeat") for f in rig.run(30) if f.count("Valve_Heartbeat")]
+        assert hb and hb[0]["NodeState"] == NodeState.BOOT and hb[0]["RxErrorCount"] == 0
+    finally:
+        rogue_bus.shutdown()

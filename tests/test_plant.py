@@ -334,6 +334,30 @@ def test_supply_lost_no_back_flow(params: PlantParams) -> None:
     assert s2.air_mass_kg == s.air_mass_kg
 
 
+def test_closed_supply_isolation_valve_stops_the_inflow(params: PlantParams) -> None:
+    """The upstream shut-off closed, control valve at its balancing opening, bleed open: no
+    inflow, so the spring decays exactly as with the control valve shut; the stem still sits
+    where the positioner put it and the supply reading (upstream) is unaffected."""
+    s0 = initial_state(params, 41_500 * LB_N)
+    assert s0.valve_position > 0.0
+    assert default_inputs(params).supply_isolation_open
+    isolated = replace(default_inputs(params, s0.valve_position), supply_isolation_open=False)
+    s_iso, traj_iso = run(s0, isolated, 2.0, params)
+    shut = replace(s0, valve_position=0.0, valve_actuator_position=0.0)
+    _, traj_shut = run(shut, default_inputs(params, 0.0), 2.0, params)
+    assert s_iso.valve_position == s0.valve_position
+    assert s_iso.supply_pressure_gauge_pa == params.supply_pressure_rated_gauge_pa
+    lost_kg = s0.air_mass_kg - s_iso.air_mass_kg
+    assert lost_kg == pytest.approx(bleed_flow_kg_s(s0.pressure_abs_pa, params) * 2.0, rel=0.05)
+    for a, b in zip(traj_iso, traj_shut, strict=True):
+        assert a.air_mass_kg == pytest.approx(b.air_mass_kg, rel=1e-12)
+        assert a.height_m == pytest.approx(b.height_m, rel=1e-12)
+        assert a.pressure_abs_pa == pytest.approx(b.pressure_abs_pa, rel=1e-12)
+    # with the isolation valve open the same command holds the equilibrium
+    s_open, _ = run(s0, default_inputs(params, s0.valve_position), 2.0, params)
+    assert s_open.air_mass_kg == pytest.approx(s0.air_mass_kg, rel=1e-9)
+
+
 def test_leak_fault_bleeds_the_sealed_spring(params: PlantParams) -> None:
     s = sealed_state(params, 41_500 * LB_N)
     leaky = replace(sealed(params), leak_coefficient_m2_s=params.bleed_coefficient_m2_s)

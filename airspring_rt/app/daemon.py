@@ -54,7 +54,7 @@ from airspring_rt.config import StandConfig
 from airspring_rt.cycle import Command, CommandKind, ControlCycle, CycleReport
 from airspring_rt.errors import AirspringError, ConfigError
 from airspring_rt.io import Measurements, Outputs
-from airspring_rt.supervisor import State, design_blockers
+from airspring_rt.supervisor import State
 from drivers.can_io import CanIo, open_bus
 from drivers.mavlink_link import (
     SIM_FAULT_NAMES,
@@ -183,10 +183,10 @@ class Daemon:
     def _blockers(self, cfg: StandConfig) -> tuple[str, ...]:
         req = [r.strip() for r in cfg.daemon.realtime.require.split(",") if r.strip()]
         missing = self.rt.missing([r for r in req if r != "none"])
-        return design_blockers(cfg) + tuple(f"real-time: {m} did not take effect" for m in missing)
+        return tuple(f"real-time: {m} did not take effect" for m in missing)
 
     def _new_cycle(self, cfg: StandConfig) -> ControlCycle:
-        return ControlCycle(cfg, self.io, time.perf_counter_ns, design_blocking=self._blockers(cfg))
+        return ControlCycle(cfg, self.io, time.perf_counter_ns, extra_blockers=self._blockers(cfg))
 
     def _build_mavlink(self) -> MavlinkComponent:
         m = self.cfg.daemon.mavlink

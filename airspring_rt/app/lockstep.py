@@ -59,6 +59,7 @@ _PLANT_SCHEMA = schema_for_fields(
         "t_ns": int, "height_m": float, "velocity_m_s": float, "pressure_gauge_pa": float,
         "weight_n": float, "air_mass_kg": float, "valve_position": float, "valve_command": float,
         "bleed_open": bool, "exciter_force_n": float, "supply_pressure_gauge_pa": float,
+        "supply_isolation_open": bool,
     },
     title="airspring.sim.PlantTruth",
 )  # fmt: skip

@@ -3,7 +3,8 @@ controller's CAN driver on one python-can ``virtual`` channel (``io: can``), so 
 drives the hardware is the code the closed-loop tests exercise.
 
 Used by the lockstep runner (scenarios with ``io: can``, CI) and by the daemon's embedded
-default (real time).
+default (real time). A test-only rogue sender (:class:`sim_plant.rogue.RogueSender`) sits on the
+same channel with a bus object of its own, idle until a ``rogue_*`` fault is set.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from drivers.can_codec import FrameCodec
 from drivers.can_io import BusFaults, CanIo, FaultableBus, open_bus
 from drivers.inprocess_bus import InProcessBus
 from sim_plant.ecus import SimulatedEcus
+from sim_plant.rogue import RogueSender
 from sim_plant.stand import SimulatedStand
 
 
@@ -43,6 +45,7 @@ class SimCanRig:
     bus_faults: BusFaults
     channel: str
     _sim_bus: can.BusABC
+    rogue: RogueSender
     _fault_changes: int = field(default=-1)
 
     def sync_faults(self) -> None:
@@ -55,9 +58,11 @@ class SimCanRig:
         self.bus_faults.corrupt_rate = f.value("frame_corruption")
 
     def before_cycle(self, t_ns: int) -> None:
-        """The nodes report (after the simulator's controller-side faults are carried over)."""
+        """The nodes report (after the simulator's controller-side faults are carried over),
+        then the rogue sender, if a ``rogue_*`` fault is set."""
         self.sync_faults()
         self.ecus.transmit(t_ns)
+        self.rogue.transmit(t_ns)
 
     def after_cycle(self, t_ns: int, state: str, mode: str) -> None:
         """The controller's status goes into its heartbeat; the nodes take the commands."""
@@ -66,6 +71,7 @@ class SimCanRig:
 
     def close(self) -> None:
         self.io.close()
+        self.rogue.close()
         self._sim_bus.shutdown()
 
 
@@ -96,7 +102,8 @@ def build_sim_can(
     sim_bus = raw_bus()
     ecus = SimulatedEcus(stand, sim_bus, codec, period_ns=cfg.control.period_ns, seed=seed)
     io = CanIo(ctrl_bus(), codec, cfg, bus_factory=ctrl_bus)
-    return SimCanRig(stand, io, ecus, faults, ch, sim_bus)
+    rogue = RogueSender(stand, codec, bus_factory=raw_bus)
+    return SimCanRig(stand, io, ecus, faults, ch, sim_bus, rogue)
 
 
 def _virtual(cfg: StandConfig) -> CanConfig:

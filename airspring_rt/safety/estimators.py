@@ -1,0 +1,505 @@
+"""The estimators the interlock predicates read: one :class:`Estimators` updated once per cycle
+into one :class:`Derived` (mutated in place; the per-cycle update allocates nothing).
+
+How each sensor and actuator is caught lying (``docs/SAFETY.md`` gives the bounds):
+
+* **height reading** — bit-identical samples for ``sample_stuck_time`` from a reading whose
+  configured noise dithers it across ADC counts (stuck); a change between two samples no
+  vehicle can make (jump); the gas law (:mod:`~airspring_rt.safety.observer`) disagreeing
+  with it (frozen, stuck but noisy, fast drift, forged); during lift-off, a spring that floats
+  (the pressure stops rising as a constant volume would) while the reading stays on the stop.
+* **pressure reading** — stuck (as above, above the ADC's floor); the force balance: with the
+  vehicle airborne by its height reading the spring force p·A(h) must carry a vehicle inside
+  the configured weight range, and cannot change much faster than the weight can.
+* **force balance** — the spring force against the weight estimate says when a stop carries
+  part of the load: a vehicle pressed upward while the reading says airborne is caught as an
+  implausible weight change or an implausible weight.
+* **valve** — the stem position against a model of the positioner following its command (lag
+  and rate limit of the config, with the configured deadband, hysteresis and stiction as
+  tolerance); the node's own fault bits.
+* **bleed, isolation valve, exciter** — each feedback against its command.
+* **CAN** — the port's cumulative integrity counters, differenced over a window.
+* **loop** — late periods and stalls.
+
+The height filters: a state-variable filter (2nd order, critically damped at 1 Hz) on both the
+height and the spring force, so that the weight estimate W = F_f − m ÿ_f − λ_W ẏ_f is free of
+the bounce (inertia compensated, linear) and attenuates an exciter above 5 Hz 25-fold; a
+faster one (8 Hz) for the height rate; and two cascaded moving averages over one bounce period
+at the reference weight for the oscillation's centre (the start set-point: entering control at
+the top of a bounce must not aim at the top).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from airspring_rt.io import Measurements, Outputs
+from airspring_rt.safety.observer import GasObserver
+from airspring_rt.safety.params import SafetyParams
+
+#: Lowest weight estimate that is plausible, as a fraction of the configured minimum.
+WEIGHT_LOW_FRACTION = 0.8
+#: Highest plausible, as a fraction of the configured maximum.
+WEIGHT_HIGH_FRACTION = 1.15
+#: How long the weight estimate must have been valid before it is "known".
+WEIGHT_SETTLE_NS = 1_000_000_000
+
+
+@dataclass(slots=True)
+class Derived:
+    """What the estimators derive each cycle; read by the predicates. Mutated in place."""
+
+    t_ns: int = 0
+    dt_ns: int = 0
+    armed: bool = False
+    controlling: bool = False
+    lifting: bool = False
+    exciter_requested: bool = False
+    # height
+    dh_m: float = 0.0
+    height_error_m: float = 0.0  # measured − active command
+    rate_m_s: float = 0.0
+    slow_rate_m_s: float = 0.0  # height rate through the 1 Hz filter (drift of the mean)
+    center_m: float = 0.0  # centre of the bounce (moving averages over one period)
+    oscillation_m: float = 0.0  # the bounce alone: height − centre, the centre's drift removed
+    amplitude_m: float = 0.0  # bounce envelope about the centre
+    amplitude_rate_m_s: float = 0.0  # its growth
+    envelope_m: float = 0.0  # |centre| + amplitude + growth × horizon
+    on_lower_stop: bool = False  # the reading says the vehicle rests on the lower stop
+    on_upper_stop: bool = False
+    airborne: bool = False  # armed and inside the exciter window since arming
+    height_stuck_cycles: int = 0
+    height_jumped: bool = False
+    height_jump_m: float = 0.0
+    float_static_cycles: int = 0  # lift-off: the spring floats but the reading stays put
+    # pressure
+    pressure_stuck_cycles: int = 0
+    switch_disagree_ns: int = -1  # since when the pressure switch and transducer disagree
+    # gas law
+    gas_ratio: float = 0.0
+    gas_residual_m: float = 0.0
+    leak_m2_s: float = 0.0
+    temperature_k: float = math.nan
+    followable_n_s: float = math.inf  # drain rate the nozzle can follow now (appendix A)
+    # force balance and weight
+    spring_force_n: float = 0.0
+    weight_est_n: float = math.nan  # filtered force balance while airborne
+    weight_rate_est_n_s: float = 0.0
+    weight_known_n: float = math.nan  # last settled estimate, advanced by the announced rate
+    weight_rate_cmd_n_s: float = 0.0
+    weight_valid_since_ns: int = -1
+    weight_bad_since_ns: int = -1  # the estimate implausible (value or rate) since
+    weight_warn_since_ns: int = -1
+    # valve and feedbacks
+    valve_model: float = 0.0  # where the positioner should have the stem now
+    valve_deviation: float = 0.0
+    valve_bad_since_ns: int = -1
+    bleed_bad_since_ns: int = -1
+    isolation_bad_since_ns: int = -1
+    exciter_bad_since_ns: int = -1
+    flow_command_kg_s: float = 0.0
+    # CAN integrity (per window)
+    foreign_frames: int = 0
+    alive_anomalies: int = 0
+    node_rx_errors: int = 0
+    # loop timing
+    overruns: int = 0
+    # context of the reactions
+    weight_falling: bool = False
+    pressure_excess: bool = False
+    moving: bool = False
+    pressure_unproven: bool = True  # the personnel rules treat the spring as above 20 psig
+
+    def since(self, t0_ns: int) -> int:
+        """How long a condition that started at ``t0_ns`` (−1: not active) has held."""
+        return -1 if t0_ns < 0 else self.t_ns - t0_ns
+
+
+class _Svf:
+    """Critically damped 2nd-order low-pass as a state-variable filter: y, ẏ, ÿ consistent."""
+
+    __slots__ = ("a", "w", "w2", "y", "yd", "ydd")
+
+    def __init__(self, f_hz: float) -> None:
+        self.w = 2.0 * math.pi * f_hz
+        self.w2 = self.w * self.w
+        self.y = math.nan
+        self.yd = 0.0
+        self.ydd = 0.0
+        self.a = 0.0
+
+    def reset(self, x: float) -> None:
+        self.y, self.yd, self.ydd = x, 0.0, 0.0
+
+    def step(self, x: float, dt: float) -> float:
+        if math.isnan(self.y):
+            self.reset(x)
+            return x
+        # semi-implicit Euler (stable for w·dt < 1)
+        self.ydd = self.w2 * (x - self.y) - 2.0 * self.w * self.yd
+        self.yd += self.ydd * dt
+        self.y += self.yd * dt
+        return self.y
+
+
+class _Ring:
+    """Fixed-size ring of floats with a running sum."""
+
+    __slots__ = ("buf", "i", "n", "sum", "full")
+
+    def __init__(self, n: int) -> None:
+        self.buf = [0.0] * n
+        self.n = n
+        self.i = 0
+        self.sum = 0.0
+        self.full = False
+
+    def push(self, x: float) -> float:
+        """Add ``x``; return the value it replaced (the one ``n`` samples ago)."""
+        i = self.i
+        old = self.buf[i]
+        self.buf[i] = x
+        self.sum += x - old
+        self.i = (i + 1) % self.n
+        if self.i == 0:
+            self.full = True
+        return old
+
+    def mean(self) -> float:
+        return self.sum / (self.n if self.full else max(self.i, 1))
+
+
+class Estimators:
+    """Keeps :class:`Derived` up to date. Not thread-safe; one cycle calls it."""
+
+    def __init__(self, p: SafetyParams) -> None:
+        self.p = p
+        self.d = Derived()
+        self.gas = GasObserver(p)
+        self._fast = _Svf(8.0)
+        self._slow = _Svf(1.0)
+        self._force = _Svf(1.0)
+        self._center1 = _Ring(p.bounce_cycles)
+        self._center2 = _Ring(p.bounce_cycles)
+        self._center_hist = _Ring(p.bounce_cycles)
+        self._weight_hist = _Ring(max(2, round(p.per_s)))
+        self._weight_hist_n = 0
+        self._int_foreign = [0] * p.integrity_window_cycles
+        self._int_alive = [0] * p.integrity_window_cycles
+        self._int_node = [0] * p.integrity_window_cycles
+        self._int_i = 0
+        self._int_seeded = False
+        self._over = bytearray(p.overrun_window)
+        self._over_i = 0
+        self._last_v = math.nan
+        self._last_p = math.nan
+        self._last_dh = math.nan
+        self._amp_prev = 0.0
+        self._w_filt = math.nan
+        self._was_armed = False
+        self._io_up = False
+
+    # -- life cycle ---------------------------------------------------------------------------
+
+    def disarmed(self) -> None:
+        """The loop stopped controlling (disarm, trip): what was learnt while armed goes."""
+        d = self.d
+        d.airborne = False
+        d.float_static_cycles = 0
+
+    def center_m(self) -> float:
+        """The bounce's centre (for a start set-point that does not ride the bounce)."""
+        return self.d.center_m
+
+    # -- the update ---------------------------------------------------------------------------
+
+    def update(
+        self,
+        m: Measurements,
+        dt_ns: int,
+        *,
+        armed: bool,
+        controlling: bool,
+        lifting: bool,
+        exciter_requested: bool,
+        last: Outputs,
+        height_command_m: float,
+        flow_command_kg_s: float,
+        weight_rate_cmd_n_s: float,
+    ) -> Derived:
+        p, d = self.p, self.d
+        now = m.t_ns
+        d.t_ns = now
+        d.dt_ns = dt_ns
+        dt = max(dt_ns, 1) * 1e-9
+        d.armed = armed
+        d.controlling = controlling
+        d.lifting = lifting
+        d.exciter_requested = exciter_requested
+        d.flow_command_kg_s = flow_command_kg_s
+        d.weight_rate_cmd_n_s = weight_rate_cmd_n_s
+        if armed and not self._was_armed:
+            d.airborne = False
+        if not armed:
+            self.disarmed()
+        self._was_armed = armed
+        self._timing(dt_ns)
+        self._integrity(m)
+        h_ok = m.height_valid and p.height_v_min <= m.height_v <= p.height_v_max
+        p_ok = m.pressure_valid and p.pressure_min_pa <= m.spring_pressure_gauge_pa <= (
+            p.pressure_max_pa
+        )
+        self._height(m, dt, h_ok, armed, height_command_m)
+        self._pressure(m)
+        pg = m.spring_pressure_gauge_pa
+        if h_ok and p_ok:
+            self.gas.update(
+                pg, d.dh_m, m.valve_position, m.supply_pressure_gauge_pa,
+                not m.bleed_closed, m.supply_isolation_open, dt,
+            )  # fmt: skip
+        else:
+            self.gas.reset()
+        g = self.gas
+        d.gas_ratio = g.ratio
+        d.gas_residual_m = g.residual_height_m(d.dh_m) if g.ready else 0.0
+        d.leak_m2_s = g.leak_coefficient_m2_s()
+        d.temperature_k = g.temperature_k
+        self._lift_check(dt, lifting)
+        self._weight(m, dt, h_ok, p_ok)
+        self._feedbacks(m, last, dt)
+        self._context(m, p_ok)
+        # appendix A, inverse, at the estimated temperature: the drain rate the bleed follows
+        t = d.temperature_k if d.temperature_k > 0 else p.rt_cfg_m2_s2 / p.gas_constant
+        d.followable_n_s = (
+            p.nozzle_coefficient_m2_s * p.area_m2 * p.gamma * p.gas_constant * t
+            * (pg + p.atmospheric_pressure_abs_pa) / (p.volume_design_m3 * p.gravity_m_s2)
+        )  # fmt: skip
+        return d
+
+    # -- parts --------------------------------------------------------------------------------
+
+    def _timing(self, dt_ns: int) -> None:
+        p, d = self.p, self.d
+        over = 1 if dt_ns > p.overrun_factor * p.period_ns else 0
+        d.overruns += over - self._over[self._over_i]
+        self._over[self._over_i] = over
+        self._over_i = (self._over_i + 1) % p.overrun_window
+
+    def _integrity(self, m: Measurements) -> None:
+        d = self.d
+        i = self._int_i
+        if not self._int_seeded:
+            for k in range(len(self._int_foreign)):
+                self._int_foreign[k] = m.foreign_frames
+                self._int_alive[k] = m.alive_anomalies
+                self._int_node[k] = m.node_rx_errors
+            self._int_seeded = True
+        d.foreign_frames = m.foreign_frames - self._int_foreign[i]
+        d.alive_anomalies = m.alive_anomalies - self._int_alive[i]
+        d.node_rx_errors = m.node_rx_errors - self._int_node[i]
+        self._int_foreign[i] = m.foreign_frames
+        self._int_alive[i] = m.alive_anomalies
+        self._int_node[i] = m.node_rx_errors
+        self._int_i = (i + 1) % len(self._int_foreign)
+
+    def _height(
+        self, m: Measurements, dt: float, h_ok: bool, armed: bool, command_m: float
+    ) -> None:
+        p, d = self.p, self.d
+        v = m.height_v
+        dh = p.dh_m(v)
+        d.dh_m = dh
+        d.height_error_m = dh - command_m
+        lim = p.stop_travel_m - p.on_stop_margin_m
+        d.on_lower_stop = dh < -lim
+        d.on_upper_stop = dh > lim
+        # stuck: bit-identical samples from a reading that should dither
+        if p.height_dithers and v == self._last_v and m.height_valid:
+            d.height_stuck_cycles += 1
+        else:
+            d.height_stuck_cycles = 0
+        # jump: a change no vehicle makes in one period
+        last = self._last_dh
+        d.height_jumped = False
+        if h_ok and not math.isnan(last):
+            step = abs(dh - last)
+            if step > p.height_jump_m:
+                d.height_jumped = True
+                d.height_jump_m = dh - last
+        self._last_v = v
+        self._last_dh = dh if h_ok else math.nan
+        if not h_ok:
+            return
+        self._fast.step(dh, dt)
+        d.rate_m_s = self._fast.yd
+        # the bounce's centre: two cascaded moving averages over one period (≈ triangular
+        # window; −35 dB at the period ±15 %). They lag a drift by one period, so the drift
+        # over the last period (centre now − centre one period ago) is taken out of the
+        # oscillation: a vehicle sinking at a steady rate does not look like a bounce.
+        self._center1.push(dh)
+        c1 = self._center1.mean()
+        self._center2.push(c1)
+        c = self._center2.mean()
+        c_old = self._center_hist.push(c)
+        drift = c - c_old if self._center_hist.full else 0.0
+        d.center_m = c
+        osc = dh - c - drift
+        d.oscillation_m = osc
+        w = p.omega_ref_rad_s
+        osc_rate = d.rate_m_s - drift * p.per_s / p.bounce_cycles
+        amp = math.sqrt(osc * osc + (osc_rate / w) ** 2)
+        decay = math.exp(-dt / 1.0)
+        env = max(amp, d.amplitude_m * decay)
+        a = min(1.0, dt / 0.1)
+        d.amplitude_rate_m_s += a * ((env - self._amp_prev) / dt - d.amplitude_rate_m_s)
+        self._amp_prev = env
+        d.amplitude_m = env
+        d.envelope_m = abs(c) + env + max(d.amplitude_rate_m_s, 0.0) * p.envelope_horizon_s
+        if armed and not d.airborne and abs(dh) < p.exciter_window_m:
+            d.airborne = True
+
+    def _pressure(self, m: Measurements) -> None:
+        p, d = self.p, self.d
+        pg = m.spring_pressure_gauge_pa
+        floor = 2.0 * (p.pressure_max_pa / 65536.0)
+        if p.pressure_dithers and pg == self._last_p and pg > floor and m.pressure_valid:
+            d.pressure_stuck_cycles += 1
+        else:
+            d.pressure_stuck_cycles = 0
+        self._last_p = pg
+        # the independent switch against the transducer (band around the switch point)
+        band = p.pressure_switch_band_pa
+        disagree = (m.pressure_switch_high and pg < p.personnel_pressure_pa - band) or (
+            not m.pressure_switch_high and pg > p.personnel_pressure_pa + band
+        )
+        if not disagree:
+            d.switch_disagree_ns = -1
+        elif d.switch_disagree_ns < 0:
+            d.switch_disagree_ns = d.t_ns
+
+    def _lift_check(self, dt: float, lifting: bool) -> None:
+        """Lift-off: on the lower stop (by the reading) the volume is constant, so the pressure
+        must rise as the inflow predicts. Rising at less than half that rate, the volume
+        grows: the vehicle floats and the reading must leave the stop."""
+        p, d, g = self.p, self.d, self.gas
+        floor = 4.0 * p.gamma * p.volume_slope_m2 * p.gas_floor_m / p.volume_design_m3
+        floating = (
+            lifting
+            and d.on_lower_stop
+            and g.ready
+            and g.net_prediction > floor
+            and g.measured_change < 0.5 * g.net_prediction
+        )
+        d.float_static_cycles = d.float_static_cycles + 1 if floating else 0
+        del dt
+
+    def _weight(self, m: Measurements, dt: float, h_ok: bool, p_ok: bool) -> None:
+        p, d = self.p, self.d
+        dh = d.dh_m
+        f = m.spring_pressure_gauge_pa * p.area_m2_at(dh)
+        d.spring_force_n = f
+        now = d.t_ns
+        inside = h_ok and p_ok and not (d.on_lower_stop or d.on_upper_stop)
+        if not inside:
+            self._slow.y = math.nan
+            self._force.y = math.nan
+            self._w_filt = math.nan
+            d.weight_valid_since_ns = -1
+            d.weight_est_n = math.nan
+            d.weight_rate_est_n_s = 0.0
+            d.weight_bad_since_ns = -1
+            d.weight_warn_since_ns = -1
+            self._weight_hist_n = 0
+            if not math.isnan(d.weight_known_n):
+                d.weight_known_n += d.weight_rate_cmd_n_s * dt
+            return
+        self._slow.step(dh, dt)
+        d.slow_rate_m_s = self._slow.yd
+        ff = self._force.step(f, dt)
+        mass = (d.weight_known_n if d.weight_known_n > 0 else f) / p.gravity_m_s2
+        w_inst = ff - mass * self._slow.ydd - p.sidewall_damping_n_s_per_m * self._slow.yd
+        if math.isnan(self._w_filt):
+            self._w_filt = w_inst
+            d.weight_valid_since_ns = now
+        a = min(1.0, dt / 0.5)
+        self._w_filt += a * (w_inst - self._w_filt)
+        d.weight_est_n = self._w_filt
+        old = self._weight_hist.push(self._w_filt)
+        self._weight_hist_n += 1
+        n = self._weight_hist.n
+        if self._weight_hist_n > n:
+            d.weight_rate_est_n_s = (self._w_filt - old) * p.per_s / n
+        settled = now - d.weight_valid_since_ns >= WEIGHT_SETTLE_NS
+        if settled:
+            d.weight_known_n = self._w_filt
+        elif not math.isnan(d.weight_known_n):
+            d.weight_known_n += d.weight_rate_cmd_n_s * dt
+        # plausibility: the vehicle this spring carries, and how fast it may change
+        rate_err = abs(d.weight_rate_est_n_s - d.weight_rate_cmd_n_s)
+        bad = settled and (
+            not WEIGHT_LOW_FRACTION * p.weight_min_n
+            <= self._w_filt
+            <= WEIGHT_HIGH_FRACTION * p.weight_max_n
+            or (rate_err > p.weight_rate_implausible_n_s and not d.exciter_requested)
+        )
+        if not bad:
+            d.weight_bad_since_ns = -1
+        elif d.weight_bad_since_ns < 0:
+            d.weight_bad_since_ns = now
+        warn = settled and self._weight_hist_n > n and rate_err > p.weight_rate_warn_n_s
+        if not warn:
+            d.weight_warn_since_ns = -1
+        elif d.weight_warn_since_ns < 0:
+            d.weight_warn_since_ns = now
+
+    def _feedbacks(self, m: Measurements, last: Outputs, dt: float) -> None:
+        """Each actuator's feedback against what it was commanded (last cycle's outputs)."""
+        p, d = self.p, self.d
+        now = d.t_ns
+        # the positioner: lag and rate limit toward the command (0 when disabled)
+        u = last.valve_opening if last.valve_enable else 0.0
+        x = d.valve_model
+        step = (u - x) * (1.0 - math.exp(-dt / p.valve_tau_s))
+        lim = p.valve_rate_per_s * dt
+        x += min(max(step, -lim), lim)
+        d.valve_model = x
+        dev = m.valve_position - x
+        d.valve_deviation = dev
+        if abs(dev) <= p.valve_tolerance + p.valve_band:
+            d.valve_bad_since_ns = -1
+        elif d.valve_bad_since_ns < 0:
+            d.valve_bad_since_ns = now
+        if m.bleed_closed == last.bleed_energised:
+            d.bleed_bad_since_ns = -1
+        elif d.bleed_bad_since_ns < 0:
+            d.bleed_bad_since_ns = now
+        if m.supply_isolation_open == last.supply_isolation_open:
+            d.isolation_bad_since_ns = -1
+        elif d.isolation_bad_since_ns < 0:
+            d.isolation_bad_since_ns = now
+        if m.exciter_on == last.exciter_enable:
+            d.exciter_bad_since_ns = -1
+        elif d.exciter_bad_since_ns < 0:
+            d.exciter_bad_since_ns = now
+
+    def _context(self, m: Measurements, p_ok: bool) -> None:
+        p, d = self.p, self.d
+        w = d.weight_known_n
+        d.weight_falling = d.weight_rate_cmd_n_s < -0.1 * p.max_drain_rate_n_s or (
+            not math.isnan(d.weight_est_n) and d.weight_rate_est_n_s < -p.weight_rate_warn_n_s
+        )
+        d.pressure_excess = (
+            p_ok
+            and not math.isnan(w)
+            and d.spring_force_n > 1.05 * w + p.pressure_switch_band_pa * p.area_m2
+        )
+        # a bounce worth damping before the vehicle lands (hysteresis: on 0.03 in, off 0.015)
+        d.moving = d.amplitude_m > (0.015 if d.moving else 0.03) * 0.0254
+        stuck = d.pressure_stuck_cycles >= p.stuck_cycles
+        d.pressure_unproven = (
+            not p_ok
+            or stuck
+            or d.weight_bad_since_ns >= 0
+            or (d.switch_disagree_ns >= 0 and d.since(d.switch_disagree_ns) >= p.feedback_time_ns)
+        )
