@@ -406,8 +406,14 @@ class SafetyConfig:
     )  # fmt: skip
     gas_relative_tolerance: float = q(
         "gas_relative_tolerance", "", 0.0, 2.0,
-        "gas-law residual allowed per unit of modelled flow (valve model and K_N uncertainty)",
-        default=0.5,
+        "gas-law residual allowed per unit of modelled *net* flow (valve model uncertainty "
+        "during fills and steps; a steady error is learnt as a leak)",
+        default=0.2,
+    )  # fmt: skip
+    gas_gross_tolerance: float = q(
+        "gas_gross_tolerance", "", 0.0, 2.0,
+        "gas-law residual allowed per unit of flow through the spring (valve in + nozzle out)",
+        default=0.1,
     )  # fmt: skip
     gas_floor_m: float = q(
         "gas_floor", "m", "0 in", "0.5 in",

@@ -57,6 +57,8 @@ __all__ = [
 
 #: How far the feed-forward may move the vehicle before the measurements decide it is wrong.
 FEEDFORWARD_MARGIN_M = 0.05 * IN_M
+#: The set-point must have stood still this long before the bounce damper may act.
+DAMPER_SETTLE_NS = 2_000_000_000
 
 
 def _ctl_mode(mode: Mode) -> ctl.ControlMode:
@@ -157,6 +159,7 @@ class ControlCycle:
     _landing: bool = field(init=False, default=False)  # disarmed while airborne: land it
     _reaction: Reaction = field(init=False, default=Reaction.VENT)
     _last_m: Measurements | None = field(init=False, default=None)
+    _steady_since_ns: int = field(init=False, default=0)  # the set-point last moved
     write_failures: int = field(init=False, default=0)
 
     def __post_init__(self) -> None:
@@ -307,6 +310,7 @@ class ControlCycle:
             if why:
                 return self._refuse(cmd, why, events)
             self._target_m = new
+            self._steady_since_ns = now_ns
             if self._ctl is not None:
                 self._ctl = ctl.set_target(self.params, self._ctl, self._target_v())
             return CommandResult(cmd, True, f"height command {self.bounds._h(new)}")
@@ -440,7 +444,10 @@ class ControlCycle:
             events.append(SafetyEvent("reaction", reaction.value, action.label, why or
                                       f"{action.label} ({state.value})"))  # fmt: skip
             self._reaction = reaction
-        outputs, out = self._shape(reaction, m, dt_s, state)
+        cs = self._ctl
+        if cs is None or cs.lifting or cs.setpoint_v != cs.target_v:
+            self._steady_since_ns = now_ns
+        outputs, out = self._shape(reaction, m, dt_s, state, now_ns)
         try:
             self.io.write(outputs, now_ns)
         except Exception as exc:
@@ -478,12 +485,18 @@ class ControlCycle:
         del d
 
     def _shape(
-        self, reaction: Reaction, m: Measurements, dt_s: float, state: State
+        self, reaction: Reaction, m: Measurements, dt_s: float, state: State, now_ns: int
     ) -> tuple[Outputs, ctl.ControlOutput]:
         """The outputs of the reaction (the reaction table, applied)."""
         sup = self._sup
         if reaction.controlling and self._controlling_mode(self._mode):
-            damping = reaction is Reaction.DAMP
+            # the damper acts on a bounce, never on a move the loop was asked for: only once
+            # the set-point has stood still for DAMPER_SETTLE_NS
+            damping = (
+                reaction is Reaction.DAMP
+                and self._est.d.moving
+                and now_ns - self._steady_since_ns >= DAMPER_SETTLE_NS
+            )
             cin = self._control_input(m, damping)
             if self._ctl is None:
                 lift_w = self._est.d.weight_known_n
@@ -502,6 +515,10 @@ class ControlCycle:
         if reaction is Reaction.HOLD:
             return HOLD_OUTPUTS, _IDLE
         if reaction is Reaction.LAND:
+            d = self._est.d
+            if d.dh_m - d.oscillation_m + d.amplitude_m > self.safety.travel_limit_m:
+                # the bounce reaches toward the upper stop: no air at all, the bleed lands it
+                return replace(HOLD_OUTPUTS, bleed_energised=False), _IDLE
             cin = self._control_input(m, damping=True)
             w = min(max(ctl.damper_flow_kg_s(self.params, cin), 0.0), cin.flow_limit_kg_s)
             out = replace(_IDLE, flow_command_kg_s=w)

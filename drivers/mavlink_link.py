@@ -222,6 +222,10 @@ SIM_FAULT_NAMES: Final = (
     "valve_stuck", "valve_node_silent", "adc_node_silent", "io_node_silent",
     "height_sensor_open", "height_sensor_frozen", "pressure_sensor_open", "leak",
     "supply_lost", "bus_off", "frame_corruption",
+    # appended: the indices above are the wire protocol
+    "height_sensor_stuck", "height_sensor_drift", "height_sensor_jump", "pressure_sensor_stuck",
+    "supply_valve_stuck_open", "bleed_stuck_closed", "isolation_stuck_open",
+    "pressure_switch_stuck_low", "rogue_adc", "rogue_adc_replay", "rogue_valve_command",
 )  # fmt: skip
 SIM_INPUT_NAMES: Final = ("estop", "personnel_zone")
 

@@ -524,11 +524,18 @@ class SimulatedEcus:
 
     def _update_stuck(self, t_ns: int) -> None:
         """``FaultStuck``: error beyond tolerance and the stem not moving, for too long (the
-        rule of :class:`~sim_plant.diagnostics.StuckMonitor`, shared with ``DirectIo``)."""
+        rule of :class:`~sim_plant.diagnostics.StuckMonitor`, shared with ``DirectIo``).
+
+        Timed in the plant's time (:attr:`SimulatedStand.t_s`), the time the stem moves in: it
+        equals the bus time except while a runner holds the plant still (the lockstep warm-up
+        before t = 0), when a stem that cannot move is not a stuck stem."""
+        del t_ns
         m = self._stuck
         m.tolerance, m.time_ns = self.stuck_tolerance, self.stuck_time_ns
-        pos = self.stand.state.valve_position
-        self.valve_stuck_flag = m.update(self.valve_opening_cmd, pos, t_ns)
+        st = self.stand
+        self.valve_stuck_flag = m.update(
+            self.valve_opening_cmd, st.state.valve_position, round(st.t_s * 1e9)
+        )
 
     def _valve_feedback_values(self) -> dict[str, float]:
         st = self.stand

@@ -1091,6 +1091,7 @@ def step_chunks(
     g = params.gravity_m_s2
     lam = params.sidewall_damping_n_s_per_m
     s_stop = params.stop_travel_m
+    ms_stop = -s_stop
     s_ramp = s_stop + params.stop_damping_ramp_m
     k_stop = params.stop_stiffness_n_m
     c_stop = params.stop_damping_n_s_per_m
@@ -1246,17 +1247,17 @@ def step_chunks(
                 vol = v_min if v_min > vol else vol
                 p = k_gas * (mm / vol) ** gam
                 force = (A_H - ell * dh) * (p - patm) + fe - ww - lam * vv
-                pen = dh - s_stop
-                if pen > 0.0:
+                # the stops (dh > s ⇔ dh − s > 0 in floating point: the same tests as the rhs)
+                if dh > s_stop:
+                    pen = dh - s_stop
                     fs = k_stop * pen + (c_stop if pen >= ramp else c_ramp * pen) * vv
                     if fs > 0.0:
                         force -= fs
-                else:
-                    pen = -s_stop - dh
-                    if pen > 0.0:
-                        fs = k_stop * pen - (c_stop if pen >= ramp else c_ramp * pen) * vv
-                        if fs > 0.0:
-                            force += fs
+                elif dh < ms_stop:
+                    pen = ms_stop - dh
+                    fs = k_stop * pen - (c_stop if pen >= ramp else c_ramp * pen) * vv
+                    if fs > 0.0:
+                        force += fs
                 acc = force * g / ww
                 mdot = 0.0
                 if ff > 0.0 and p < p_sup:
@@ -1349,16 +1350,17 @@ def step_chunks(
             heights.append(h)
         if pressures is not None:
             pressures.append(p_end)
+    # positional: a third cheaper than keywords for a frozen dataclass (field order as declared)
     return PlantState(
-        t_ns=state.t_ns + n_chunks * dt_ns,
-        height_m=h,
-        velocity_m_s=v,
-        pressure_abs_pa=p_end,
-        air_mass_kg=m_air,
-        valve_position=x,
-        valve_actuator_position=a,
-        weight_n=W,
-        supply_pressure_gauge_pa=inputs.supply_pressure_gauge_pa,
+        state.t_ns + n_chunks * dt_ns,  # t_ns
+        h,  # height_m
+        v,  # velocity_m_s
+        p_end,  # pressure_abs_pa
+        m_air,  # air_mass_kg
+        x,  # valve_position
+        a,  # valve_actuator_position
+        W,  # weight_n
+        inputs.supply_pressure_gauge_pa,  # supply_pressure_gauge_pa
     )
 
 

@@ -449,7 +449,7 @@ class DirectIo:
         x = st.state.valve_position
         faults = 0
         if not st.faults.on("valve_node_silent"):  # the node's diagnostics die with it
-            if self._stuck.update(self._valve_target, x, now_ns):
+            if self._stuck.update(self._valve_target, x, round(st.t_s * 1e9)):  # plant time
                 faults |= VALVE_FAULT_STUCK
             if no_instrument_air(st.state.supply_pressure_gauge_pa):
                 faults |= VALVE_FAULT_NO_SUPPLY

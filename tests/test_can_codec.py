@@ -290,6 +290,24 @@ def test_value_tables_for_enums() -> None:
         }
 
 
+def test_isolation_valve_and_pressure_switch_signals_are_fail_safe() -> None:
+    cmd = codec().message("IO_Command").signal("SupplyIsolationOpen")
+    assert (cmd.start, cmd.length) == (3, 1)
+    assert dict(cmd.choices) == {0: "closed", 1: "open"} and "CLOSED" in cmd.comment
+    status = codec().message("IO_Status")
+    fb, switch = status.signal("SupplyIsolationOpenFb"), status.signal("SpringPressureSwitchHigh")
+    assert (fb.start, fb.length, switch.start, switch.length) == (6, 1, 7, 1)
+    assert dict(fb.choices) == {0: "closed", 1: "open"}
+    # the switch's "bad" reading is 1: a broken wire (normally-closed circuit open) reads above
+    assert dict(switch.choices) == {0: "below", 1: "above_or_wire_broken"}
+    assert "broken wire reads above" in switch.comment and "20 psig" in switch.comment
+    # an all-zero IO_Command is the safe state: bleed open, isolation closed, exciter off
+    zero = codec().decode(0x20, TxSequencer(codec()).encode("IO_Command", {
+        "BleedSolenoidEnergise": 0, "ExciterEnable": 0, "WarningBeacon": 0,
+        "SupplyIsolationOpen": 0}))  # fmt: skip
+    assert zero["SupplyIsolationOpen"] == 0 and zero["BleedSolenoidEnergise"] == 0
+
+
 def test_scaling_covers_the_sensor_spans() -> None:
     c = codec()
     adc = {

@@ -20,10 +20,13 @@ from scipy.optimize import brentq
 
 from airspring_rt.config import StandConfig
 from sim_plant.model import (
+    _WEIGHT_FLOOR_FRACTION,
     PlantInputs,
     PlantParams,
     PlantState,
+    _step_reference,
     actuator_step,
+    adc_boxcar,
     air_temperature_k,
     balancing_valve_opening,
     bleed_flow_kg_s,
@@ -36,11 +39,14 @@ from sim_plant.model import (
     relief_flow_kg_s,
     spring_force_n,
     step,
+    step_chunks,
     stop_force_n,
+    substep_limit_s,
     valve_flow_kg_s,
     valve_opening_for_flow,
     volume_m3,
 )
+from sim_plant.stand import SimulatedStand
 from tests.conftest import IN_M, LB_N, PSI_PA
 
 DT_S = 0.004  # the controller's period (250 Hz)
@@ -617,3 +623,247 @@ def test_stiction_sticks_then_slips(params: PlantParams) -> None:
             break
     assert x == pytest.approx(a - 0.5 * (0.02 - 0.01), abs=1e-9)
     assert a - 0.5 > 0.01 - 1e-3  # it slipped only once the actuator had left the band
+
+
+# ---------------------------------------------------------------------------------------------
+# The fast kernel (step_chunks) against its specification, bit for bit
+
+
+def _fields(s: PlantState) -> tuple[float, ...]:
+    return tuple(float(getattr(s, f)) for f in PlantState.__dataclass_fields__)
+
+
+def _same_bits(a: PlantState, b: PlantState) -> bool:
+    """Equal field by field, and in the sign of zeros (a bit-level check short of NaN)."""
+    return all(
+        x == y and math.copysign(1.0, x) == math.copysign(1.0, y)
+        for x, y in zip(_fields(a), _fields(b), strict=True)
+    ) and (a.t_ns == b.t_ns)
+
+
+_REGIMES = st.fixed_dictionaries(
+    {
+        "weight_lb": st.sampled_from([300, 2_000, 8_000, 41_500, 100_000]),
+        "start": st.sampled_from(["at_height", "on_stops"]),
+        "velocity": st.sampled_from([0.0, 0.01, -0.3, 0.5]),
+        "stem": st.one_of(st.none(), st.floats(0.0, 1.0)),
+        "command": st.sampled_from([0.0, 1.0, 0.05, 0.3, math.nan, -0.2]),
+        "bleed_open": st.booleans(),
+        "isolation_open": st.booleans(),
+        "force_lbf": st.sampled_from([0.0, 5_000.0, -20_000.0]),
+        "rate_lb_s": st.sampled_from([0.0, -670.0, 670.0, -1e5]),
+        "target_frac": st.sampled_from([None, 0.5, 1.0, 1.5]),
+        "leak": st.sampled_from([0.0, 1.0, -1.0]),
+        "relief": st.booleans(),
+        "stuck": st.booleans(),
+        "supply_frac": st.sampled_from([1.0, 0.0, 0.15]),
+        "dt": st.sampled_from([0.004, 0.001, 0.0037, 0.035, 0.0]),
+        "valve": st.sampled_from(["ideal", "eq%", "deadband", "stiction", "no_lag"]),
+        "max_step_ms": st.sampled_from([1.0, 0.25, 4.0]),
+        "stiff_stop": st.booleans(),
+    }
+)
+
+
+def _regime(
+    params: PlantParams, r: dict[str, object]
+) -> tuple[PlantParams, PlantState, PlantInputs]:
+    kw: dict[str, object] = {"max_step_s": float(r["max_step_ms"]) * 1e-3}  # type: ignore[arg-type]
+    valve = r["valve"]
+    if valve == "eq%":
+        kw["valve_characteristic"] = "equal_percentage"
+    elif valve == "deadband":
+        kw.update(valve_deadband=0.02, valve_hysteresis=0.01)
+    elif valve == "stiction":
+        kw.update(valve_stiction=0.02, valve_slip_jump=0.01)
+    elif valve == "no_lag":
+        kw["valve_actuator_time_constant_s"] = 0.0
+    if r["stiff_stop"]:
+        kw["stop_stiffness_n_m"] = 100.0 * params.stop_stiffness_n_m
+    p = replace(params, **kw)  # type: ignore[arg-type]
+    w = float(r["weight_lb"]) * LB_N  # type: ignore[arg-type]
+    s = replace(initial_state(p, w, r["start"]), velocity_m_s=r["velocity"])  # type: ignore[arg-type]
+    if r["stem"] is not None:
+        s = replace(s, valve_position=r["stem"], valve_actuator_position=r["stem"])
+    tf = r["target_frac"]
+    inputs = PlantInputs(
+        valve_command=r["command"],  # type: ignore[arg-type]
+        supply_pressure_gauge_pa=float(r["supply_frac"]) * p.supply_pressure_rated_gauge_pa,  # type: ignore[arg-type]
+        bleed_open=r["bleed_open"],  # type: ignore[arg-type]
+        excitation_force_n=float(r["force_lbf"]) * LB_N,  # type: ignore[arg-type]
+        weight_rate_n_s=float(r["rate_lb_s"]) * LB_N,  # type: ignore[arg-type]
+        weight_target_n=None if tf is None else float(tf) * w,  # type: ignore[arg-type]
+        leak_coefficient_m2_s=float(r["leak"]) * p.bleed_coefficient_m2_s,  # type: ignore[arg-type]
+        relief_enabled=r["relief"],  # type: ignore[arg-type]
+        valve_stuck=r["stuck"],  # type: ignore[arg-type]
+        supply_isolation_open=r["isolation_open"],  # type: ignore[arg-type]
+    )
+    return p, s, inputs
+
+
+@settings(max_examples=60, deadline=None)
+@given(r=_REGIMES)
+def test_step_is_bit_identical_to_the_reference(params: PlantParams, r: dict[str, object]) -> None:
+    """The inlined kernel against _step_reference (the make_derivatives/_rk4 form the kernel
+    was written from): same bits in every regime — stops and their contact edges, ramps with
+    targets and the floor, the positioner's nonlinearities, choked/subsonic/laminar/reverse
+    orifice flow, relief, supply lost or isolated, sub-steps shortened at light weights."""
+    p, s, inputs = _regime(params, r)
+    dt = float(r["dt"])  # type: ignore[arg-type]
+    ref = s
+    for _ in range(150):
+        s = step(s, inputs, dt, p)
+        ref = _step_reference(ref, inputs, dt, p)
+        assert _same_bits(s, ref), (s, ref)
+
+
+def test_step_is_bit_identical_with_heat_transfer(params: PlantParams) -> None:
+    p = replace(params, heat_transfer_time_constant_s=20.0)
+    s = ref = replace(initial_state(p, 41_500 * LB_N), velocity_m_s=0.05)
+    inputs = default_inputs(p, 0.3)
+    for _ in range(100):
+        s = step(s, inputs, DT_S, p)
+        ref = _step_reference(ref, inputs, DT_S, p)
+    assert _same_bits(s, ref)
+
+
+@pytest.mark.parametrize("heat", [False, True])
+def test_step_chunks_is_a_loop_of_steps(params: PlantParams, heat: bool) -> None:
+    """step_chunks(n, forces) = n step() calls with those excitations, and it reports each
+    chunk's final height and pressure; forces=None keeps the inputs' excitation."""
+    p = replace(params, heat_transfer_time_constant_s=30.0) if heat else params
+    s0 = replace(initial_state(p, 41_500 * LB_N), velocity_m_s=0.3)  # reaches the upper stop
+    inputs = replace(default_inputs(p, 0.6), weight_rate_n_s=-670 * LB_N, excitation_force_n=7.0)
+    forces = [0.0, 3_000.0 * LB_N, -1_000.0, 0.0, 7.0]
+    for chunk_forces in (forces, None):
+        a, b = s0, s0
+        for _ in range(60):
+            heights: list[float] = []
+            pressures: list[float] = []
+            a = step_chunks(a, inputs, 0.0008, 5, p, chunk_forces, heights, pressures)
+            for i in range(5):
+                f = inputs.excitation_force_n if chunk_forces is None else chunk_forces[i]
+                b = step(b, replace(inputs, excitation_force_n=f), 0.0008, p)
+                assert heights[i] == b.height_m and pressures[i] == b.pressure_abs_pa
+            assert _same_bits(a, b)
+    with pytest.raises(ValueError, match="forces"):
+        step_chunks(s0, inputs, 0.001, 2, p, [0.0])
+    with pytest.raises(ValueError):
+        step_chunks(s0, inputs, -0.001, 1, p)
+    hs: list[float] = []
+    assert step_chunks(s0, inputs, 0.0, 2, p, None, hs) is s0 and hs == [s0.height_m] * 2
+
+
+def test_full_step_weight(params: PlantParams) -> None:
+    """The weight from which on the sub-step limit is max_step: exact above, shorter below."""
+    w = params.full_step_weight_n
+    # the contact rate binds below ≈ 8,650 lb with the config's stops: at the lightest vehicles
+    assert 0.5 * params.weight_floor_n / _WEIGHT_FLOOR_FRACTION < w < 10_000 * LB_N
+    for x in (w, w * (1 + 1e-12), 2 * w, 1e9):
+        assert substep_limit_s(params, x) == params.max_step_s
+    assert substep_limit_s(params, w * 0.999) < params.max_step_s
+    # a step so long that the contact rate always binds: never
+    assert replace(params, max_step_s=1.0).full_step_weight_n == math.inf
+
+
+def test_adc_boxcar_is_the_mean_of_measure(params: PlantParams) -> None:
+    """Bit for bit the mean of measure() over the samples, with the same normal draws;
+    noiseless with normals=None; clipped and saturated like measure()."""
+    s = initial_state(params, 41_500 * LB_N)
+    heights = [s.height_m + d for d in (0.0, 1e-4, -2.0, 3.0, 1e-6)]
+    pressures = [s.pressure_abs_pa + d for d in (0.0, 30.0, -1e7, 1e9, 1.0)]
+    states = [
+        replace(s, height_m=h, pressure_abs_pa=pr) for h, pr in zip(heights, pressures, strict=True)
+    ]
+    for rng in (np.random.default_rng(3), None):
+        normals = None if rng is None else np.random.default_rng(3).standard_normal(15).tolist()
+        readings = [measure(x, params, rng) for x in states]
+        mean = (
+            sum(m.height_voltage_v for m in readings) / 5,
+            sum(m.spring_pressure_gauge_pa for m in readings) / 5,
+            sum(m.supply_pressure_gauge_pa for m in readings) / 5,
+        )
+        assert adc_boxcar(params, heights, pressures, s.supply_pressure_gauge_pa, normals) == mean
+    shifted = [9.0, 9.0, *np.random.default_rng(3).standard_normal(15).tolist()]
+    got = adc_boxcar(params, heights, pressures, s.supply_pressure_gauge_pa, shifted, 2)
+    assert got == adc_boxcar(params, heights, pressures, s.supply_pressure_gauge_pa, shifted[2:], 0)
+
+
+def _reference_advance(stand: SimulatedStand, dt_s: float) -> None:
+    """SimulatedStand.advance as it was written before step_chunks: chunk by chunk, a
+    step() and a measure() per chunk (the specification of the fast path)."""
+    stand._apply_faults()
+    n = max(1, math.ceil(dt_s / stand._chunk_s() - 1e-9))
+    h = dt_s / n
+    acc_v = acc_p = acc_s = 0.0
+    inputs = stand.inputs
+    for i in range(n):
+        force = stand._external_force(stand.t_s + (i + 0.5) * h)
+        if force != inputs.excitation_force_n:
+            inputs = replace(inputs, excitation_force_n=force)
+        stand.state = step(stand.state, inputs, h, stand.params)
+        m = measure(stand.state, stand.params, stand.rng)
+        acc_v += m.height_voltage_v
+        acc_p += m.spring_pressure_gauge_pa
+        acc_s += m.supply_pressure_gauge_pa
+    rate = stand._rate_after()
+    if rate != stand.inputs.weight_rate_n_s:
+        stand.inputs = replace(stand.inputs, weight_rate_n_s=rate)
+    stand.t_s += dt_s
+    stand._avg = (acc_v / n, acc_p / n, acc_s / n)
+    stand.pulses = [p for p in stand.pulses if p.end_s > stand.t_s]
+
+
+def test_stand_advance_is_bit_identical_to_chunked_step_and_measure(sim_cfg: StandConfig) -> None:
+    """The stand's fast path (one step_chunks, the ADC boxcar on batched normals) against the
+    chunk-by-chunk loop: same states, same ADC averages, same noise stream; with the exciter,
+    a pulse, a drain, valve commands, faults and odd period lengths."""
+    a = SimulatedStand(sim_cfg, 80_000 * LB_N, seed=5)
+    b = SimulatedStand(sim_cfg, 80_000 * LB_N, seed=5)
+    x0 = a.state.valve_position
+    dts = [0.004, 0.004, 0.0037, 0.035, 0.0, 0.004]
+    for k in range(1_200):
+        for s in (a, b):
+            s.set_valve(x0 * (1.0 + 0.3 * math.sin(0.01 * k)), k < 1_000)
+            if k == 10:
+                s.set_exciter(2_000 * LB_N, 3.0)
+                s.set_io(False, True, supply_isolation_open=True)
+            if k == 50:
+                s.add_pulse(5_000 * LB_N, 0.1)
+            if k == 100:
+                s.set_weight_ramp(-670 * LB_N, 60_000 * LB_N)
+            if k == 400:
+                s.set_exciter(500 * LB_N, 80.0)  # 20 samples per period: chunks < 1 ms
+            if k == 600:
+                s.faults.set("leak", s.params.bleed_coefficient_m2_s)
+            if k == 800:
+                s.set_io(True, False, supply_isolation_open=False)
+        dt = dts[k % len(dts)]
+        a.advance(dt)
+        _reference_advance(b, dt)
+        assert a._avg == b._avg
+        assert _same_bits(a.state, b.state)
+        assert a.t_s == b.t_s and a.inputs == b.inputs
+    # the ADC's normals are b's next draws: the two generators are in step
+    buf, i0 = a._normals(6)
+    assert buf[i0 : i0 + 6] == b.rng.standard_normal(6).tolist()
+    # a generator put in its place is used from then on
+    a.rng = np.random.default_rng(11)
+    buf, i0 = a._normals(3)
+    assert buf[i0 : i0 + 3] == np.random.default_rng(11).standard_normal(3).tolist()
+
+
+def test_pot_reading_dithers_at_rest(sim_cfg: StandConfig) -> None:
+    """At rest the averaged potentiometer reading still moves from period to period (2 mV rms
+    noise against 1.53 mV counts): a live sensor never repeats bit-identically for long, which
+    is what the frozen-sensor detection relies on."""
+    stand = SimulatedStand(sim_cfg, 41_500 * LB_N, seed=2)
+    volts = []
+    for _ in range(250):
+        stand.advance(DT_S)
+        volts.append(stand.sensed()[0])
+    lsb_v = stand.params.pot_adc_full_scale_v / 2**stand.params.pot_adc_bits
+    assert len(set(volts)) > 8  # the mean of 4 samples moves in quarter counts
+    assert max(sum(1 for _ in g) for _, g in itertools.groupby(volts)) < 5
+    assert np.std(volts) == pytest.approx(stand.params.pot_noise_rms_v / 2, rel=0.3)  # 4 samples
+    assert max(volts) - min(volts) > 3 * lsb_v

@@ -13,18 +13,21 @@ from hypothesis import strategies as st
 
 from airspring_rt.config import StandConfig
 from airspring_rt.cycle import Command, CommandKind, ControlCycle, Mode
-from airspring_rt.interlocks import NAMES, REACTIONS, TABLE, Action
-from airspring_rt.io import Measurements, Outputs
+from airspring_rt.io import Outputs
+from airspring_rt.safety.actions import HOLD_OUTPUTS, Action
+from airspring_rt.safety.design import design_blockers
+from airspring_rt.safety.params import SafetyParams
+from airspring_rt.safety.table import NAMES, build_table
 from airspring_rt.supervisor import (
     TRANSITIONS,
     Event,
     Guard,
     State,
     Supervisor,
-    design_blockers,
     next_state,
 )
 from tests.conftest import PSI_PA
+from tests.fakes import EchoIo, healthy
 
 EXPECTED = {
     # (state, event): (target when allowed, guard, refused?)
@@ -91,24 +94,8 @@ def test_default_config_has_no_blocking_design_failure(langley: StandConfig) -> 
 # -- the cheap model -------------------------------------------------------------------------
 
 
-class _DrawnIo:
-    def __init__(self) -> None:
-        self.m = _healthy(0)
-        self.written: list[Outputs] = []
-
-    def read(self, now_ns: int) -> Measurements:
-        return replace(self.m, t_ns=now_ns)
-
-    def write(self, outputs: Outputs, now_ns: int) -> None:
-        self.written.append(outputs)
-
-
-def _healthy(t_ns: int) -> Measurements:
-    return Measurements(
-        t_ns=t_ns, height_v=50.0, pot_supply_v=100.0, spring_pressure_gauge_pa=75 * PSI_PA,
-        supply_pressure_gauge_pa=300 * PSI_PA, valve_position=0.05, bleed_closed=False,
-        estop_ok=True, zone_clear=True, relief_open=False, exciter_on=False,
-    )  # fmt: skip
+def _healthy(t_ns: int) -> object:
+    return healthy(t_ns)
 
 
 _COMMANDS = st.sampled_from(
@@ -141,10 +128,6 @@ _INPUTS = st.fixed_dictionaries(
 _STEP = st.tuples(st.lists(_COMMANDS, max_size=3), _INPUTS, st.integers(1, 30))
 
 
-def _outputs_for(action: Action) -> Outputs | None:
-    return REACTIONS[action]
-
-
 @settings(max_examples=150, deadline=None)
 @given(steps=st.lists(_STEP, min_size=1, max_size=25))
 def test_random_sequences_keep_the_invariants(
@@ -154,14 +137,16 @@ def test_random_sequences_keep_the_invariants(
     from tests.conftest import ROOT
 
     cfg = _CFG.get("sim") or _CFG.setdefault("sim", load_config(ROOT / "config" / "sim.yaml"))
-    io = _DrawnIo()
+    table = build_table(SafetyParams.from_config(cfg))
+    action_of = {il.name: il.action for il in table}
+    io = EchoIo()
     c = ControlCycle(cfg, io, lambda: 0)
     period = cfg.control.period_ns
     t = 0
     first = c.run(t)
     assert first.state is State.DISARMED or first.trips  # start is always disarmed
     for cmds, inputs, hold_cycles in steps:
-        io.m = replace(_healthy(t), **inputs)  # type: ignore[arg-type]
+        io.m = replace(healthy(t), **inputs)  # type: ignore[arg-type]
         for k in range(hold_cycles):
             t += period
             before = c.state
@@ -180,21 +165,22 @@ def test_random_sequences_keep_the_invariants(
                 assert r.state is not State.ARMED or before is State.ARMED
             # every trip ends in its declared safe outputs in the same cycle
             for ev in r.safety_events:
-                if ev.kind == "trip":
-                    action = TABLE[NAMES.index(ev.name)].action
-                    if action >= Action.HOLD:
-                        assert r.state is not State.ARMED
-                        assert out.valve_opening == 0.0 and not out.exciter_enable
+                if ev.kind == "trip" and action_of[ev.name].latches:
+                    assert r.state is not State.ARMED
+                    assert not out.exciter_enable
             if r.state is not State.ARMED:
-                assert out.valve_opening == 0.0 and not out.valve_enable
                 assert not out.exciter_enable
-            highest = max((TABLE[NAMES.index(n)].action for n in r.trips), default=Action.NONE)
+            if r.reaction == "vent":
+                assert out == Outputs.safe()
+            if r.reaction == "hold":
+                assert out == HOLD_OUTPUTS
+            if r.reaction in ("land", "damp", "control_no_exciter"):
+                assert not out.exciter_enable and out.bleed_open
+            highest = max((action_of[n] for n in r.trips), default=Action.NONE)
             if highest >= Action.WITHDRAW_EXCITER:
                 assert not out.exciter_enable
             if highest is Action.VENT:
                 assert out == Outputs.safe()
-            if r.state is State.FAULT and r.safety_action == "hold":
-                assert out == _outputs_for(Action.HOLD)
 
 
 _CFG: dict[str, StandConfig] = {}
@@ -202,16 +188,17 @@ _CFG: dict[str, StandConfig] = {}
 
 def test_reset_changes_no_output(sim_cfg: StandConfig) -> None:
     """From a hold the reset is refused (disarm vents first); from a vent it changes nothing."""
-    io = _DrawnIo()
+    io = EchoIo()
     c = ControlCycle(sim_cfg, io, lambda: 0)
     p = sim_cfg.control.period_ns
-    c.run(0, [Command(CommandKind.ARM)])
+    c.run(0)
+    c.run(p, [Command(CommandKind.ARM)])
     io.m = replace(io.m, supply_pressure_gauge_pa=100 * PSI_PA)
     t = 0
     for _ in range(60):
         t += p
         r = c.run(t)
-    assert r.state is State.FAULT and r.safety_action == "hold"
+    assert r.state is State.FAULT and r.reaction == "hold"
     held = io.written[-1]
     t += p
     r = c.run(t, [Command(CommandKind.RESET)])
@@ -228,9 +215,9 @@ def test_reset_changes_no_output(sim_cfg: StandConfig) -> None:
 def test_boot_is_disarmed_until_the_io_reports(sim_cfg: StandConfig) -> None:
     """Before the nodes have reported once nothing is known: no trip latches, the outputs are
     vented and arming is refused (node_lost); once they report, arming needs no reset."""
-    io = _DrawnIo()
+    io = EchoIo()
     io.m = replace(
-        _healthy(0), nodes_ok=False, adc_node_ok=False, estop_ok=False, height_age_ns=10**9
+        healthy(0), nodes_ok=False, adc_node_ok=False, estop_ok=False, height_age_ns=10**9
     )
     c = ControlCycle(sim_cfg, io, lambda: 0)
     p = sim_cfg.control.period_ns
@@ -239,6 +226,7 @@ def test_boot_is_disarmed_until_the_io_reports(sim_cfg: StandConfig) -> None:
     r = c.run(p, [Command(CommandKind.ARM)])
     assert not r.results[0].accepted and "node_lost" in r.results[0].reason
     assert "estop" in r.results[0].reason
-    io.m = _healthy(0)
-    r = c.run(2 * p, [Command(CommandKind.ARM)])
+    io.m = healthy(0)
+    c.run(2 * p)
+    r = c.run(3 * p, [Command(CommandKind.ARM)])
     assert r.results[0].accepted and r.state is State.ARMED

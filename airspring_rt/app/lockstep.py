@@ -34,8 +34,11 @@ COLUMNS = (
     "pressure_gauge_pa", "valve_command", "valve_position", "flow_command_kg_s",
     "weight_n", "true_height_m", "true_pressure_gauge_pa", "exciter_enabled", "bleed_open",
     "armed", "mode_sealed", "exec_ns", "integral_vs", "feedforward_kg_s", "saturated",
-    "io_errors",
+    "io_errors", "true_velocity_m_s", "isolation_open", "fault", "weight_rate_n_s",
 )  # fmt: skip
+
+#: Called after every cycle with the runner and the cycle's report (tests check invariants).
+Observer = Callable[["LockstepRunner", CycleReport], None]
 
 _REPORT_FIELDS = {
     f.name: f.type for f in dataclasses.fields(CycleReport) if f.name not in ("results",)
@@ -113,6 +116,7 @@ class LockstepRunner:
         *,
         make_io: Callable[[SimulatedStand], IoPort] | None = None,
         recorder: McapRecorder | None = None,
+        observers: tuple[Observer, ...] = (),
     ) -> None:
         self.scn = scenario
         cfg = scenario.cfg
@@ -128,6 +132,7 @@ class LockstepRunner:
             self.io = DirectIo(self.stand)
         self.cycle = ControlCycle(cfg, self.io, time.perf_counter_ns)
         self.recorder = recorder
+        self.observers = observers
         self.period_ns = cfg.control.period_ns
         self.events: list[dict[str, Any]] = []
         self.commands: list[dict[str, Any]] = []
@@ -139,6 +144,11 @@ class LockstepRunner:
             recorder.register(CYCLE_TOPIC, "airspring.CycleReport", _report_schema())
             recorder.register(PLANT_TOPIC, "airspring.sim.PlantTruth", _PLANT_SCHEMA)
             recorder.register(EVENTS_TOPIC, "airspring.Event", _EVENT_SCHEMA)
+
+    def plant_inputs(self) -> tuple[bool, bool]:
+        """(E-stop chain ok, personnel zone clear) as the stand's input circuits are now."""
+        src: Any = self.rig.ecus if self.rig is not None else self.io
+        return bool(getattr(src, "estop_ok", True)), bool(getattr(src, "zone_clear", True))
 
     # -- timeline -------------------------------------------------------------------------
 
@@ -170,6 +180,8 @@ class LockstepRunner:
             return [(self._command(CommandKind.STEP, args["value"]), do)]
         if do == "set_height":
             return [(self._command(CommandKind.SET_HEIGHT, args["value"]), do)]
+        if do == "weight_rate":
+            return [(self._command(CommandKind.WEIGHT_RATE, args["value"]), do)]
         out: list[tuple[Command, str]] = []
         detail = "applied to the simulated plant"
         if do == "weight_ramp":
@@ -340,6 +352,12 @@ class LockstepRunner:
             cols["feedforward_kg_s"].append(r.feedforward_kg_s)
             cols["saturated"].append(float(r.saturated))
             cols["io_errors"].append(float(r.io_errors))
+            cols["true_velocity_m_s"].append(st.velocity_m_s)
+            cols["isolation_open"].append(float(r.isolation_open))
+            cols["fault"].append(float(r.state is State.FAULT))
+            cols["weight_rate_n_s"].append(r.weight_rate_n_s)
+            for obs in self.observers:
+                obs(self, r)
             if rec is not None:
                 rec.write(CYCLE_TOPIC, t, report_to_dict(r))
                 rec.write(PLANT_TOPIC, t, truth)
@@ -361,15 +379,17 @@ class LockstepRunner:
         )
 
 
-def run_scenario(scenario: Scenario, out_dir: Path | None = None) -> RunResult:
+def run_scenario(
+    scenario: Scenario, out_dir: Path | None = None, observers: tuple[Observer, ...] = ()
+) -> RunResult:
     """Run ``scenario``; with ``out_dir``, record ``run.mcap`` there."""
     if out_dir is None:
-        return LockstepRunner(scenario).run()
+        return LockstepRunner(scenario, observers=observers).run()
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / "run.mcap"
     rec = McapRecorder(path, overwrite=True, flush_interval_s=None, fsync=False)
     try:
-        result = LockstepRunner(scenario, recorder=rec).run()
+        result = LockstepRunner(scenario, recorder=rec, observers=observers).run()
     finally:
         rec.close()
     return result

@@ -13,6 +13,7 @@ Timeline actions (``at`` is the time from the start)::
     {at: "5 s", do: step, value: "0.1 in"}    # change of the height command
     {at: "9 s", do: set_height, value: "0 in"}  # height command relative to H
     {at: "20 s", do: weight_ramp, rate: "670 lb/s", to: "20000 lb"}   # inform: true|false
+    {at: "21 s", do: weight_rate, value: "-670 lb/s"}   # announce a rate only (no weight moves)
     {at: "30 s", do: exciter, force: "500 lbf", frequency: "12 Hz"}  # 0 lbf stops
     {at: "32 s", do: force_pulse, force: "5000 lbf", duration: "0.05 s"}
     {at: "33 s", do: exciter_request}         {at: "34 s", do: exciter_release}
@@ -53,6 +54,7 @@ _ACTIONS: dict[str, dict[str, tuple[str | None, bool]]] = {
     "mode": {"value": (None, True)},
     "step": {"value": ("m", True)},
     "set_height": {"value": ("m", True)},
+    "weight_rate": {"value": ("N/s", True)},
     "weight_ramp": {"rate": ("N/s", True), "to": ("N", True), "inform": (None, False)},
     "exciter": {"force": ("N", True), "frequency": ("Hz", True), "request": (None, False)},
     "force_pulse": {"force": ("N", True), "duration": ("s", True)},
@@ -69,7 +71,7 @@ _WORDS: dict[tuple[str, str], tuple[str, ...]] = {
     ("clear_fault", "name"): tuple(FAULTS),
 }
 _INPUT_VALUES = {"estop": ("pressed", "released"), "personnel_zone": ("breached", "clear")}
-_WEIGHT_KEYS = {("weight_ramp", "rate"), ("weight_ramp", "to")}
+_WEIGHT_KEYS = {("weight_ramp", "rate"), ("weight_ramp", "to"), ("weight_rate", "value")}
 
 
 @dataclass(frozen=True)

@@ -44,6 +44,12 @@ WEIGHT_LOW_FRACTION = 0.8
 WEIGHT_HIGH_FRACTION = 1.15
 #: How long the weight estimate must have been valid before it is "known".
 WEIGHT_SETTLE_NS = 1_000_000_000
+#: A height jump keeps its flag this many cycles (longer than the row's debounce).
+JUMP_HOLD_CYCLES = 5
+#: Damping ratio of the bounce band-pass (Q = 1/(2ζ) = 2).
+BAND_ZETA = 0.25
+#: Time constant of the envelope's growth-rate estimate.
+ENVELOPE_RATE_TAU_S = 0.05
 
 
 @dataclass(slots=True)
@@ -62,16 +68,18 @@ class Derived:
     rate_m_s: float = 0.0
     slow_rate_m_s: float = 0.0  # height rate through the 1 Hz filter (drift of the mean)
     center_m: float = 0.0  # centre of the bounce (moving averages over one period)
-    oscillation_m: float = 0.0  # the bounce alone: height − centre, the centre's drift removed
-    amplitude_m: float = 0.0  # bounce envelope about the centre
+    oscillation_m: float = 0.0  # the bounce alone: the height band-passed at ω_n
+    amplitude_m: float = 0.0  # bounce envelope (peak-hold of the band-pass's amplitude)
     amplitude_rate_m_s: float = 0.0  # its growth
-    envelope_m: float = 0.0  # |centre| + amplitude + growth × horizon
+    envelope_m: float = 0.0  # |height − bounce| + amplitude + growth × horizon
+    omega_n_rad_s: float = 0.0  # eq. (9) at the measured pressure (schedules the band-pass)
     on_lower_stop: bool = False  # the reading says the vehicle rests on the lower stop
     on_upper_stop: bool = False
     airborne: bool = False  # armed and inside the exciter window since arming
     height_stuck_cycles: int = 0
-    height_jumped: bool = False
+    height_jumped: bool = False  # a jump in the last JUMP_HOLD_CYCLES cycles
     height_jump_m: float = 0.0
+    height_jump_age: int = 1 << 30  # cycles since the last jump
     float_static_cycles: int = 0  # lift-off: the spring floats but the reading stays put
     # pressure
     pressure_stuck_cycles: int = 0
@@ -82,6 +90,7 @@ class Derived:
     leak_m2_s: float = 0.0
     temperature_k: float = math.nan
     followable_n_s: float = math.inf  # drain rate the nozzle can follow now (appendix A)
+    drain_rise_m: float = -math.inf  # where the announced drain takes the height (valve shut)
     # force balance and weight
     spring_force_n: float = 0.0
     weight_est_n: float = math.nan  # filtered force balance while airborne
@@ -182,7 +191,8 @@ class Estimators:
         self._force = _Svf(1.0)
         self._center1 = _Ring(p.bounce_cycles)
         self._center2 = _Ring(p.bounce_cycles)
-        self._center_hist = _Ring(p.bounce_cycles)
+        self._bp = _Svf(p.omega_ref_rad_s / (2.0 * math.pi))
+        self.d.omega_n_rad_s = p.omega_ref_rad_s
         self._weight_hist = _Ring(max(2, round(p.per_s)))
         self._weight_hist_n = 0
         self._int_foreign = [0] * p.integrity_window_cycles
@@ -196,9 +206,11 @@ class Estimators:
         self._last_p = math.nan
         self._last_dh = math.nan
         self._amp_prev = 0.0
+        self._env = 0.0
         self._w_filt = math.nan
         self._was_armed = False
-        self._io_up = False
+        self._valve_fresh = False
+        self._io_fresh = False
 
     # -- life cycle ---------------------------------------------------------------------------
 
@@ -251,12 +263,23 @@ class Estimators:
             p.pressure_max_pa
         )
         self._height(m, dt, h_ok, armed, height_command_m)
-        self._pressure(m)
         pg = m.spring_pressure_gauge_pa
-        if h_ok and p_ok:
+        fresh = (
+            max(m.height_age_ns, m.valve_age_ns, m.io_age_ns) <= p.stale_ns
+            and m.adc_node_ok
+            and m.valve_node_ok
+            and m.io_node_ok
+        )
+        self._valve_fresh = m.valve_age_ns <= p.stale_ns and m.valve_node_ok
+        self._io_fresh = m.io_age_ns <= p.stale_ns and m.io_node_ok
+        if h_ok and p_ok and fresh:
+            still = (
+                not lifting
+                and abs(d.weight_rate_est_n_s - weight_rate_cmd_n_s) <= 0.5 * p.weight_rate_warn_n_s
+            )
             self.gas.update(
                 pg, d.dh_m, m.valve_position, m.supply_pressure_gauge_pa,
-                not m.bleed_closed, m.supply_isolation_open, dt,
+                not m.bleed_closed, m.supply_isolation_open, dt, still,
             )  # fmt: skip
         else:
             self.gas.reset()
@@ -265,16 +288,12 @@ class Estimators:
         d.gas_residual_m = g.residual_height_m(d.dh_m) if g.ready else 0.0
         d.leak_m2_s = g.leak_coefficient_m2_s()
         d.temperature_k = g.temperature_k
+        self._pressure(m, p_ok)
         self._lift_check(dt, lifting)
         self._weight(m, dt, h_ok, p_ok)
         self._feedbacks(m, last, dt)
         self._context(m, p_ok)
-        # appendix A, inverse, at the estimated temperature: the drain rate the bleed follows
-        t = d.temperature_k if d.temperature_k > 0 else p.rt_cfg_m2_s2 / p.gas_constant
-        d.followable_n_s = (
-            p.nozzle_coefficient_m2_s * p.area_m2 * p.gamma * p.gas_constant * t
-            * (pg + p.atmospheric_pressure_abs_pa) / (p.volume_design_m3 * p.gravity_m_s2)
-        )  # fmt: skip
+        self._bleed_capacity(pg)
         return d
 
     # -- parts --------------------------------------------------------------------------------
@@ -321,47 +340,66 @@ class Estimators:
             d.height_stuck_cycles = 0
         # jump: a change no vehicle makes in one period
         last = self._last_dh
-        d.height_jumped = False
+        d.height_jump_age += 1
         if h_ok and not math.isnan(last):
             step = abs(dh - last)
             if step > p.height_jump_m:
-                d.height_jumped = True
+                d.height_jump_age = 0
                 d.height_jump_m = dh - last
+        d.height_jumped = d.height_jump_age < JUMP_HOLD_CYCLES
         self._last_v = v
         self._last_dh = dh if h_ok else math.nan
         if not h_ok:
             return
         self._fast.step(dh, dt)
         d.rate_m_s = self._fast.yd
-        # the bounce's centre: two cascaded moving averages over one period (≈ triangular
-        # window; −35 dB at the period ±15 %). They lag a drift by one period, so the drift
-        # over the last period (centre now − centre one period ago) is taken out of the
-        # oscillation: a vehicle sinking at a steady rate does not look like a bounce.
+        # the bounce's centre (start set-points): two cascaded moving averages over one
+        # period at the reference weight (≈ triangular window; −35 dB there ±15 %)
         self._center1.push(dh)
         c1 = self._center1.mean()
         self._center2.push(c1)
-        c = self._center2.mean()
-        c_old = self._center_hist.push(c)
-        drift = c - c_old if self._center_hist.full else 0.0
-        d.center_m = c
-        osc = dh - c - drift
+        d.center_m = self._center2.mean()
+        # the bounce itself: a band-pass (Q = 2) at ω_n of eq. (9) for the measured pressure.
+        # The loop's own moves (steps, lift-off, drains: ≤ 0.3 Hz) pass at under a tenth, the
+        # exciter (≥ 5 Hz) at under a fifth; at ω_n the output is the oscillation in phase.
+        w = d.omega_n_rad_s
+        bp = self._bp
+        bp.w, bp.w2 = w, w * w
+        if math.isnan(bp.y):
+            bp.reset(dh)
+        zeta = BAND_ZETA
+        bp.ydd = bp.w2 * (dh - bp.y) - 2.0 * zeta * w * bp.yd
+        bp.yd += bp.ydd * dt
+        bp.y += bp.yd * dt
+        osc = 2.0 * zeta * bp.yd / w
         d.oscillation_m = osc
-        w = p.omega_ref_rad_s
-        osc_rate = d.rate_m_s - drift * p.per_s / p.bounce_cycles
-        amp = math.sqrt(osc * osc + (osc_rate / w) ** 2)
+        amp = math.hypot(osc, 2.0 * zeta * bp.ydd / (w * w))
         decay = math.exp(-dt / 1.0)
-        env = max(amp, d.amplitude_m * decay)
-        a = min(1.0, dt / 0.1)
+        d.amplitude_m = max(amp, d.amplitude_m * decay)
+        # the envelope the exciter window watches must not wait for the band-pass to ring up
+        # (a resonant drive on 8,000 lb reaches 0.25 in within a quarter period): the motion
+        # about the slow centre in quadrature, (h − c)² + (ḣ/ω)², from the fast filters
+        x = dh - d.center_m
+        raw = math.sqrt(x * x + (d.rate_m_s / w) ** 2)
+        env = max(raw, self._env * decay)
+        self._env = env
+        a = min(1.0, dt / ENVELOPE_RATE_TAU_S)
         d.amplitude_rate_m_s += a * ((env - self._amp_prev) / dt - d.amplitude_rate_m_s)
         self._amp_prev = env
-        d.amplitude_m = env
-        d.envelope_m = abs(c) + env + max(d.amplitude_rate_m_s, 0.0) * p.envelope_horizon_s
+        d.envelope_m = abs(d.center_m) + env + max(d.amplitude_rate_m_s, 0.0) * p.envelope_horizon_s
         if armed and not d.airborne and abs(dh) < p.exciter_window_m:
             d.airborne = True
 
-    def _pressure(self, m: Measurements) -> None:
+    def _pressure(self, m: Measurements, p_ok: bool) -> None:
         p, d = self.p, self.d
         pg = m.spring_pressure_gauge_pa
+        if p_ok and pg > 0.05 * p.weight_min_n / p.area_m2:
+            # eq. (9): ω_n² = g (γ A p / H + l p_g) / (A p_g)
+            w2 = p.gravity_m_s2 * (
+                p.gamma * p.area_m2 * (pg + p.atmospheric_pressure_abs_pa) / p.design_height_m
+                + p.area_slope_m * pg
+            ) / (p.area_m2 * pg)
+            d.omega_n_rad_s = min(math.sqrt(w2), 4.0 * p.omega_ref_rad_s)
         floor = 2.0 * (p.pressure_max_pa / 65536.0)
         if p.pressure_dithers and pg == self._last_p and pg > floor and m.pressure_valid:
             d.pressure_stuck_cycles += 1
@@ -370,8 +408,13 @@ class Estimators:
         self._last_p = pg
         # the independent switch against the transducer (band around the switch point)
         band = p.pressure_switch_band_pa
-        disagree = (m.pressure_switch_high and pg < p.personnel_pressure_pa - band) or (
-            not m.pressure_switch_high and pg > p.personnel_pressure_pa + band
+        disagree = (
+            p_ok
+            and self._io_fresh
+            and (
+                (m.pressure_switch_high and pg < p.personnel_pressure_pa - band)
+                or (not m.pressure_switch_high and pg > p.personnel_pressure_pa + band)
+            )
         )
         if not disagree:
             d.switch_disagree_ns = -1
@@ -466,22 +509,56 @@ class Estimators:
         d.valve_model = x
         dev = m.valve_position - x
         d.valve_deviation = dev
-        if abs(dev) <= p.valve_tolerance + p.valve_band:
+        # a silent node's last values are not a disagreement (node_lost says what happened)
+        if not self._valve_fresh or abs(dev) <= p.valve_tolerance + p.valve_band:
             d.valve_bad_since_ns = -1
         elif d.valve_bad_since_ns < 0:
             d.valve_bad_since_ns = now
-        if m.bleed_closed == last.bleed_energised:
+        io = self._io_fresh
+        if not io or m.bleed_closed == last.bleed_energised:
             d.bleed_bad_since_ns = -1
         elif d.bleed_bad_since_ns < 0:
             d.bleed_bad_since_ns = now
-        if m.supply_isolation_open == last.supply_isolation_open:
+        if not io or m.supply_isolation_open == last.supply_isolation_open:
             d.isolation_bad_since_ns = -1
         elif d.isolation_bad_since_ns < 0:
             d.isolation_bad_since_ns = now
-        if m.exciter_on == last.exciter_enable:
+        if not io or m.exciter_on == last.exciter_enable:
             d.exciter_bad_since_ns = -1
         elif d.exciter_bad_since_ns < 0:
             d.exciter_bad_since_ns = now
+
+    def _bleed_capacity(self, pg: float) -> None:
+        """Appendix A, inverse, at the observer's gas temperature: the drain rate the bleed
+        follows now, and where the announced drain would take the vehicle with the valve shut
+        before it reaches the lightest weight a drain goes to (``drain_weight_min_fraction``).
+
+        With the valve shut the spring loses air only through the nozzle; a weight falling
+        faster than the nozzle follows lifts the vehicle by the excess over k_l (the constant-
+        flow spring, B9). The nozzle follows K_N A γ R T p / (V g) (A1 solved for the rate),
+        which falls with the pressure *and* with the temperature, since the expanding air cools
+        (eq. 4, isentropic): at the drain's end it follows ∝ p^(1 + (γ−1)/γ). The excursion
+        predicted is dh + (rate − mean followable) × time left / k_l(middle)."""
+        p, d = self.p, self.d
+        t = d.temperature_k if d.temperature_k > 0 else p.rt_cfg_m2_s2 / p.gas_constant
+        p_abs = pg + p.atmospheric_pressure_abs_pa
+        k_follow = (
+            p.nozzle_coefficient_m2_s * p.area_m2 * p.gamma * p.gas_constant
+            / (p.volume_design_m3 * p.gravity_m_s2)
+        )  # fmt: skip
+        d.followable_n_s = k_follow * t * p_abs
+        rate = -d.weight_rate_cmd_n_s
+        w = d.weight_known_n
+        if rate <= 0.0 or math.isnan(w) or w <= p.drain_floor_n or p_abs <= 0.0:
+            d.drain_rise_m = -math.inf  # no drain announced: nothing to predict
+            return
+        p_floor = p.drain_floor_n / p.area_m2 + p.atmospheric_pressure_abs_pa
+        cool = (p_floor / p_abs) ** ((p.gamma - 1.0) / p.gamma)
+        f_floor = k_follow * t * cool * p_floor
+        excess = max(0.0, rate - 0.5 * (d.followable_n_s + f_floor))
+        t_left = min((w - p.drain_floor_n) / rate, 120.0)
+        k_l = p.area_slope_m * max(0.5 * (w + p.drain_floor_n) / p.area_m2, 1.0)
+        d.drain_rise_m = d.dh_m + excess * t_left / k_l
 
     def _context(self, m: Measurements, p_ok: bool) -> None:
         p, d = self.p, self.d

@@ -25,10 +25,12 @@ What the innovations say, summed over a window (``residual``):
   law says) leaves a steady negative residual: the slow estimate :attr:`leak_kg_s` absorbs
   it and names it (``leak``) instead of letting it look like a sensor fault.
 
-Tolerance: ``floor + k_rel · Σ γ (|w_c| + |w_out|) dt / M`` over the window — a floor for noise
-and quantisation, written as the height change it stands for (``safety.gas_floor``), and a
-relative part for the flow model's uncertainty (valve characteristic, K_N, temperature), so a
-fill at full valve is allowed a proportionally larger residual than a quiet hold.
+Tolerance: ``floor + k_net · Σ γ |w_c − w_out| dt / M + k_gross · Σ γ (w_c + w_out) dt / M``
+over the window — a floor for noise and quantisation, written as the height change it stands
+for (``safety.gas_floor``); a part for the flow model's uncertainty while air really goes in
+or out (a fill, a step: the valve characteristic may be off by tens of percent until
+commissioning measures it); and a small part for the steady flow through the spring (valve in,
+nozzle out), whose constant error the leak estimate learns within seconds.
 
 The observer also carries the air mass M̂ (flows integrated, pulled slowly toward the mass the
 measured state implies) and so the gas temperature T̂ = p V/(M̂ R) that eq. (5) implies: the
@@ -56,12 +58,14 @@ class GasObserver:
         n = p.gas_window_cycles
         self._n = n
         self._e = [0.0] * n  # one-step innovations, ln p
-        self._a = [0.0] * n  # flow activity, ln p units
+        self._a = [0.0] * n  # gross flow activity, ln p units
+        self._b = [0.0] * n  # net flow activity, ln p units
         self._f = [0.0] * n  # net modelled change, ln p units (γ ṁ dt / M)
         self._i = 0
         self._count = 0
         self._sum_e = 0.0
         self._sum_a = 0.0
+        self._sum_b = 0.0
         self._sum_f = 0.0
         self._ln_p = math.nan
         self._ln_v = math.nan
@@ -104,9 +108,9 @@ class GasObserver:
         """Forget the window (a reading went invalid); the leak estimate is kept."""
         self._count = 0
         self._i = 0
-        self._sum_e = self._sum_a = self._sum_f = 0.0
+        self._sum_e = self._sum_a = self._sum_b = self._sum_f = 0.0
         for k in range(self._n):
-            self._e[k] = self._a[k] = self._f[k] = 0.0
+            self._e[k] = self._a[k] = self._b[k] = self._f[k] = 0.0
         self._ln_p = math.nan
         self.ready = False
         self.residual = 0.0
@@ -121,9 +125,12 @@ class GasObserver:
         bleed_open: bool,
         isolation_open: bool,
         dt_s: float,
+        learn_leak: bool = True,
     ) -> None:
         """One period, from the measurements of this cycle (the flows act over the period that
-        ended now; they are evaluated at the previous period's pressure)."""
+        ended now; they are evaluated at the previous period's pressure). ``learn_leak``:
+        whether a residual may be learnt as unexplained outflow now (not while the force
+        balance says the vehicle or its load moves, which a leak does not do)."""
         p = self.p
         p_abs = p_gauge_pa + p.atmospheric_pressure_abs_pa
         if not p_abs > 0.0 or not math.isfinite(p_abs) or not math.isfinite(dh_m):
@@ -155,12 +162,14 @@ class GasObserver:
         f = g * math.log1p(dm / m)
         e = ln_p - self._ln_p - f + g * (ln_v - self._ln_v)
         a = g * (abs(w_in) + abs(w_out)) * dt_s / m
+        b = g * abs(w_in - w_out) * dt_s / m
         # window sums (ring buffers)
         i = self._i
         self._sum_e += e - self._e[i]
         self._sum_a += a - self._a[i]
+        self._sum_b += b - self._b[i]
         self._sum_f += f - self._f[i]
-        self._e[i], self._a[i], self._f[i] = e, a, f
+        self._e[i], self._a[i], self._b[i], self._f[i] = e, a, b, f
         self._i = (i + 1) % self._n
         if self._count < self._n:
             self._count += 1
@@ -171,13 +180,15 @@ class GasObserver:
         # lift-off check compares it with the constant-volume prediction
         self.measured_change = self._sum_e + self._sum_f
         floor = g * p.volume_slope_m2 * p.gas_floor_m / v
-        self.tolerance = floor + p.gas_k_rel * self._sum_a
+        self.tolerance = floor + p.gas_k_rel * self._sum_b + p.gas_k_gross * self._sum_a
         # mass: the flows, pulled slowly to the isentrope through the measured state
         m_new = m + dm
         m_meas = v * (p_abs / self._k_gas) ** (1.0 / g)
         m_new += (m_meas - m_new) * min(1.0, dt_s / MASS_TAU_S)
-        # leak: integrate the mass innovation (e in ln p is γ δM/M)
-        self.leak_kg_s -= (e / g) * m / LEAK_TAU_S
+        # leak: integrate the mass innovation (e in ln p is γ δM/M) — not while something
+        # else explains it (the caller knows: the force balance moving, a lift-off fill)
+        if learn_leak:
+            self.leak_kg_s -= (e / g) * m / LEAK_TAU_S
         if self.leak_kg_s < 0.0 and not bleed_open and w_in == 0.0:
             self.leak_kg_s = 0.0  # a sealed spring cannot gain air: no negative leak
         self.mass_kg = max(m_new, 1e-9)

@@ -52,6 +52,7 @@ class SafetyParams:
     weight_min_n: float
     weight_max_n: float
     max_drain_rate_n_s: float
+    drain_floor_n: float  # the lightest weight a drain programme reaches (appendix C: 20 %)
     stop_travel_m: float
     on_stop_margin_m: float  # within this of a stop the vehicle rests on it
     travel_limit_m: float
@@ -72,6 +73,7 @@ class SafetyParams:
     height_jump_m: float
     gas_window_cycles: int
     gas_k_rel: float
+    gas_k_gross: float
     gas_floor_m: float
     leak_warn_fraction: float
     valve_tolerance: float
@@ -135,6 +137,7 @@ class SafetyParams:
             weight_min_n=cfg.vehicle.weight_min_n,
             weight_max_n=cfg.vehicle.weight_max_n,
             max_drain_rate_n_s=cfg.vehicle.max_drain_rate_n_s,
+            drain_floor_n=cfg.vehicle.drain_weight_min_fraction * cfg.vehicle.weight_max_n,
             stop_travel_m=lim.stop_travel_m,
             on_stop_margin_m=0.05 * IN_M,
             travel_limit_m=sc.travel_limit_fraction * lim.stop_travel_m,
@@ -154,6 +157,7 @@ class SafetyParams:
             height_jump_m=sc.height_jump_m,
             gas_window_cycles=max(2, round(sc.gas_window_s * per_s)),
             gas_k_rel=sc.gas_relative_tolerance,
+            gas_k_gross=sc.gas_gross_tolerance,
             gas_floor_m=sc.gas_floor_m,
             leak_warn_fraction=sc.leak_warn_fraction,
             valve_tolerance=sc.valve_tolerance,

@@ -130,7 +130,17 @@ def _pressure_sensor(m: Measurements, d: Derived, p: SafetyParams) -> bool:
 
 
 def _gas_balance(m: Measurements, d: Derived, p: SafetyParams) -> bool:
-    return d.gas_ratio > 1.0
+    """The gas law disagrees with the readings *and* the spring force moves as no announced
+    weight change explains (a volume or pressure change the readings do not show); or the gas
+    law disagrees by twice its tolerance. A leak alone disagrees with the gas law but leaves
+    the force balance still (the loop holds the vehicle): it is learnt and named ``leak``; an
+    uninformed weight change alone moves the force balance with the gas law consistent: it is
+    named ``weight_change``."""
+    if d.gas_ratio > 2.0:
+        return True
+    if d.gas_ratio <= 1.0 or math.isnan(d.weight_est_n):
+        return False
+    return abs(d.weight_rate_est_n_s - d.weight_rate_cmd_n_s) > 0.5 * p.weight_rate_warn_n_s
 
 
 def _force_balance(m: Measurements, d: Derived, p: SafetyParams) -> bool:
@@ -196,13 +206,14 @@ def _weight_change(m: Measurements, d: Derived, p: SafetyParams) -> bool:
 def _bleed_capacity(m: Measurements, d: Derived, p: SafetyParams) -> bool:
     if not d.controlling or d.lifting:
         return False
-    margin = 0.02 * 0.0254
+    limit = p.exciter_window_m - p.exciter_hysteresis_m
     measured = (
         d.flow_command_kg_s <= 0.0
-        and d.height_error_m > margin
-        and d.slow_rate_m_s > 0.004 * 0.0254
+        and d.height_error_m > 0.02 * 0.0254
+        and d.slow_rate_m_s > 0.0
+        and d.dh_m + d.slow_rate_m_s * 5.0 > limit
     )
-    return measured or -d.weight_rate_cmd_n_s > d.followable_n_s
+    return measured or d.drain_rise_m > limit
 
 
 def _supply_low(m: Measurements, d: Derived, p: SafetyParams) -> bool:
@@ -234,6 +245,7 @@ def _v_zone(m: Measurements, d: Derived, p: SafetyParams) -> V:
         ("pressure_unproven", float(d.pressure_unproven)),
         ("personnel_pressure_pa", p.personnel_pressure_pa),
         ("weight_known_n", d.weight_known_n),
+        ("heaviest_needs_pa", p.pressure_for_weight_pa(p.weight_max_n, -p.stop_travel_m)),
     )
 
 
@@ -379,6 +391,7 @@ def _v_capacity(m: Measurements, d: Derived, p: SafetyParams) -> V:
         ("flow_command_kg_s", d.flow_command_kg_s),
         ("weight_rate_announced_n_s", d.weight_rate_cmd_n_s),
         ("followable_drain_rate_n_s", d.followable_n_s),
+        ("predicted_height_m", d.drain_rise_m),
         ("gas_temperature_k", d.temperature_k),
     )
 
@@ -501,8 +514,9 @@ def build_table(p: SafetyParams) -> tuple[Interlock, ...]:
             name="gas_balance", predicate=_gas_balance, action=_A.VENT, clear=_C.ON_RESET,
             scope=_S.ALWAYS, arming=_R.BLOCKS, debounce_ns=100 * ms, trusts_control=False,
             bound_ns=round(p.gas_window_cycles * per) + 100 * ms, values=_v_gas,
-            condition="the eq.-(4) residual over gas_window beyond floor + gas_relative_"
-            "tolerance × the modelled flow (the observer)",
+            condition="the eq.-(4) residual over gas_window beyond its tolerance (floor, net and "
+            "gross flow parts: the observer) while the force-balance weight moves more than "
+            "half weight_rate_warn from the announced rate; or beyond twice its tolerance",
             reason="pressure, height and the valve and bleed flows disagree with the gas law: "
             "a height or pressure reading is wrong, or air goes where no model knows; venting",
             why="one of the readings the loop or the personnel rules depend on is lying and "
@@ -634,8 +648,10 @@ def build_table(p: SafetyParams) -> tuple[Interlock, ...]:
             clear=_C.WHEN_CLEAR, scope=_S.CONTROLLING, arming=_R.NO, debounce_ns=500 * ms,
             clear_ns=3_000 * ms, bound_ns=500 * ms + 2 * per, values=_v_capacity,
             condition="valve shut (flow command 0), height above the command + 0.02 in and "
-            "still rising; or the announced drain faster than the nozzle can follow at the "
-            "measured pressure and the observer's gas temperature (inverse of (A1))",
+            "rising toward the exciter window within 5 s; or the announced drain, continued to "
+            "the lightest drain weight, taking the height beyond the window because the "
+            "nozzle cannot follow it at the measured pressure and the observer's (cooling) "
+            "gas temperature (inverse of (A1))",
             reason="valve shut and the height still rising (or the drain faster than the "
             "nozzle can follow, appendix A): exciter withdrawn, slow the drain",
             why="venting would not help (bleed already open, valve shut); the vehicle will soon "
