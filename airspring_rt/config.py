@@ -413,7 +413,7 @@ class SafetyConfig:
     gas_gross_tolerance: float = q(
         "gas_gross_tolerance", "", 0.0, 2.0,
         "gas-law residual allowed per unit of flow through the spring (valve in + nozzle out)",
-        default=0.1,
+        default=0.05,
     )  # fmt: skip
     gas_floor_m: float = q(
         "gas_floor", "m", "0 in", "0.5 in",

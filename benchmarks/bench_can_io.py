@@ -44,7 +44,7 @@ def bench_io() -> dict[str, tuple[float, float]]:
 
     st = SimulatedStand(cfg)
     x = balancing_valve_opening(st.params, st.state.pressure_abs_pa)
-    outputs = Outputs(valve_opening=x, valve_enable=True)
+    outputs = Outputs(valve_opening=x, valve_enable=True, supply_isolation_open=True)
     d = DirectIo(st)
     times = []
     for k in range(N):

@@ -485,6 +485,7 @@ class CanIo:
         self._fd_frames = 0
         self._own_id_frames = 0
         self._foreign_frames = 0
+        self._alive_anomalies = 0
         self._node_rx_errors = 0
         self._send_failures = 0
         self._encode_failures = 0
@@ -551,6 +552,8 @@ class CanIo:
             error, values = decode(fid, msg.data, msg.is_extended_id)
             if error is not None:
                 errors[error] += 1
+                if error is _ALIVE_SKIP or error is _ALIVE_REPEAT:
+                    self._alive_anomalies += 1
             if values is None:
                 rejected += 1
                 continue
@@ -658,7 +661,7 @@ class CanIo:
             reconnect_failures=self._reconnect_failures,
             drain_limit_hits=self._drain_limit_hits,
             io_errors=self._rejected,
-            alive_anomalies=out["alive_skip"] + out["alive_repeat"],
+            alive_anomalies=self._alive_anomalies,
             node_rx_errors=self._node_rx_errors,
         )
         return out
@@ -697,7 +700,8 @@ class CanIo:
             self._send_failures += 1
             return False
         self._frames_tx += 1
-        self._sent[frame_id].append(data)
+        if self._own_echo:  # only a bus that echoes needs the payloads to recognise them
+            self._sent[frame_id].append(data)
         return True
 
     def _note_error_frame(self, error_class: int) -> None:
@@ -752,7 +756,6 @@ class CanIo:
         t = io_hb.t_ns
         io_hb_fresh = t is not None and now_ns - t < io_hb.timeout_ns
         a, s, v = adc.values, io.values, vfb.values
-        errors = self._frame_errors
         adc_fresh = adc_age < adc.timeout_ns
         adc_fault = a["AdcFault"]
         adc_ok = adc_fresh and adc_hb_fresh and adc_hb.values["NodeState"] == self._op_adc
@@ -800,7 +803,7 @@ class CanIo:
             nodes_ok=adc_ok and valve_ok and io_ok,
             io_errors=self._rejected,
             foreign_frames=self._foreign_frames,
-            alive_anomalies=errors[_ALIVE_SKIP] + errors[_ALIVE_REPEAT],
+            alive_anomalies=self._alive_anomalies,
             node_rx_errors=self._node_rx_errors,
         )
 

@@ -84,7 +84,13 @@ def _reference(cfg, f_hz: float, force_n: float, dur_s: float) -> tuple[np.ndarr
     st = SimulatedStand(cfg, WEIGHT_N, "at_height")
     x_bal = pm.balancing_valve_opening(st.params, st.state.pressure_abs_pa)
     st.apply_outputs(
-        Outputs(valve_opening=x_bal, valve_enable=True, bleed_energised=False, exciter_enable=True)
+        Outputs(
+            valve_opening=x_bal,
+            valve_enable=True,
+            bleed_energised=False,
+            exciter_enable=True,
+            supply_isolation_open=True,  # the supply reaches the control valve
+        )
     )
     dt = 0.004
     n = round(dur_s / dt)

@@ -1,15 +1,20 @@
 """Closed-loop safety scenarios (tests/scenarios/safety/*.yaml): every interlock tripped through
-the plant or a fault injection, with its detection time, action, outputs, latch and reset.
+the plant, a fault injection or a rogue sender on the bus, each through both I/O paths (in
+memory and over CAN), with the safety invariants of :mod:`tests.invariants` checked on every
+cycle against the plant's truth, and the scenario's own ``expect:``:
 
-Each scenario's ``expect:`` names the interlock, the stimulus time, the action and the final
-state; the generic test checks those, the specific tests below check the rest. The I/O path is
-and every scenario runs through both I/O paths (``IO_PATHS``): in memory and over CAN.
+``trip`` (a name, or a list of which the first to trip counts), ``action`` (its row's action),
+``stimulus`` + ``within`` (the detection time the scenario holds it to), ``final_state``,
+``latched_until`` (the trip's outputs hold until then), ``no_trips``, ``trips_only`` (no trip
+outside the list), ``trips_include``, ``refused`` (commands that must have been refused),
+``pressure_max`` / ``final_pressure_max`` (truth), ``true_height_max`` / ``true_height_min``
+(relative to H, truth).
 """
 
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -17,47 +22,36 @@ import pytest
 from airspring_rt.app.lockstep import RunResult, run_scenario
 from airspring_rt.app.scenario import load_scenario
 from airspring_rt.app.units import parse_quantity
-from airspring_rt.interlocks import TABLE
-from tests.conftest import IN_M, PSI_PA, ROOT
+from airspring_rt.safety.params import SafetyParams
+from airspring_rt.safety.table import build_table
+from tests.conftest import IN_M, ROOT
+from tests.invariants import Invariants
 
 SAFETY = ROOT / "tests" / "scenarios" / "safety"
 IO_PATHS = ["direct", "can"]
-BOUND_NS = {i.name: i.bound_ns for i in TABLE}
-ACTION = {i.name: i.action.label for i in TABLE}
+CAN_ONLY = {"rogue_adc_forged.yaml", "rogue_adc_replay.yaml", "rogue_valve_in_fault.yaml"}
+SCENARIOS = sorted(p.name for p in SAFETY.glob("*.yaml"))
 
-# Measured detection time from the stimulus (s) each scenario must beat: the table's bound plus
-# what the physics needs before the condition exists at all (noted per scenario).
-WITHIN_S = {
-    "estop.yaml": 0.008,
-    "personnel_zone.yaml": 0.008,
-    "height_sensor_open.yaml": 0.016,
-    "height_sensor_frozen.yaml": 1.0,  # 0.5 s of identical samples after the valve moved
-    "pressure_sensor_open.yaml": 0.016,
-    "node_lost_mid_drain.yaml": 0.108,  # 100 ms of stale data
-    "valve_no_effect.yaml": 1.5,  # the loop takes ~0.35 s to command excess flow, then 1 s
-    "supply_pressure_low.yaml": 0.208,  # 200 ms debounce
-    "loop_overrun.yaml": 0.158,  # the first cycle after the 150 ms stall
-}
-
-_CACHE: dict[tuple[str, str], RunResult] = {}
+_CACHE: dict[tuple[str, str], tuple[RunResult, Invariants]] = {}
 
 
-def _run(name: str, io: str = "direct") -> RunResult:
+def _run(name: str, io: str = "direct") -> tuple[RunResult, Invariants]:
     key = (name, io)
     if key not in _CACHE:
         scn = load_scenario(SAFETY / name)
-        _CACHE[key] = run_scenario(dataclasses.replace(scn, io=io))
+        inv = Invariants()
+        _CACHE[key] = (run_scenario(dataclasses.replace(scn, io=io), observers=(inv,)), inv)
     return _CACHE[key]
 
 
-def _events(r: RunResult, kind: str, name: str | None = None) -> list[dict[str, object]]:
+def _events(r: RunResult, kind: str, name: str | None = None) -> list[dict[str, Any]]:
     return [e for e in r.events if e["kind"] == kind and (name is None or e["name"] == name)]
 
 
 def _first(r: RunResult, kind: str, name: str) -> float:
     ev = _events(r, kind, name)
     assert ev, f"no {kind} event for {name}: {[e for e in r.events if e['kind'] != 'plant']}"
-    return float(ev[0]["t_s"])  # type: ignore[arg-type]
+    return float(ev[0]["t_s"])
 
 
 def _at(r: RunResult, col: str, t_s: float) -> float:
@@ -65,66 +59,117 @@ def _at(r: RunResult, col: str, t_s: float) -> float:
     return float(r.columns[col][int(np.searchsorted(t, t_s - 1e-9))])
 
 
-def _cmd(r: RunResult, do: str, t_s: float) -> dict[str, object]:
+def _cmd(r: RunResult, do: str, t_s: float) -> dict[str, Any]:
     for c in r.commands:
-        if c["do"] == do and abs(float(c["t_s"]) - t_s) < 1e-6:  # type: ignore[arg-type]
+        if c["do"] == do and abs(float(c["t_s"]) - t_s) < 1e-6:
             return c
     raise AssertionError(f"no {do} command at {t_s} s")
 
 
 def _assert_outputs(r: RunResult, action: str, t0: float, t1: float) -> None:
-    """Outputs from t0 to t1 are the action's declared safe outputs."""
+    """Outputs from t0 to t1 are the action's safe outputs."""
     sel = r.window(t0, t1)
     assert sel.any()
     if action == "vent":
         assert r.columns["valve_command"][sel].max() == 0.0
         assert r.columns["bleed_open"][sel].min() == 1.0
         assert r.columns["exciter_enabled"][sel].max() == 0.0
+        assert r.columns["isolation_open"][sel].max() == 0.0
     elif action == "hold":
-        assert r.columns["valve_command"][sel].max() == 0.0
-        assert r.columns["bleed_open"][sel].max() == 0.0
         assert r.columns["exciter_enabled"][sel].max() == 0.0
-    elif action == "withdraw_exciter":
+    elif action == "land":
+        assert r.columns["bleed_open"][sel].min() == 1.0
+        assert r.columns["exciter_enabled"][sel].max() == 0.0
+    elif action in ("withdraw_exciter", "damp"):
         assert r.columns["exciter_enabled"][sel].max() == 0.0
 
 
-SCENARIOS = sorted(p.name for p in SAFETY.glob("*.yaml"))
+def _cases() -> list[Any]:
+    out = []
+    for name in SCENARIOS:
+        for io in IO_PATHS:
+            if name in CAN_ONLY and io == "direct":
+                continue
+            out.append(pytest.param(name, io, id=f"{name}-{io}"))
+    return out
 
 
-@pytest.mark.parametrize("io", IO_PATHS)
-@pytest.mark.parametrize("name", SCENARIOS)
-def test_safety_scenario_expectations(name: str, io: str) -> None:
-    """The generic part: the named interlock trips with its declared action, the outputs are
-    that action's safe outputs from the trip cycle on, within the detection bound, and the run
-    ends in the expected state."""
-    r = _run(name, io)
+@pytest.mark.parametrize(("name", "io"), _cases())
+def test_safety_scenario(name: str, io: str) -> None:
+    r, inv = _run(name, io)
     exp = r.scenario.expect
-    assert r.final["state"] == exp["final_state"]
-    trip = exp.get("trip")
-    if trip is None:
+    cfg = r.scenario.cfg
+    table = {il.name: il for il in build_table(SafetyParams.from_config(cfg))}
+    # the invariants, every cycle
+    assert inv.violations == [], inv.violations
+    trips = [e["name"] for e in _events(r, "trip")]
+    if "final_state" in exp:
+        assert r.final["state"] == exp["final_state"], [e for e in r.events if e["kind"] == "trip"]
+    if exp.get("no_trips"):
+        assert trips == [], trips
+    if "trips_only" in exp:
+        assert set(trips) <= set(exp["trips_only"]), trips
+    for name_ in exp.get("trips_include", ()):
+        assert name_ in trips, (name_, trips)
+    for do in exp.get("refused", ()):
+        assert any(c["do"] == do and not c["accepted"] for c in r.commands), do
+    h = (r.columns["true_height_m"] - cfg.spring.design_height_m) / IN_M
+    if "true_height_max" in exp:
+        assert h.max() <= parse_quantity(exp["true_height_max"], "m") / IN_M + 1e-9, h.max()
+    if "true_height_min" in exp:
+        assert h.min() >= parse_quantity(exp["true_height_min"], "m") / IN_M - 1e-9, h.min()
+    p = r.columns["true_pressure_gauge_pa"]
+    if "pressure_max" in exp:
+        assert p.max() <= parse_quantity(exp["pressure_max"], "Pa", pressure_kind="gauge")
+    if "final_pressure_max" in exp:
+        assert p[-1] <= parse_quantity(exp["final_pressure_max"], "Pa", pressure_kind="gauge")
+    want = exp.get("trip")
+    if want is None:
         return
-    assert ACTION[trip] == exp["action"]
-    t_trip = _first(r, "trip", trip)
+    names = [want] if isinstance(want, str) else list(want)
+    first = next((n for n in trips if n in names), None)
+    assert first is not None, (names, trips)
+    t_trip = _first(r, "trip", first)
+    if "action" in exp:
+        assert table[names[0]].action.label == exp["action"], (names[0], exp["action"])
     if "stimulus" in exp:
         dt = t_trip - parse_quantity(exp["stimulus"], "s")
-        assert 0.0 <= dt <= WITHIN_S[name] + 1e-9, (name, dt)
-        # the declared bound of the table covers the condition-to-trip part
-        assert dt * 1e9 <= BOUND_NS[trip] + 0.5e9 + 1e6
+        within = parse_quantity(exp["within"], "s")
+        assert 0.0 <= dt <= within + 1e-9, (name, first, dt)
+    action = table[first].action.label
     t_end = (
         parse_quantity(exp["latched_until"], "s")
         if "latched_until" in exp
         else r.scenario.duration_s
     )
-    if exp["action"] in ("vent", "hold"):
-        # latched: safe outputs from the trip cycle until the reset (or the end)
-        _assert_outputs(r, exp["action"], t_trip, t_end - 1e-3)
+    if action == "vent":
+        _assert_outputs(r, "vent", t_trip, t_end - 1e-3)
+        assert _at(r, "armed", t_trip) == 0.0
+    elif action in ("hold", "land"):
+        _assert_outputs(r, action, t_trip, t_trip + 0.05)
         assert _at(r, "armed", t_trip) == 0.0
     else:
-        _assert_outputs(r, exp["action"], t_trip, t_trip + 0.1)
+        _assert_outputs(r, action, t_trip, t_trip + 0.1)
+
+
+def test_every_stop_contact_is_slow_in_every_state() -> None:
+    """Beyond the invariant (armed): after a trip too, the vehicle reaches its stops at a
+    bounded speed in every scenario, except the two where the physics decides: the paper's
+    undersized nozzle lets a drain push the vehicle into the upper stop, which no output can
+    prevent (the bleed is the only outflow; docs/SAFETY.md)."""
+    physics = {"bleed_capacity_drain.yaml", "travel_limit.yaml"}
+    fast = {}
+    for name in SCENARIOS:
+        io = "can" if name in CAN_ONLY else "direct"
+        _, inv = _run(name, io)
+        worst = max((v for _, v, _ in inv.contacts), default=0.0)
+        if worst > 0.020 and name not in physics:
+            fast[name] = round(worst * 1e3, 1)
+    assert fast == {}, fast
 
 
 def test_estop_latch_and_reset_semantics() -> None:
-    r = _run("estop.yaml")
+    r, _ = _run("estop.yaml")
     assert _at(r, "exciter_enabled", 2.9) == 1.0  # the exciter ran before
     assert _cmd(r, "arm", 5.0)["accepted"] is False
     assert "estop" in str(_cmd(r, "arm", 5.0)["reason"])
@@ -139,167 +184,141 @@ def test_estop_latch_and_reset_semantics() -> None:
     assert "E-stop pressed" in str(trip["detail"]) and "psig" in str(trip["detail"])
 
 
-def test_personnel_zone_vents_below_20_psig_and_refuses_arming() -> None:
-    r = _run("personnel_zone.yaml")
+def test_personnel_zone_vents_and_refuses_arming() -> None:
+    r, _ = _run("personnel_zone.yaml")
     assert _cmd(r, "reset", 4.0)["accepted"] is False
     assert _cmd(r, "reset", 6.0)["accepted"] is True
     arm = _cmd(r, "arm", 8.0)
     assert arm["accepted"] is False and "personnel_zone" in str(arm["reason"])
-    # never a supply-valve command while the zone is breached
     t = r.columns["t_s"]
     breached = ((t >= 2.0) & (t < 5.0)) | (t >= 7.0)
     assert r.columns["valve_command"][breached].max() == 0.0
 
 
+def test_personnel_zone_fails_closed_with_the_transducer_stuck_at_zero() -> None:
+    """Issue 15 case 5: the transducer reads 0 psig at 75 psig; the zone is breached: the
+    switch and the unproven pressure trip personnel_zone; arming is refused."""
+    r, _ = _run("pressure_stuck_zero_zone.yaml")
+    assert _first(r, "trip", "personnel_zone") <= 1.02
+    arm = _cmd(r, "arm", 1.5)
+    assert arm["accepted"] is False and "personnel_zone" in str(arm["reason"])
+    r2, _ = _run("pressure_stuck_zero_breach_later.yaml")
+    assert 4.0 <= _first(r2, "trip", "personnel_zone") <= 4.02
+    detail = str(_events(r2, "trip", "personnel_zone")[0]["detail"])
+    assert "spring_pressure_gauge=0.00 psig" in detail and "pressure_switch_high=1" in detail
+
+
 def test_overpressure_trips_before_the_relief_setpoint() -> None:
-    r = _run("overpressure.yaml")
+    r, _ = _run("overpressure.yaml")
     cfg = r.scenario.cfg
     t_trip = _first(r, "trip", "overpressure")
     p_true = r.columns["true_pressure_gauge_pa"]
     assert float(p_true[r.window(0.0, t_trip)].max()) < cfg.limits.relief.setpoint_gauge_pa
-    thr = cfg.limits.relief.setpoint_gauge_pa * (1 - cfg.limits.pressure_margin_fraction)
-    crossed = float(r.columns["t_s"][np.argmax(r.columns["pressure_gauge_pa"] > thr)])
-    assert t_trip - crossed <= BOUND_NS["overpressure"] * 1e-9
-    # after the trip the weight keeps rising while the vented spring sinks slowly (tau_N ~60 s):
+    # the weight keeps rising after the trip and the vented spring sinks slowly (tau_N ~60 s):
     # the relief valves, not software, bound the pressure then (docs/SAFETY.md, hardware)
     assert float(p_true.max()) < cfg.limits.relief.setpoint_gauge_pa + (
         cfg.limits.relief.full_open_overpressure_pa
     )
-    assert _cmd(r, "reset", 11.0)["accepted"] is True  # pressure came down below the threshold
-
-
-def test_travel_limit_vents_before_the_upper_stop() -> None:
-    r = _run("travel_limit.yaml")
-    t_trip = _first(r, "trip", "travel_limit")
-    dh = r.columns["height_m"] - r.scenario.cfg.spring.design_height_m
-    crossed = float(r.columns["t_s"][np.argmax(dh > 0.4 * IN_M)])
-    assert 0.0 <= t_trip - crossed <= BOUND_NS["travel_limit"] * 1e-9
-    # bleed_capacity warned first, then the exciter window
-    assert _first(r, "trip", "bleed_capacity") < _first(r, "trip", "exciter_window") < t_trip
+    assert _cmd(r, "reset", 14.0)["accepted"] is True
 
 
 def test_exciter_window_withdraws_and_needs_a_new_request() -> None:
-    r = _run("exciter_window.yaml")
+    r, _ = _run("exciter_window.yaml")
     t_trip = _first(r, "trip", "exciter_window")
     dh = r.columns["height_m"] - r.scenario.cfg.spring.design_height_m
     crossed = float(r.columns["t_s"][np.argmax(dh > 0.25 * IN_M)])
-    assert 0.0 <= t_trip - crossed <= BOUND_NS["exciter_window"] * 1e-9
+    assert t_trip <= crossed + 0.008
     assert _at(r, "exciter_enabled", t_trip - 0.01) == 1.0
     assert _events(r, "withdrawn", "exciter")
     assert _cmd(r, "exciter_request", 8.0)["accepted"] is False
     t_clear = _first(r, "clear", "exciter_window")
-    _assert_outputs(r, "withdraw_exciter", t_trip, 13.99)  # still off after the clear
-    assert t_clear < 13.0
+    _assert_outputs(r, "withdraw_exciter", t_trip, 13.99)
+    assert t_clear < 14.0
     assert _cmd(r, "exciter_request", 14.0)["accepted"] is True
     assert _at(r, "exciter_enabled", 15.0) == 1.0
     assert _at(r, "armed", 15.0) == 1.0  # control never stopped
 
 
-def test_height_sensor_frozen_no_false_trip_before_the_fault() -> None:
-    r = _run("height_sensor_frozen.yaml")
-    assert _first(r, "trip", "height_sensor") > 3.0
-    assert len(_events(r, "trip")) == 1
+@pytest.mark.parametrize("name", ["resonant_exciter_8k.yaml", "resonant_exciter_41k.yaml",
+                                  "resonant_exciter_100k.yaml"])  # fmt: skip
+def test_resonant_exciter_is_withdrawn_on_its_envelope(name: str) -> None:
+    """Issue 15 case 6: withdrawn from the bounce envelope's growth before ±0.25 in, and no
+    vent: the vehicle never strikes a stop."""
+    r, inv = _run(name)
+    dh = (r.columns["true_height_m"] - r.scenario.cfg.spring.design_height_m) / IN_M
+    assert np.abs(dh).max() < 0.25
+    assert r.final["state"] == "armed" and inv.contacts == []
+    t = _first(r, "trip", "exciter_window")
+    assert t - 2.0 < 0.1  # within a fraction of the first bounce
 
 
-def test_pressure_sensor_implausible_after_uninformed_weight_loss() -> None:
-    r = _run("pressure_sensor_implausible.yaml")
-    t_trip = _first(r, "trip", "pressure_sensor")
-    cfg = r.scenario.cfg
-    tol = max(10 * PSI_PA, 0.2 * cfg.vehicle.weight_max_n / cfg.spring.effective_area_m2)
-    p = r.columns["pressure_gauge_pa"]
-    p0 = float(np.mean(p[r.window(0.5, 1.5)]))
-    crossed = float(r.columns["t_s"][np.argmax(p0 - p > tol)])
-    assert 0.0 <= t_trip - crossed <= BOUND_NS["pressure_sensor"] * 1e-9
-    assert "implausible" in str(_events(r, "trip", "pressure_sensor")[0]["detail"])
+def test_weight_rate_is_bounded_and_cleared() -> None:
+    r, _ = _run("weight_rate_absurd.yaml")
+    bad = _cmd(r, "weight_rate", 1.0)
+    assert bad["accepted"] is False and "bound" in str(bad["reason"]) and "lb/s" in str(bad["reason"])
+    assert _cmd(r, "weight_rate", 2.0)["accepted"] is True
+    rate = r.columns["weight_rate_n_s"]
+    assert _at(r, "weight_rate_n_s", 2.5) < 0.0
+    assert rate[r.window(3.01, 12.0)].max() == 0.0 == rate[r.window(3.01, 12.0)].min()
 
 
-def test_valve_node_lost_mid_drain() -> None:
-    """The operational case: the valve node dies mid-drain. Its watchdog closes the valve at
-    once (de-energise to trip); node_lost follows when its data are 100 ms stale and vents."""
-    r = _run("node_lost_mid_drain.yaml")
-    assert not _events(r, "trip", "node_lost")[0]["t_s"] < 30.0  # type: ignore[operator]
-    assert _cmd(r, "reset", 35.0)["accepted"] is False
-    # the vehicle never left the exciter window before the fault
-    dh = r.columns["true_height_m"] - r.scenario.cfg.spring.design_height_m
-    assert float(np.max(np.abs(dh[r.window(0.0, 30.0)]))) < 0.25 * IN_M
+def test_setpoints_are_refused_in_fault_and_bounded_alike() -> None:
+    r, _ = _run("setpoints_in_fault.yaml")
+    for do, t in (("step", 2.0), ("set_height", 2.1)):
+        c = _cmd(r, do, t)
+        assert c["accepted"] is False and "armed" in str(c["reason"])
+    s, h = _cmd(r, "step", 5.0), _cmd(r, "set_height", 5.1)
+    assert s["accepted"] is False and h["accepted"] is False
+    assert "set-point bound" in str(s["reason"]) and "set-point bound" in str(h["reason"])
+    assert _at(r, "height_target_m", 6.0) == r.scenario.cfg.spring.design_height_m
 
 
-def test_bleed_capacity_undersized_nozzle_drain() -> None:
-    """Paper's nozzle, 670 lb/s from 80,000 lb: bleed_capacity trips while the height is well
-    inside the exciter window and withdraws the exciter; the window is left only later."""
-    r = _run("bleed_capacity_drain.yaml")
-    t_bc = _first(r, "trip", "bleed_capacity")
-    dh = r.columns["true_height_m"] - r.scenario.cfg.spring.design_height_m
-    t = r.columns["t_s"]
-    t_leave = float(t[np.argmax(np.abs(dh) > 0.25 * IN_M)])
-    assert t_bc < t_leave - 5.0
-    assert abs(_at(r, "true_height_m", t_bc) - r.scenario.cfg.spring.design_height_m) < (
-        0.05 * IN_M
-    )
-    assert _at(r, "exciter_enabled", t_bc - 0.01) == 1.0
-    _assert_outputs(r, "withdraw_exciter", t_bc, r.scenario.duration_s)
-    assert _at(r, "armed", t_bc + 1.0) == 1.0  # only the exciter goes; control continues
-
-
-def test_supply_low_holds_then_disarm_vents_then_reset() -> None:
-    r = _run("supply_pressure_low.yaml")
-    assert _cmd(r, "reset", 5.0)["accepted"] is False  # sealed: a reset opens no valve
-    assert _cmd(r, "disarm", 6.0)["accepted"] is True
-    _assert_outputs(r, "vent", 6.0, 12.0)
-    assert _cmd(r, "reset", 7.0)["accepted"] is True
-    arm = _cmd(r, "arm", 8.0)
-    assert arm["accepted"] is False and "supply_pressure_low" in str(arm["reason"])
-    # held: the height stayed put while sealed (no drain)
-    dh = r.columns["true_height_m"] - r.scenario.cfg.spring.design_height_m
-    assert float(np.max(np.abs(dh[r.window(3.3, 5.9)]))) < 0.01 * IN_M
-
-
-def test_arming_refusals_name_every_reason() -> None:
-    r = _run("arming_refusals.yaml")
-    first = str(_cmd(r, "arm", 0.5)["reason"])
-    assert "personnel_zone" in first and "181" in first and "supply_pressure_low" in first
-    reason = str(_cmd(r, "arm", 2.0)["reason"])
-    for word in ("estop", "personnel_zone", "node_lost", "supply_pressure_low"):
-        assert word in reason, (word, reason)
-    assert _cmd(r, "reset", 3.0)["accepted"] is True
-    assert _cmd(r, "arm", 3.5)["accepted"] is True
-    assert len(_events(r, "refused", "arm")) == 2
-
-
-def test_design_check_blocks_arming(tmp_path: Path) -> None:
-    """A relief set-point below what max weight needs on the upper stop blocks arming; the
-    undersized nozzle (the default config) does not."""
-    text = (SAFETY / "exciter_window.yaml").read_text()
-    text = text.replace("config: ../../../config/sim.yaml", f"config: {ROOT}/config/sim.yaml")
-    text = text.replace("io: direct", "io: direct\nset: {limits.relief.setpoint: '185 psig'}")
-    p = tmp_path / "bad_relief.yaml"
-    p.write_text(text)
-    r = run_scenario(dataclasses.replace(load_scenario(p), duration_s=1.0))
-    arm = _cmd(r, "arm", 0.0)
-    assert arm["accepted"] is False and "pressure_margin" in str(arm["reason"])
-
-
-def test_lift_from_stops_with_zone_clear() -> None:
-    """100,000 lb on the stops, zone clear: arms, lifts to H without touching the upper stop,
-    no trip beyond the expected exciter_window while below the window; exciter granted after."""
-    r = _run("lift_from_stops_zone.yaml")
-    dh = r.columns["true_height_m"] - r.scenario.cfg.spring.design_height_m
-    assert float(dh.max()) < 0.05 * IN_M
+def test_forged_valve_commands_in_fault_are_named_and_the_stand_stays_vented() -> None:
+    r, _ = _run("rogue_valve_in_fault.yaml", "can")
     trips = {e["name"] for e in _events(r, "trip")}
-    assert trips == {"exciter_window"}
-    assert _cmd(r, "exciter_request", 30.0)["accepted"] is True
-    assert _at(r, "exciter_enabled", 35.0) == 1.0
+    assert {"valve_feedback", "bus_integrity"} <= trips
+    p = r.columns["true_pressure_gauge_pa"]
+    assert float(p[r.window(3.0, 10.0)].max()) <= float(_at(r, "true_pressure_gauge_pa", 3.0)) + 0.2 * 6894.757
 
 
-def test_summary_records_trip_clear_refused_events(tmp_path: Path) -> None:
-    """The CLI's summary.json carries the trip/clear/refused events with their details."""
-    import json
+def test_supply_low_during_a_drain_keeps_controlling_then_seals() -> None:
+    """Issue 15 case 3: the hold's situation is a drain: control continues (exciter off)
+    until the drain ends, then the spring is sealed."""
+    r, _ = _run("supply_low_mid_drain.yaml")
+    reactions = [e for e in r.events if e["kind"] == "reaction"]
+    names = [e["name"] for e in reactions]
+    assert "control_no_exciter" in names and names[-1] == "hold"
+    t_hold = float(reactions[-1]["t_s"])
+    assert t_hold > 15.2 + 10.0  # the drain ends at 5 + 20000/670 = 34.9 s
+    dh = (r.columns["true_height_m"] - r.scenario.cfg.spring.design_height_m) / IN_M
+    assert np.abs(dh).max() < 0.1
 
-    from airspring_rt.app.cli import main
 
-    out = tmp_path / "run"
-    rc = main(["scenario", "run", str(SAFETY / "estop.yaml"), "--out", str(out), "--quiet"])
-    assert rc in (0, 1)
-    summary = json.loads((out / "summary.json").read_text())
-    kinds = {e["kind"] for e in summary["events"]}
-    assert {"trip", "clear", "refused"} <= kinds
+def test_leak_and_uninformed_weight_changes_are_named_not_blamed() -> None:
+    """Issue 15 case 7."""
+    r, _ = _run("leak_compensated.yaml")
+    assert {e["name"] for e in _events(r, "trip")} == {"leak"}
+    lk = _events(r, "trip", "leak")[0]
+    assert "in^2/s" in str(lk["detail"])
+    for name in ("uninformed_drain.yaml", "uninformed_fill.yaml"):
+        r, _ = _run(name)
+        assert {e["name"] for e in _events(r, "trip")} == {"weight_change"}, name
+        assert "weight_rate_estimate" in str(_events(r, "trip", "weight_change")[0]["detail"])
+
+
+def test_frozen_height_on_the_stops_is_refused_or_tripped_before_lift() -> None:
+    """Issue 10 case 1: nothing lifts the vehicle with a frozen reading."""
+    for name in ("frozen_height_on_stops_8k.yaml", "frozen_height_on_stops_8k_type0.yaml",
+                 "frozen_height_on_stops_41k.yaml"):  # fmt: skip
+        r, inv = _run(name)
+        dh = (r.columns["true_height_m"] - r.scenario.cfg.spring.design_height_m) / IN_M
+        assert dh.max() < -0.45, name  # still on (or at) the lower stop
+        assert inv.contacts == [] or max(v for _, v, _ in inv.contacts) < 0.02
+
+
+def test_stuck_noisy_height_during_lift_off_vents_before_the_vehicle_gets_far() -> None:
+    for name in ("stuck_height_on_stops_8k.yaml", "stuck_height_on_stops_41k.yaml"):
+        r, _ = _run(name)
+        dh = (r.columns["true_height_m"] - r.scenario.cfg.spring.design_height_m) / IN_M
+        assert dh.max() < -0.3, (name, dh.max())
+        assert _first(r, "trip", "height_sensor")

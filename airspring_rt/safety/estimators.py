@@ -85,7 +85,8 @@ class Derived:
     pressure_stuck_cycles: int = 0
     switch_disagree_ns: int = -1  # since when the pressure switch and transducer disagree
     # gas law
-    gas_ratio: float = 0.0
+    gas_ratio: float = 0.0  # short window
+    gas_ratio_long: float = 0.0
     gas_residual_m: float = 0.0
     leak_m2_s: float = 0.0
     temperature_k: float = math.nan
@@ -285,6 +286,7 @@ class Estimators:
             self.gas.reset()
         g = self.gas
         d.gas_ratio = g.ratio
+        d.gas_ratio_long = g.ratio_long
         d.gas_residual_m = g.residual_height_m(d.dh_m) if g.ready else 0.0
         d.leak_m2_s = g.leak_coefficient_m2_s()
         d.temperature_k = g.temperature_k

@@ -47,6 +47,9 @@ from airspring_rt.safety.params import SafetyParams
 MASS_TAU_S = 20.0
 #: Time constant of the unexplained-outflow (leak) estimate.
 LEAK_TAU_S = 8.0
+#: The long window, in short windows: slow faults (a stuck pressure reading during a drain)
+#: accumulate there while the noise floor does not.
+LONG_WINDOWS = 4
 
 
 class GasObserver:
@@ -57,16 +60,16 @@ class GasObserver:
         self.p = p
         n = p.gas_window_cycles
         self._n = n
-        self._e = [0.0] * n  # one-step innovations, ln p
-        self._a = [0.0] * n  # gross flow activity, ln p units
-        self._b = [0.0] * n  # net flow activity, ln p units
-        self._f = [0.0] * n  # net modelled change, ln p units (γ ṁ dt / M)
+        self._nl = LONG_WINDOWS * n
+        # cumulative sums, and rings of their past values (the windows are differences)
+        self._ce = self._ca = self._cb = self._cf = 0.0
+        size = self._nl + 1
+        self._re = [0.0] * size  # one-step innovations, ln p
+        self._ra = [0.0] * size  # gross flow activity, ln p units
+        self._rb = [0.0] * size  # net flow activity, ln p units
+        self._rf = [0.0] * size  # net modelled change, ln p units (γ ṁ dt / M)
         self._i = 0
         self._count = 0
-        self._sum_e = 0.0
-        self._sum_a = 0.0
-        self._sum_b = 0.0
-        self._sum_f = 0.0
         self._ln_p = math.nan
         self._ln_v = math.nan
         self._p_abs = math.nan
@@ -78,6 +81,8 @@ class GasObserver:
         self.outflow_kg_s = 0.0
         self.residual = 0.0  # Σ e over the window (ln p)
         self.tolerance = math.inf
+        self.residual_long = 0.0  # the same over LONG_WINDOWS windows (slow faults)
+        self.tolerance_long = math.inf
         self.net_prediction = 0.0  # Σ γ ṁ dt / M over the window (ln p)
         self.measured_change = 0.0  # Δ ln p over the window at constant measured volume
         self.ready = False  # the window is full of consistent samples
@@ -86,8 +91,16 @@ class GasObserver:
 
     @property
     def ratio(self) -> float:
-        """|residual| / tolerance: above 1 the measurements disagree with eq. (4)."""
+        """|residual| / tolerance over the window: above 1 the measurements disagree with
+        eq. (4)."""
         return abs(self.residual) / self.tolerance if self.ready else 0.0
+
+    @property
+    def ratio_long(self) -> float:
+        """The same over the long window (0 until it has filled)."""
+        if self._count <= self._nl:
+            return 0.0
+        return abs(self.residual_long) / self.tolerance_long
 
     def residual_height_m(self, dh_m: float) -> float:
         """The residual as the height change it stands for (V = V_H + A_W Δh)."""
@@ -108,9 +121,7 @@ class GasObserver:
         """Forget the window (a reading went invalid); the leak estimate is kept."""
         self._count = 0
         self._i = 0
-        self._sum_e = self._sum_a = self._sum_b = self._sum_f = 0.0
-        for k in range(self._n):
-            self._e[k] = self._a[k] = self._b[k] = self._f[k] = 0.0
+        self._ce = self._ca = self._cb = self._cf = 0.0
         self._ln_p = math.nan
         self.ready = False
         self.residual = 0.0
@@ -163,24 +174,37 @@ class GasObserver:
         e = ln_p - self._ln_p - f + g * (ln_v - self._ln_v)
         a = g * (abs(w_in) + abs(w_out)) * dt_s / m
         b = g * abs(w_in - w_out) * dt_s / m
-        # window sums (ring buffers)
+        # window sums: differences of the cumulative sums (rings of their past values)
+        self._ce += e
+        self._ca += a
+        self._cb += b
+        self._cf += f
+        size = self._nl + 1
         i = self._i
-        self._sum_e += e - self._e[i]
-        self._sum_a += a - self._a[i]
-        self._sum_b += b - self._b[i]
-        self._sum_f += f - self._f[i]
-        self._e[i], self._a[i], self._b[i], self._f[i] = e, a, b, f
-        self._i = (i + 1) % self._n
-        if self._count < self._n:
+        self._re[i], self._ra[i], self._rb[i], self._rf[i] = self._ce, self._ca, self._cb, self._cf
+        self._i = (i + 1) % size
+        if self._count <= self._nl:
             self._count += 1
-        self.ready = self._count >= self._n
-        self.residual = self._sum_e
-        self.net_prediction = self._sum_f
+        self.ready = self._count > self._n
+        floor = g * p.volume_slope_m2 * p.gas_floor_m / v
+        if self.ready:
+            j = (i - self._n) % size
+            self.residual = self._ce - self._re[j]
+            self.net_prediction = self._cf - self._rf[j]
+            self.tolerance = (
+                floor + p.gas_k_rel * (self._cb - self._rb[j])
+                + p.gas_k_gross * (self._ca - self._ra[j])
+            )  # fmt: skip
+            if self._count > self._nl:
+                k = (i - self._nl) % size
+                self.residual_long = self._ce - self._re[k]
+                self.tolerance_long = (
+                    floor + p.gas_k_rel * (self._cb - self._rb[k])
+                    + p.gas_k_gross * (self._ca - self._ra[k])
+                )  # fmt: skip
         # Δ ln p over the window if the measured volume did not change (on a stop): the
         # lift-off check compares it with the constant-volume prediction
-        self.measured_change = self._sum_e + self._sum_f
-        floor = g * p.volume_slope_m2 * p.gas_floor_m / v
-        self.tolerance = floor + p.gas_k_rel * self._sum_b + p.gas_k_gross * self._sum_a
+        self.measured_change = self.residual + self.net_prediction
         # mass: the flows, pulled slowly to the isentrope through the measured state
         m_new = m + dm
         m_meas = v * (p_abs / self._k_gas) ** (1.0 / g)

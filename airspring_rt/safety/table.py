@@ -26,6 +26,10 @@ from airspring_rt.safety.estimators import Derived
 from airspring_rt.safety.params import SafetyParams
 
 Predicate = Callable[[Measurements, Derived, SafetyParams], bool]
+
+#: The gas law alone (no force-balance evidence) vents beyond this many tolerances: a sudden
+#: leak of 1.33 K_N (the paper's nozzle, 2e-4 in²/s) reaches 2.2 before it is learnt.
+GAS_ALONE_RATIO = 4.0
 Values = Callable[[Measurements, Derived, SafetyParams], tuple[tuple[str, float], ...]]
 
 
@@ -132,13 +136,13 @@ def _pressure_sensor(m: Measurements, d: Derived, p: SafetyParams) -> bool:
 def _gas_balance(m: Measurements, d: Derived, p: SafetyParams) -> bool:
     """The gas law disagrees with the readings *and* the spring force moves as no announced
     weight change explains (a volume or pressure change the readings do not show); or the gas
-    law disagrees by twice its tolerance. A leak alone disagrees with the gas law but leaves
+    law disagrees by GAS_ALONE_RATIO times its tolerance. A leak alone disagrees with the gas law but leaves
     the force balance still (the loop holds the vehicle): it is learnt and named ``leak``; an
     uninformed weight change alone moves the force balance with the gas law consistent: it is
     named ``weight_change``."""
-    if d.gas_ratio > 2.0:
+    if d.gas_ratio > GAS_ALONE_RATIO:
         return True
-    if d.gas_ratio <= 1.0 or math.isnan(d.weight_est_n):
+    if max(d.gas_ratio, d.gas_ratio_long) <= 1.0 or math.isnan(d.weight_est_n):
         return False
     return abs(d.weight_rate_est_n_s - d.weight_rate_cmd_n_s) > 0.5 * p.weight_rate_warn_n_s
 
@@ -295,6 +299,7 @@ def _v_gas(m: Measurements, d: Derived, p: SafetyParams) -> V:
     return (
         ("gas_residual_m", d.gas_residual_m),
         ("residual_over_tolerance", d.gas_ratio),
+        ("long_residual_over_tolerance", d.gas_ratio_long),
         ("dh_m", d.dh_m),
         ("spring_pressure_gauge_pa", m.spring_pressure_gauge_pa),
         ("valve_position", m.valve_position),
@@ -514,9 +519,11 @@ def build_table(p: SafetyParams) -> tuple[Interlock, ...]:
             name="gas_balance", predicate=_gas_balance, action=_A.VENT, clear=_C.ON_RESET,
             scope=_S.ALWAYS, arming=_R.BLOCKS, debounce_ns=100 * ms, trusts_control=False,
             bound_ns=round(p.gas_window_cycles * per) + 100 * ms, values=_v_gas,
-            condition="the eq.-(4) residual over gas_window beyond its tolerance (floor, net and "
-            "gross flow parts: the observer) while the force-balance weight moves more than "
-            "half weight_rate_warn from the announced rate; or beyond twice its tolerance",
+            condition="the eq.-(4) residual over gas_window (or over four of them) beyond its "
+            "tolerance (floor, net and gross flow parts: the observer) while the force-balance "
+            "weight moves more than half weight_rate_warn from the announced rate; or over "
+            "gas_window beyond four times its tolerance (a leak appearing at once of up to ≈2 K_N "
+            "stays below that: it is learnt and named leak)",
             reason="pressure, height and the valve and bleed flows disagree with the gas law: "
             "a height or pressure reading is wrong, or air goes where no model knows; venting",
             why="one of the readings the loop or the personnel rules depend on is lying and "

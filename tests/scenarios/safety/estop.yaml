@@ -13,4 +13,4 @@ timeline:
   - {at: "7 s", do: input, name: estop, value: released}   # released: still latched
   - {at: "8 s", do: reset}                                 # accepted: disarmed, nothing moves
   - {at: "10 s", do: arm}                                  # the operator arms again
-expect: {trip: estop, stimulus: "3 s", action: vent, latched_until: "8 s", final_state: armed}
+expect: {trip: estop, stimulus: "3 s", within: "0.008 s", action: vent, latched_until: "8 s", final_state: armed}

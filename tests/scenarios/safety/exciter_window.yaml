@@ -11,4 +11,4 @@ timeline:
   - {at: "8 s", do: exciter_request}          # refused: outside the window
   - {at: "9 s", do: set_height, value: "0 in"}
   - {at: "14 s", do: exciter_request}         # granted again
-expect: {trip: exciter_window, action: withdraw_exciter, final_state: armed}
+expect: {trip: exciter_window, action: damp, final_state: armed}

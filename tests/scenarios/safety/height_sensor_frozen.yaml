@@ -8,4 +8,4 @@ timeline:
   - {at: "0 s", do: arm}
   - {at: "3 s", do: fault, name: height_sensor_frozen}
   - {at: "3 s", do: step, value: "0.1 in"}
-expect: {trip: height_sensor, stimulus: "3 s", action: vent, final_state: fault}
+expect: {trip: height_sensor, stimulus: "3 s", within: "0.6 s", action: vent, final_state: fault}

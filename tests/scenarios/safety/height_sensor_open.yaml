@@ -10,4 +10,4 @@ timeline:
   - {at: "4 s", do: reset}                      # refused: still open
   - {at: "5 s", do: clear_fault, name: height_sensor_open}
   - {at: "6 s", do: reset}
-expect: {trip: height_sensor, stimulus: "3 s", action: vent, latched_until: "6 s", final_state: disarmed}
+expect: {trip: height_sensor, stimulus: "3 s", within: "0.016 s", action: vent, latched_until: "6 s", final_state: disarmed}

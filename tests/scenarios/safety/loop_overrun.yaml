@@ -9,4 +9,4 @@ timeline:
   - {at: "3 s", do: stall, duration: "150 ms"}
   - {at: "5 s", do: reset}                     # accepted: the gap is over, outputs vented
   - {at: "6 s", do: arm}
-expect: {trip: loop_overrun, stimulus: "3 s", action: vent, latched_until: "5 s", final_state: armed}
+expect: {trip: loop_overrun, stimulus: "3 s", within: "0.158 s", action: vent, latched_until: "5 s", final_state: armed}

@@ -11,4 +11,4 @@ timeline:
   - {at: "5 s", do: weight_ramp, rate: "670 lb/s", to: "20000 lb"}
   - {at: "30 s", do: fault, name: valve_node_silent}
   - {at: "35 s", do: reset}     # refused: the node is still silent
-expect: {trip: node_lost, stimulus: "30 s", action: vent, final_state: fault}
+expect: {trip: node_lost, stimulus: "30 s", within: "0.108 s", action: vent, final_state: fault}

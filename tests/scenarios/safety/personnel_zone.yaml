@@ -12,4 +12,4 @@ timeline:
   - {at: "6 s", do: reset}
   - {at: "7 s", do: input, name: personnel_zone, value: breached}
   - {at: "8 s", do: arm}                                         # refused: zone not clear
-expect: {trip: personnel_zone, stimulus: "2 s", action: vent, latched_until: "6 s", final_state: fault}
+expect: {trip: personnel_zone, stimulus: "2 s", within: "0.008 s", action: vent, latched_until: "6 s", final_state: fault}

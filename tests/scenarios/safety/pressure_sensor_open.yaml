@@ -9,4 +9,4 @@ timeline:
   - {at: "3 s", do: fault, name: pressure_sensor_open}
   - {at: "5 s", do: clear_fault, name: pressure_sensor_open}
   - {at: "6 s", do: reset}
-expect: {trip: pressure_sensor, stimulus: "3 s", action: vent, latched_until: "6 s", final_state: disarmed}
+expect: {trip: pressure_sensor, stimulus: "3 s", within: "0.016 s", action: vent, latched_until: "6 s", final_state: disarmed}

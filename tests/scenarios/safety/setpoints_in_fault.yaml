@@ -14,4 +14,4 @@ timeline:
   - {at: "4.5 s", do: arm}                           # the vehicle is landing: from the stops
   - {at: "5 s", do: step, value: "0.4 in"}          # refused: beyond the set-point bound
   - {at: "5.1 s", do: set_height, value: "0.4 in"}  # refused: the same bound
-expect: {trip: estop, action: vent, final_state: armed, refused: [step, set_height]}
+expect: {trip: estop, stimulus: "1 s", within: "0.008 s", action: vent, latched_until: "4 s", final_state: armed, refused: [step, set_height]}

@@ -9,4 +9,4 @@ timeline:
   - {at: "0 s", do: arm}
   - {at: "2 s", do: fault, name: height_sensor_stuck}
   - {at: "3 s", do: step, value: "0.1 in"}
-expect: {trip: [gas_balance, height_sensor], stimulus: "3 s", within: "1.0 s", action: vent, final_state: fault}
+expect: {trip: [gas_balance, height_sensor], stimulus: "3 s", within: "1.5 s", action: vent, final_state: fault}

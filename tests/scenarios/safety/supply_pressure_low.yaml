@@ -11,4 +11,4 @@ timeline:
   - {at: "6 s", do: disarm}     # vents; stays latched
   - {at: "7 s", do: reset}      # accepted: disarmed
   - {at: "8 s", do: arm}        # refused: supply still low
-expect: {trip: supply_pressure_low, stimulus: "3 s", action: hold, latched_until: "6 s", final_state: disarmed}
+expect: {trip: supply_pressure_low, stimulus: "3 s", within: "0.208 s", action: hold, latched_until: "6 s", final_state: disarmed}

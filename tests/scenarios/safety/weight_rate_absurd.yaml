@@ -12,4 +12,4 @@ timeline:
   - {at: "4 s", do: input, name: estop, value: released}
   - {at: "5 s", do: reset}
   - {at: "6 s", do: arm}
-expect: {trip: estop, action: vent, final_state: armed, refused: [weight_rate]}
+expect: {trip: estop, stimulus: "3 s", within: "0.008 s", action: vent, latched_until: "5 s", final_state: armed, refused: [weight_rate]}
