@@ -448,11 +448,14 @@ class SafetyConfig:
         default=2,
     )
     alive_anomalies_max: int = count(
-        "alive_anomalies_max", 0, 100000, "alive-counter skips and repeats per window",
+        "alive_anomalies_max", 0, 100000,
+        "alive-counter skips and repeats per window beyond the frames rejected (a frame lost "
+        "to a bad CRC explains the skip after it)",
         default=10,
     )
     node_rx_errors_max: int = count(
-        "node_rx_errors_max", 0, 100000, "frames the nodes rejected per window", default=10
+        "node_rx_errors_max", 0, 100000, "frames the nodes rejected per window (CRC, counter)",
+        default=50,
     )
     exciter_window_hysteresis_m: float = q(
         "exciter_window_hysteresis", "m", "0 in", "0.2 in",

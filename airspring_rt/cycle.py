@@ -301,14 +301,14 @@ class ControlCycle:
                 self._ctl = None
             return CommandResult(cmd, True, f"mode {cmd.mode.value}")
         if k in (CommandKind.SET_HEIGHT, CommandKind.STEP):
-            if sup.state is not State.ARMED:
-                return self._refuse(
-                    cmd, f"height commands need the stand armed (state {sup.state.value})", events
-                )
             new = cmd.value if k is CommandKind.SET_HEIGHT else self._target_m + cmd.value
             why = self.bounds.check_setpoint(new, self._target_m)
             if why:
                 return self._refuse(cmd, why, events)
+            if sup.state is not State.ARMED:
+                return self._refuse(
+                    cmd, f"height commands need the stand armed (state {sup.state.value})", events
+                )
             self._target_m = new
             self._steady_since_ns = now_ns
             if self._ctl is not None:

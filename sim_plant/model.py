@@ -60,9 +60,10 @@ Stops: one-sided contacts at Δh = ±stop_travel, F = k δ + c(δ) δ̇ clipped 
 sticky pull when separating), so the vehicle can rest on either stop. The damping builds up
 linearly over the first ``stop_damping_ramp_m`` (0.1 mm) of penetration, c(δ) = c min(1,
 δ/0.1 mm), so that the contact force is continuous at touch-down (Kelvin–Voigt would jump by c·v).
-With the config's 2e5 lbf/in the contact mode is √(k/m) = 98 rad/s (15.6 Hz) on 8,000 lb and
-28 rad/s on 100,000 lb, and 400 lbf·s/in is ζ ≈ 0.10 and 0.03 of critical there; the static
-penetration W/k is 0.04 in at 8,000 lb and 0.5 in at 100,000 lb.
+With the config's 2e6 lbf/in the contact mode is √(k/m) = 311 rad/s (49 Hz) on 8,000 lb,
+136 rad/s on 41,500 lb and 88 rad/s (14 Hz) on 100,000 lb, and 4,000 lbf·s/in is ζ ≈ 0.31 and
+0.09 of critical on 8,000 and 100,000 lb; the static penetration W/k is 0.004 in at 8,000 lb
+and 0.05 in at 100,000 lb.
 
 Integrator (chosen on evidence, ``benchmarks/bench_plant.py``)
 -------------------------------------------------------------
@@ -76,17 +77,38 @@ of the contact law (touch-down/lift-off, end of the damping ramp) is redone in p
 on the edge (crossing time from the cubic Hermite of h, ḣ), so the kinks of the stop force fall
 on step boundaries: without that the stops made RK4 first-order (3.6e-5 m error at 1 ms).
 
+The sub-step limit binds with the config's stops: 1 ms from 8,645 lb up
+(``PlantParams.full_step_weight_n``), 0.95 ms at 8,000 lb; with ``max_step`` 4 ms it would be
+2.55 ms at 41,500 lb (so a 4 ms call takes two 2 ms sub-steps there).
+
 Measured (benchmark scenario: 41,500 lb, bleed open, a 5,000 lbf pulse that bounces the vehicle
-into the upper stop, a 20 s drain at 670 lb/s onto the upper stop, valve shut at 30 s and the
-spring vented until the vehicle lies on the lower stop; 60 s at dt = 4 ms; reference DOP853 at
-rtol 1e-12, which RK4 at 1/64 ms matches to 2e-10 m), largest height error:
+into the upper stop, a 20 s drain at 670 lb/s that bounces it on the upper stop and then holds
+it there, valve shut at 30 s and the spring vented, the vehicle coming down to Δh = −0.43 in by
+60 s; 60 s at dt = 4 ms; reference DOP853 at rtol 1e-12, which moves by 2e-10 m at rtol 1e-13
+and which RK4 at 1/64 ms matches to 3.4e-9 m), largest height error:
 
-    RK4  4 ms 7.1e-6 m | 2 ms 2.6e-6 m | 1 ms 1.3e-7 m | 0.25 ms 2.8e-8 m
-    semi-implicit (symplectic) Euler  1 ms 8.6e-5 m | 0.1 ms 7.5e-6 m
+    RK4  max_step 4 ms (= 2 ms sub-steps, the contact limit) 2.45e-6 m | 2 ms 2.45e-6 m |
+         1 ms 2.59e-6 m | 0.25 ms 8.6e-7 m
+    semi-implicit (symplectic) Euler  1 ms 1.9e-4 m | 0.1 ms 9.3e-6 m
 
-so 1 ms RK4 is 30× below the potentiometer ADC step (16 bit, 0.00015 in = 3.8e-6 m) and 600×
-more accurate than semi-implicit Euler at the same step for 1.4× its cost. A step(dt = 4 ms)
-call costs ≈ 16–20 µs (≈ 200× real time); bounce frequency vs eq. (9) within 2e-5.
+(2026-12-16, with the 2e6 lbf/in stops; the figures of 1.3e-7 m at 1 ms quoted before were
+measured with the 2e5 lbf/in stops and did not hold after the stops were made stiffer.) The error
+is made at the stop impacts, and it converges only about linearly there: the stop force's
+push-only clip (k δ + c(δ) δ̇ = 0 at lift-off, δ ≈ c |ḣ|/k ≈ 0.6 mm at 0.3 m/s, inside a contact
+zone) is a kink that the contact-edge splitting does not put on a step boundary. Without the clip
+(same scenario, reference likewise) RK4 is fourth order again: 4.8e-8 m at 1 ms, 3.2e-9 m at
+0.25 ms; before the first impact the 1 ms error is 1e-12 m. So 1 ms RK4 is 1.5× below the
+potentiometer ADC step (16 bit, 0.00015 in = 3.8e-6 m) on this scenario, and 70× more accurate
+than semi-implicit Euler at the same step; bounce frequency vs eq. (9) within 2e-5.
+
+Cost (``benchmarks/bench_plant.py``, docs/PERFORMANCE.md): :func:`step` is
+:func:`step_chunks`, which inlines the right-hand side of :func:`make_derivatives` into the RK4
+and hoists its constants, and which the tests check bit for bit against
+:func:`_step_reference` (the readable closure/``_rk4`` form, still used for the contact-edge
+splits and the heat-transfer option). A step(dt = 4 ms) call costs ≈ 13–22 µs (1.5–1.7× less
+than the closure form measured in the same run), and one control period of
+:class:`~sim_plant.stand.SimulatedStand` (four 1 ms chunks, four ADC samples) ≈ 30–40 µs, about
+3× less than the step-and-measure loop it replaces, with the same bits.
 """
 
 from __future__ import annotations

@@ -282,16 +282,18 @@ def test_sealed_bounce_frequency_matches_eq9() -> None:
 
 
 def test_lift_from_stops_at_max_weight() -> None:
-    """Armed with 100,000 lb resting on the lower stop: the valve fills at a fixed flow until
-    the vehicle lifts off, then control starts bumplessly and ramps to H; the vehicle never
-    comes near the upper stop and the spring stays below the relief set-point."""
+    """Armed with 100,000 lb resting on the lower stop, its weight unknown: the lift-off
+    programme fills fast to what the lightest vehicle needs, then no faster than would raise a
+    floating vehicle at lift_rise_speed, until it lifts off; control starts bumplessly and
+    ramps to H; the vehicle never comes near the upper stop, touches no stop again, and the
+    spring stays below the relief set-point."""
     r = _run("lift_from_stops.yaml")
     cfg = r.scenario.cfg
     dh = _dh(r)
     t = r.columns["t_s"]
     assert dh[t < 1.0].max() < -cfg.limits.stop_travel_m  # it really started on the stop
     assert dh.max() < 0.05 * IN_M  # no overshoot toward the upper stop (+0.5 in)
-    assert abs(float(np.mean(dh[t > 35.0]))) < 0.001 * IN_M
+    assert abs(float(np.mean(dh[t > 60.0]))) < 0.001 * IN_M
     assert float(r.columns["true_pressure_gauge_pa"].max()) < cfg.limits.relief.setpoint_gauge_pa
 
 

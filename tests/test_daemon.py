@@ -141,7 +141,7 @@ def test_operator_session_through_airspringctl(daemon: Daemon) -> None:
 def test_refusals_have_reasons_and_exit_codes(daemon: Daemon, tmp_path: Path) -> None:
     daemon.wait_state("disarmed", timeout_s=15)
     r = daemon.ctl("set-height", "3 in")  # beyond the stops
-    assert r.returncode == 1 and "outside" in r.stderr
+    assert r.returncode == 1 and "set-point bound" in r.stderr
     r = daemon.ctl("set-height", "3 kg")
     assert r.returncode == 2
     r = daemon.ctl("params", "set", "CTL_G0_SCALE", "50")  # out of range

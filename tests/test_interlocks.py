@@ -114,8 +114,14 @@ def _d(**kw: object) -> Derived:
         ("pressure_sensor", {"spring_pressure_gauge_pa": -5 * PSI_PA}, {}, True),
         ("pressure_sensor", {}, {"pressure_stuck_cycles": 1000}, True),
         ("pressure_sensor", {}, {}, False),
-        ("gas_balance", {}, {"gas_ratio": 1.5}, True),
-        ("gas_balance", {}, {"gas_ratio": 0.9}, False),
+        ("gas_balance", {}, {"gas_ratio": 4.5}, True),  # alone, far beyond
+        ("gas_balance", {}, {"gas_ratio": 1.5, "weight_est_n": 41500 * LB_N}, False),  # a leak
+        ("gas_balance", {}, {"gas_ratio": 1.5, "weight_est_n": 41500 * LB_N,
+                             "weight_rate_est_n_s": 300 * LB_N}, True),  # and the load moves
+        ("gas_balance", {}, {"gas_ratio_long": 1.5, "weight_est_n": 41500 * LB_N,
+                             "weight_rate_est_n_s": -300 * LB_N}, True),
+        ("gas_balance", {}, {"gas_ratio": 0.9, "weight_est_n": 41500 * LB_N,
+                             "weight_rate_est_n_s": 300 * LB_N}, False),  # a weight change
         ("force_balance", {}, {"weight_bad_since_ns": 10**10 - 400_000_000}, True),
         ("force_balance", {}, {"weight_bad_since_ns": 10**10 - 100_000_000}, False),
         ("node_lost", {"valve_node_ok": False, "nodes_ok": False}, {}, True),
@@ -123,7 +129,7 @@ def _d(**kw: object) -> Derived:
         ("node_lost", {"height_age_ns": 8_000_000}, {}, False),
         ("bus_integrity", {}, {"foreign_frames": 3}, True),
         ("bus_integrity", {}, {"alive_anomalies": 11}, True),
-        ("bus_integrity", {}, {"node_rx_errors": 11}, True),
+        ("bus_integrity", {}, {"node_rx_errors": 51}, True),
         ("bus_integrity", {}, {"foreign_frames": 2, "alive_anomalies": 10}, False),
         ("valve_feedback", {}, {"valve_bad_since_ns": 10**10 - 400_000_000}, True),
         ("valve_feedback", {}, {"valve_bad_since_ns": 10**10 - 100_000_000}, False),

@@ -73,7 +73,6 @@ def test_a_stand_config_can_require_realtime_features() -> None:
 
     from airspring_rt.app.config_loader import load_config
     from airspring_rt.cycle import Command, CommandKind, ControlCycle
-    from airspring_rt.supervisor import design_blockers
     from sim_plant.stand import DirectIo, SimulatedStand
     from tests.conftest import ROOT
 
@@ -81,9 +80,9 @@ def test_a_stand_config_can_require_realtime_features() -> None:
     st = prepare_realtime(priority=0, freeze_gc=False)
     missing = st.missing(["gc_frozen", "sched_fifo", "mlockall"])
     assert missing == ["gc_frozen", "sched_fifo", "mlockall"]
-    blockers = design_blockers(cfg) + tuple(f"real-time: {m} did not take effect" for m in missing)
+    blockers = tuple(f"real-time: {m} did not take effect" for m in missing)
     stand = SimulatedStand(cfg)
-    cyc = ControlCycle(cfg, DirectIo(stand), _time.perf_counter_ns, design_blocking=blockers)
+    cyc = ControlCycle(cfg, DirectIo(stand), _time.perf_counter_ns, extra_blockers=blockers)
     cyc.run(0)
     r = cyc.run(4_000_000, [Command(CommandKind.ARM)])
     (res,) = r.results

@@ -1,0 +1,108 @@
+"""``docs/SAFETY.md``'s tables, generated from the code (the table rows, the reactions and
+their context rules, the command bounds, the design checks), for one configuration.
+
+``python -m airspring_rt.app.safety_docs`` rewrites the generated blocks of docs/SAFETY.md
+between ``<!-- BEGIN GENERATED: name -->`` and ``<!-- END GENERATED: name -->``;
+``tests/test_safety_docs.py`` fails when the file and the code disagree.
+"""
+
+from __future__ import annotations
+
+from airspring_rt.commands import CommandBounds
+from airspring_rt.config import StandConfig
+from airspring_rt.safety.actions import BASE_REACTION, CONTEXT_RULES, Action
+from airspring_rt.safety.design import design_checks
+from airspring_rt.safety.params import SafetyParams
+from airspring_rt.safety.table import build_table
+
+
+def _ms(ns: int) -> str:
+    if ns == 0:
+        return "0"
+    ms = ns / 1e6
+    return f"{ms:.0f} ms" if ms < 10_000 else f"{ms / 1e3:.0f} s"
+
+
+def _esc(text: str) -> str:
+    return text.replace("|", "\\|")
+
+
+def interlock_table(cfg: StandConfig) -> str:
+    p = SafetyParams.from_config(cfg)
+    rows = [
+        "| interlock | condition | debounce | action | clear | scope | arming | loop trusted | bound |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for il in build_table(p):
+        clear = il.clear.value + (f" ({_ms(il.clear_ns)} clear)" if il.clear_ns else "")
+        rows.append(
+            f"| `{il.name}` | {_esc(il.condition)} | {_ms(il.debounce_ns)} | {il.action.label} | "
+            f"{clear} | {il.scope.value} | {il.arming.value} | "
+            f"{'yes' if il.trusts_control else 'no'} | {_ms(il.bound_ns)} |"
+        )
+    return "\n".join(rows)
+
+
+def reaction_table(cfg: StandConfig) -> str:
+    p = SafetyParams.from_config(cfg)
+    rows = ["| trip | action | why |", "|---|---|---|"]
+    for il in build_table(p):
+        rows.append(f"| `{il.name}` | {il.action.label} | {_esc(il.why)} |")
+    return "\n".join(rows)
+
+
+def context_table() -> str:
+    rows = [
+        "| action | base reaction | in this situation | reaction | why |",
+        "|---|---|---|---|---|",
+    ]
+    for rule in CONTEXT_RULES:
+        when = rule.when.replace("!", "not ")
+        rows.append(
+            f"| {rule.action.label} | {BASE_REACTION[rule.action].value} | {when} | "
+            f"{rule.reaction.value} | {_esc(rule.why)} |"
+        )
+    covered = {r.action for r in CONTEXT_RULES}
+    for a in Action:
+        if a not in covered:
+            rows.append(f"| {a.label} | {BASE_REACTION[a].value} | (any) | "
+                        f"{BASE_REACTION[a].value} | |")  # fmt: skip
+    return "\n".join(rows)
+
+
+def bounds_table(cfg: StandConfig) -> str:
+    rows = ["| command | value | bound |", "|---|---|---|"]
+    for b in CommandBounds.from_config(cfg).table():
+        rows.append(f"| {b.command} | {b.quantity} | {_esc(b.rule)} |")
+    return "\n".join(rows)
+
+
+def design_table(cfg: StandConfig) -> str:
+    rows = ["| check | blocks arming | result for this stand |", "|---|---|---|"]
+    for c in design_checks(cfg):
+        res = ("PASS" if c.ok else "FAIL") + ": " + c.detail
+        rows.append(f"| `{c.name}` | {'yes' if c.blocking else 'no (advisory)'} | {_esc(res)} |")
+    return "\n".join(rows)
+
+
+def generated_blocks(cfg: StandConfig) -> dict[str, str]:
+    return {
+        "interlocks": interlock_table(cfg),
+        "reactions": reaction_table(cfg),
+        "context": context_table(),
+        "bounds": bounds_table(cfg),
+        "design": design_table(cfg),
+    }
+
+
+def apply_blocks(text: str, blocks: dict[str, str]) -> str:
+    """``text`` with every generated block replaced; a missing marker is an error."""
+    for name, body in blocks.items():
+        begin = f"<!-- BEGIN GENERATED: {name} -->"
+        end = f"<!-- END GENERATED: {name} -->"
+        i = text.find(begin)
+        j = text.find(end)
+        if i < 0 or j < i:
+            raise ValueError(f"docs/SAFETY.md has no generated block {name!r}")
+        text = text[: i + len(begin)] + "\n" + body + "\n" + text[j:]
+    return text
