@@ -160,6 +160,7 @@ class ControlCycle:
     _reaction: Reaction = field(init=False, default=Reaction.VENT)
     _last_m: Measurements | None = field(init=False, default=None)
     _steady_since_ns: int = field(init=False, default=0)  # the set-point last moved
+    _entry_damping: bool = field(init=False, default=False)  # entered control while bouncing
     write_failures: int = field(init=False, default=0)
 
     def __post_init__(self) -> None:
@@ -492,10 +493,21 @@ class ControlCycle:
         if reaction.controlling and self._controlling_mode(self._mode):
             # the damper acts on a bounce, never on a move the loop was asked for: only once
             # the set-point has stood still for DAMPER_SETTLE_NS
-            damping = (
-                reaction is Reaction.DAMP
-                and self._est.d.moving
-                and now_ns - self._steady_since_ns >= DAMPER_SETTLE_NS
+            moving = self._est.d.moving
+            if self._ctl is None:
+                # entering control while the vehicle bounces: the set-point starts at the
+                # bounce's centre and the damper takes the bounce out, so entering never adds
+                # to the excursion (the plain loop's first reaction to a bounce is a little
+                # anti-damping at ω_n)
+                self._entry_damping = moving
+            elif not moving:
+                self._entry_damping = False
+            damping = moving and (
+                self._entry_damping
+                or (
+                    reaction is Reaction.DAMP
+                    and now_ns - self._steady_since_ns >= DAMPER_SETTLE_NS
+                )
             )
             cin = self._control_input(m, damping)
             if self._ctl is None:

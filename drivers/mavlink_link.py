@@ -54,7 +54,10 @@ The stand's ids are the first seven of common.xml's user band (31000–31014, "u
 WAYPOINT_USER/SPATIAL_USER/USER commands), which neither ArduPilot nor PX4 use. Custom modes:
 0 standby, 1 type0, 2 type1, 3 sealed (:data:`CUSTOM_MODES`), also in the HEARTBEAT's
 ``custom_mode``. Parameters that are not finite or not one of the allowed values are refused
-by the link itself (DENIED + reason) and never reach the daemon.
+by the link itself (DENIED + reason) and never reach the daemon; so is any command whose seven
+parameters are not all finite, including those of commands that take none (STAND_SEAL,
+STAND_RESET): a NaN is never "ignored". The values themselves are bounded by the cycle against
+one table (:class:`airspring_rt.commands.CommandBounds`), the same for every entry point.
 
 Retransmissions: a ``COMMAND_LONG`` with ``confirmation`` > 0 that repeats the last command
 from the same (system, component) within :data:`RETRANSMIT_WINDOW_NS` is not executed again:
@@ -1009,7 +1012,9 @@ class MavlinkComponent:
             if rec.answer is not None:
                 self._reply_ack(addr, src, cmd, rec.answer[0], rec.answer[1])
             return
-        mapped = mapper(params)
+        bad = next((k for k, x in enumerate(params) if not math.isfinite(x)), None)
+        # every parameter of every stand command must be finite, those a command ignores too
+        mapped = mapper(params) if bad is None else f"param{bad + 1} is not finite"
         if isinstance(mapped, str):
             self._stats.denied_by_link += 1
             self._reply_ack(addr, src, cmd, mavlink.MAV_RESULT_DENIED, mapped)

@@ -405,6 +405,20 @@ def test_link_denies_malformed_parameters(stand: Stand, client: MavlinkClient) -
     assert stand.inbound == []
 
 
+@pytest.mark.parametrize("cmd", [31002, 31004, 400, 31003])  # SEAL, RESET, ARM, EXCITER
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_parameterless_commands_refuse_non_finite_params(
+    stand: Stand, client: MavlinkClient, cmd: int, bad: float
+) -> None:
+    """Issue case 5: a NaN or infinity in any of the seven parameters is refused, also for the
+    commands that take none."""
+    params = [1.0, bad, 0.0, 0.0] if cmd in (400, 31003) else [bad]
+    accepted, result, reason = client.command(cmd, params)
+    assert (accepted, result) == (False, mavlink.MAV_RESULT_DENIED)
+    assert "not finite" in reason
+    assert stand.inbound == []
+
+
 def test_target_component_zero_accepted_others_ignored(stand: Stand) -> None:
     peer = RawPeer(stand.port)
     try:

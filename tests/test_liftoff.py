@@ -1,0 +1,91 @@
+"""Lift-off over the whole weight range, and entering control while the vehicle bounces
+(issue 15, cases 1 and 2), closed loop in lockstep through both I/O paths.
+
+Lift: armed with the vehicle on its lower stop (weight unknown to the controller), it must reach
+the design height with no stop contact after lift-off and at most 0.05 in overshoot, in type 0
+and type 1, from 8,000 to 100,000 lb. The lift-off programme (``control.lift_flow_kg_s``)
+bounds the rise speed whatever the weight; the old fixed 40 % fill threw 8,000 lb from −0.50 to
+−0.04 in in a quarter second and let it fall back onto the stop.
+
+Entry: switching sealed → type 1 at the top of a bounce, the set-point starts at the bounce's
+centre, so entering never increases the excursion against staying sealed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from airspring_rt.app.lockstep import RunResult, run_scenario
+from airspring_rt.app.scenario import Action, Scenario, load_scenario
+from tests.conftest import IN_M, LB_N, ROOT
+from tests.invariants import Invariants
+
+BASE = ROOT / "tests" / "scenarios" / "lift_from_stops.yaml"
+LIFT_DURATION_S = {8000: 25.0, 12000: 30.0, 20000: 35.0, 41500: 50.0, 100000: 70.0}
+
+
+def _lift(weight_lb: int, mode: str, io: str) -> tuple[RunResult, Invariants]:
+    scn = load_scenario(BASE)
+    tl = (Action(0, "mode", {"value": mode}, None), Action(1_000_000_000, "arm", {}, None))
+    scn = dataclasses.replace(
+        scn, weight_n=weight_lb * LB_N, duration_s=LIFT_DURATION_S[weight_lb], timeline=tl, io=io
+    )
+    inv = Invariants()
+    return run_scenario(scn, observers=(inv,)), inv
+
+
+@pytest.mark.parametrize("io", ["direct", "can"])
+@pytest.mark.parametrize("mode", ["type0", "type1"])
+@pytest.mark.parametrize("weight_lb", sorted(LIFT_DURATION_S))
+def test_lift_from_the_stops_reaches_height_without_touching_a_stop(
+    weight_lb: int, mode: str, io: str
+) -> None:
+    r, inv = _lift(weight_lb, mode, io)
+    cfg = r.scenario.cfg
+    stop = cfg.limits.stop_travel_m
+    dh = r.columns["true_height_m"] - cfg.spring.design_height_m
+    t = r.columns["t_s"]
+    assert inv.violations == []
+    assert [e["name"] for e in r.events if e["kind"] == "trip"] == []
+    off = np.flatnonzero(dh > -stop)
+    assert off.size, "never lifted off"
+    # no stop contact after lift-off, either stop
+    after = dh[off[0] :]
+    assert after.min() > -stop and after.max() < stop
+    assert dh.max() <= 0.05 * IN_M  # overshoot
+    # height reached and held
+    assert abs(float(np.mean(dh[t > t[-1] - 3.0]))) < 0.002 * IN_M
+    assert r.final["state"] == "armed"
+
+
+def _entry(pulse_lbf: float, switch: bool) -> RunResult:
+    scn: Scenario = load_scenario(ROOT / "tests" / "scenarios" / "safety" / "entry_top_of_bounce.yaml")
+    tl = [a for a in scn.timeline if a.do != "mode" or a.t_ns == 0]
+    tl = [
+        dataclasses.replace(a, args={**a.args, "force": pulse_lbf * LB_N})
+        if a.do == "force_pulse"
+        else a
+        for a in tl
+    ]
+    if switch:
+        tl.append(Action(2_160_000_000, "mode", {"value": "type1"}, None))
+    return run_scenario(dataclasses.replace(scn, timeline=tuple(sorted(tl, key=lambda a: a.t_ns))))
+
+
+@pytest.mark.parametrize("pulse_lbf", [4000.0, 5000.0, 5500.0])
+def test_entering_control_at_the_top_of_a_bounce_never_increases_the_excursion(
+    pulse_lbf: float,
+) -> None:
+    sealed = _entry(pulse_lbf, switch=False)
+    entered = _entry(pulse_lbf, switch=True)
+    h0 = sealed.scenario.cfg.spring.design_height_m
+    sel = sealed.window(2.16, 12.0)
+    stay = np.abs(sealed.columns["true_height_m"][sel] - h0).max()
+    went = np.abs(entered.columns["true_height_m"][sel] - h0).max()
+    assert went <= stay + 0.002 * IN_M, (went / IN_M, stay / IN_M)
+    assert [e["name"] for e in entered.events if e["kind"] == "trip"] == []
+    # and the loop then brings it home
+    assert abs(entered.columns["true_height_m"][-1] - h0) < 0.01 * IN_M
