@@ -444,17 +444,25 @@ class SafetyConfig:
         default=1.0,
     )  # fmt: skip
     foreign_frames_max: int = count(
-        "foreign_frames_max", 0, 10000, "frames on the controller's own IDs per window",
+        "foreign_frames_max",
+        0,
+        10000,
+        "frames on the controller's own IDs per window",
         default=2,
     )
     alive_anomalies_max: int = count(
-        "alive_anomalies_max", 0, 100000,
+        "alive_anomalies_max",
+        0,
+        100000,
         "alive-counter skips and repeats per window beyond the frames rejected (a frame lost "
         "to a bad CRC explains the skip after it)",
         default=10,
     )
     node_rx_errors_max: int = count(
-        "node_rx_errors_max", 0, 100000, "frames the nodes rejected per window (CRC, counter)",
+        "node_rx_errors_max",
+        0,
+        100000,
+        "frames the nodes rejected per window (CRC, counter)",
         default=50,
     )
     exciter_window_hysteresis_m: float = q(

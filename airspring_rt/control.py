@@ -204,7 +204,8 @@ class ControllerParams:
             lift_fill_tau_s=1.0,
             weight_min_n=cfg.vehicle.weight_min_n,
             area_at_lower_stop_m2=s.effective_area_m2 + s.area_slope_m * cfg.limits.stop_travel_m,
-            volume_at_lower_stop_m3=s.volume_design_m3 - s.volume_slope_m2 * cfg.limits.stop_travel_m,
+            volume_at_lower_stop_m3=s.volume_design_m3
+            - s.volume_slope_m2 * cfg.limits.stop_travel_m,
             volume_slope_m2=s.volume_slope_m2,
             gamma=s.gamma,
             gas_constant=cfg.air.gas_constant_j_per_kg_k,
@@ -315,7 +316,9 @@ def _gas_rt(p: ControllerParams, meas: ControlInput) -> float:
     return p.gas_constant * t if math.isfinite(t) and t > 0.0 else p.rt_cfg_m2_s2
 
 
-def lift_flow_kg_s(p: ControllerParams, s: ControllerState, meas: ControlInput) -> tuple[float, int]:
+def lift_flow_kg_s(
+    p: ControllerParams, s: ControllerState, meas: ControlInput
+) -> tuple[float, int]:
     """The lift-off programme's inflow and phase, on the lower stop.
 
     The danger of lifting a light vehicle is speed: once the spring floats, the volume grows
@@ -368,8 +371,13 @@ def damper_flow_kg_s(p: ControllerParams, meas: ControlInput) -> float:
     osc_m = meas.oscillation_v / p.gain_v_per_m
     m_kg = max(meas.spring_pressure_gauge_pa, 0.0) * p.area_m2 / p.gravity_m_s2
     w = p.omega_ref_rad_s
-    k = 2.0 * p.damper_zeta * m_kg * w**3 * p.volume_at_lower_stop_m3 / (
-        p.area_m2 * p.gamma * _gas_rt(p, meas)
+    k = (
+        2.0
+        * p.damper_zeta
+        * m_kg
+        * w**3
+        * p.volume_at_lower_stop_m3
+        / (p.area_m2 * p.gamma * _gas_rt(p, meas))
     )
     return k * osc_m
 

@@ -505,8 +505,7 @@ class ControlCycle:
             damping = moving and (
                 self._entry_damping
                 or (
-                    reaction is Reaction.DAMP
-                    and now_ns - self._steady_since_ns >= DAMPER_SETTLE_NS
+                    reaction is Reaction.DAMP and now_ns - self._steady_since_ns >= DAMPER_SETTLE_NS
                 )
             )
             cin = self._control_input(m, damping)

@@ -50,7 +50,7 @@ def test_table_names_and_rows_are_complete(sim_cfg: StandConfig) -> None:
         Action.WARN < Action.WITHDRAW_EXCITER < Action.DAMP < Action.HOLD < Action.LAND
         < Action.VENT
     )  # fmt: skip
-    assert VENT_OUTPUTS == Outputs.safe()  # de-energised = vent
+    assert Outputs.safe() == VENT_OUTPUTS  # de-energised = vent
     assert not HOLD_OUTPUTS.bleed_open and not HOLD_OUTPUTS.valve_enable
     assert not HOLD_OUTPUTS.supply_isolation_open
     by = {il.name: il for il in table}
@@ -319,7 +319,7 @@ def test_loop_stall_trips_at_once(sim_cfg: StandConfig) -> None:
     c.run(0)
     r = c.run(200_000_000)  # 200 ms without a cycle
     assert r.trips == ("loop_overrun",)
-    ev = [e for e in r.safety_events if e.kind == "trip"][0]
+    ev = next(e for e in r.safety_events if e.kind == "trip")
     assert ev.name == "loop_overrun" and "dt_s=0.2" in ev.detail
 
 

@@ -62,7 +62,9 @@ def test_lift_from_the_stops_reaches_height_without_touching_a_stop(
 
 
 def _entry(pulse_lbf: float, switch: bool) -> RunResult:
-    scn: Scenario = load_scenario(ROOT / "tests" / "scenarios" / "safety" / "entry_top_of_bounce.yaml")
+    scn: Scenario = load_scenario(
+        ROOT / "tests" / "scenarios" / "safety" / "entry_top_of_bounce.yaml"
+    )
     tl = [a for a in scn.timeline if a.do != "mode" or a.t_ns == 0]
     tl = [
         dataclasses.replace(a, args={**a.args, "force": pulse_lbf * LB_N})

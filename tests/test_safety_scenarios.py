@@ -255,7 +255,9 @@ def test_resonant_exciter_is_withdrawn_on_its_envelope(name: str) -> None:
 def test_weight_rate_is_bounded_and_cleared() -> None:
     r, _ = _run("weight_rate_absurd.yaml")
     bad = _cmd(r, "weight_rate", 1.0)
-    assert bad["accepted"] is False and "bound" in str(bad["reason"]) and "lb/s" in str(bad["reason"])
+    assert (
+        bad["accepted"] is False and "bound" in str(bad["reason"]) and "lb/s" in str(bad["reason"])
+    )
     assert _cmd(r, "weight_rate", 2.0)["accepted"] is True
     rate = r.columns["weight_rate_n_s"]
     assert _at(r, "weight_rate_n_s", 2.5) < 0.0
@@ -278,7 +280,10 @@ def test_forged_valve_commands_in_fault_are_named_and_the_stand_stays_vented() -
     trips = {e["name"] for e in _events(r, "trip")}
     assert {"valve_feedback", "bus_integrity"} <= trips
     p = r.columns["true_pressure_gauge_pa"]
-    assert float(p[r.window(3.0, 10.0)].max()) <= float(_at(r, "true_pressure_gauge_pa", 3.0)) + 0.2 * 6894.757
+    assert (
+        float(p[r.window(3.0, 10.0)].max())
+        <= float(_at(r, "true_pressure_gauge_pa", 3.0)) + 0.2 * 6894.757
+    )
 
 
 def test_supply_low_during_a_drain_keeps_controlling_then_seals() -> None:

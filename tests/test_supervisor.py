@@ -17,7 +17,7 @@ from airspring_rt.io import Outputs
 from airspring_rt.safety.actions import HOLD_OUTPUTS, Action
 from airspring_rt.safety.design import design_blockers
 from airspring_rt.safety.params import SafetyParams
-from airspring_rt.safety.table import NAMES, build_table
+from airspring_rt.safety.table import build_table
 from airspring_rt.supervisor import (
     TRANSITIONS,
     Event,

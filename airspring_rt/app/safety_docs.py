@@ -27,7 +27,9 @@ def main(argv: list[str] | None = None) -> int:
     old, new = render()
     if args.check:
         if old != new:
-            sys.stderr.write("docs/SAFETY.md is out of date: python -m airspring_rt.app.safety_docs\n")
+            sys.stderr.write(
+                "docs/SAFETY.md is out of date: python -m airspring_rt.app.safety_docs\n"
+            )
             return 1
         return 0
     DOC.write_text(new, encoding="utf-8")

@@ -193,11 +193,7 @@ class InterlockBank:
         every forced one: the port is being read again)."""
         out: list[InterlockEvent] = []
         for k, il in enumerate(self.table):
-            if (
-                self.active[k]
-                and not self.cond[k]
-                and il.clear is ClearRule.ON_RESET
-            ):
+            if self.active[k] and not self.cond[k] and il.clear is ClearRule.ON_RESET:
                 self.active[k] = False
                 self._forced[k] = False
                 out.append(self._event("clear", k, now_ns, m, d))

@@ -206,11 +206,11 @@ def design_checks(cfg: StandConfig) -> list[Check]:
     return checks
 
 
-
-
 def design_blockers(cfg: StandConfig) -> tuple[str, ...]:
     """The failing blocking checks, as pre-arm failure texts."""
-    return tuple(f"design {c.name}: {c.detail}" for c in design_checks(cfg) if c.blocking and not c.ok)
+    return tuple(
+        f"design {c.name}: {c.detail}" for c in design_checks(cfg) if c.blocking and not c.ok
+    )
 
 
 def _in(m: float) -> float:

@@ -30,7 +30,8 @@ def _esc(text: str) -> str:
 def interlock_table(cfg: StandConfig) -> str:
     p = SafetyParams.from_config(cfg)
     rows = [
-        "| interlock | condition | debounce | action | clear | scope | arming | loop trusted | bound |",
+        "| interlock | condition | debounce | action | clear | scope | arming | loop trusted "
+        "| bound |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for il in build_table(p):

@@ -156,7 +156,7 @@ class _Svf:
 class _Ring:
     """Fixed-size ring of floats with a running sum."""
 
-    __slots__ = ("buf", "i", "n", "sum", "full")
+    __slots__ = ("buf", "full", "i", "n", "sum")
 
     def __init__(self, n: int) -> None:
         self.buf = [0.0] * n
@@ -402,10 +402,14 @@ class Estimators:
         pg = m.spring_pressure_gauge_pa
         if p_ok and pg > 0.05 * p.weight_min_n / p.area_m2:
             # eq. (9): ω_n² = g (γ A p / H + l p_g) / (A p_g)
-            w2 = p.gravity_m_s2 * (
-                p.gamma * p.area_m2 * (pg + p.atmospheric_pressure_abs_pa) / p.design_height_m
-                + p.area_slope_m * pg
-            ) / (p.area_m2 * pg)
+            w2 = (
+                p.gravity_m_s2
+                * (
+                    p.gamma * p.area_m2 * (pg + p.atmospheric_pressure_abs_pa) / p.design_height_m
+                    + p.area_slope_m * pg
+                )
+                / (p.area_m2 * pg)
+            )
             d.omega_n_rad_s = min(math.sqrt(w2), 4.0 * p.omega_ref_rad_s)
         floor = 2.0 * (p.pressure_max_pa / 65536.0)
         if p.pressure_dithers and pg == self._last_p and pg > floor and m.pressure_valid:

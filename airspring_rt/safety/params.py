@@ -148,7 +148,8 @@ class SafetyParams:
             omega_ref_rad_s=op_ref.omega_n_rad_s,
             personnel_pressure_pa=lim.personnel_pressure_gauge_pa,
             pressure_switch_band_pa=sc.pressure_switch_hysteresis_pa,
-            overpressure_pa=margin * min(lim.relief.setpoint_gauge_pa, lim.pressure_rating_gauge_pa),
+            overpressure_pa=margin
+            * min(lim.relief.setpoint_gauge_pa, lim.pressure_rating_gauge_pa),
             pressure_min_pa=-2.0 * PSI_PA,
             pressure_max_pa=sp.range_gauge_pa * 0.999,
             supply_low_pa=cfg.supply.pressure_low_gauge_pa,

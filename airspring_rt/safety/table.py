@@ -136,10 +136,10 @@ def _pressure_sensor(m: Measurements, d: Derived, p: SafetyParams) -> bool:
 def _gas_balance(m: Measurements, d: Derived, p: SafetyParams) -> bool:
     """The gas law disagrees with the readings *and* the spring force moves as no announced
     weight change explains (a volume or pressure change the readings do not show); or the gas
-    law disagrees by GAS_ALONE_RATIO times its tolerance. A leak alone disagrees with the gas law but leaves
-    the force balance still (the loop holds the vehicle): it is learnt and named ``leak``; an
-    uninformed weight change alone moves the force balance with the gas law consistent: it is
-    named ``weight_change``."""
+    law disagrees by GAS_ALONE_RATIO times its tolerance. A leak alone disagrees with the gas
+    law but leaves the force balance still (the loop holds the vehicle): it is learnt and named
+    ``leak``; an uninformed weight change alone moves the force balance with the gas law
+    consistent: it is named ``weight_change``."""
     if d.gas_ratio > GAS_ALONE_RATIO:
         return True
     if max(d.gas_ratio, d.gas_ratio_long) <= 1.0 or math.isnan(d.weight_est_n):
@@ -197,8 +197,10 @@ def _valve_no_effect(m: Measurements, d: Derived, p: SafetyParams) -> bool:
     """Asked hard (inflow > 3× the bleed) and most of it does not arrive."""
     g_in = d.flow_command_kg_s
     bleed = p.bleed_flow_kg_s(m.spring_pressure_gauge_pa + p.atmospheric_pressure_abs_pa)
-    leak_kg_s = d.leak_m2_s * p.bleed_kg_s_per_pa * (
-        m.spring_pressure_gauge_pa + p.atmospheric_pressure_abs_pa
+    leak_kg_s = (
+        d.leak_m2_s
+        * p.bleed_kg_s_per_pa
+        * (m.spring_pressure_gauge_pa + p.atmospheric_pressure_abs_pa)
     )
     return d.controlling and g_in > 3.0 * bleed and leak_kg_s > 0.7 * g_in
 
@@ -238,7 +240,10 @@ V = tuple[tuple[str, float], ...]
 
 
 def _v_estop(m: Measurements, d: Derived, p: SafetyParams) -> V:
-    return (("estop_ok", float(m.estop_ok)), ("spring_pressure_gauge_pa", m.spring_pressure_gauge_pa))
+    return (
+        ("estop_ok", float(m.estop_ok)),
+        ("spring_pressure_gauge_pa", m.spring_pressure_gauge_pa),
+    )
 
 
 def _v_zone(m: Measurements, d: Derived, p: SafetyParams) -> V:
