@@ -434,6 +434,17 @@ class SafetyConfig:
         "valve_time", "s", "10 ms", "10 s", "how long the stem may disagree with its command",
         default=0.3,
     )  # fmt: skip
+    valve_open_tolerance: float = q(
+        "valve_open_tolerance", "", 0.05, 1.0,
+        "stem more open than the positioner model by this fraction of travel (a valve stuck "
+        "or driven open) trips after valve_open_time",
+        default=0.15,
+    )  # fmt: skip
+    valve_open_time_s: float = q(
+        "valve_open_time", "s", "4 ms", "10 s",
+        "how long the stem may be more open than the model by valve_open_tolerance",
+        default=0.04,
+    )  # fmt: skip
     feedback_time_s: float = q(
         "feedback_time", "s", "10 ms", "10 s",
         "how long a bleed, isolation or exciter feedback may disagree with its command",

@@ -105,6 +105,7 @@ class Derived:
     valve_model: float = 0.0  # where the positioner should have the stem now
     valve_deviation: float = 0.0
     valve_bad_since_ns: int = -1
+    valve_open_since_ns: int = -1  # stem more open than the model by valve_open_tolerance
     bleed_bad_since_ns: int = -1
     isolation_bad_since_ns: int = -1
     exciter_bad_since_ns: int = -1
@@ -525,6 +526,13 @@ class Estimators:
             d.valve_bad_since_ns = -1
         elif d.valve_bad_since_ns < 0:
             d.valve_bad_since_ns = now
+        # a stem well *more open* than the model (stuck or driven open) pumps air at full
+        # valve capacity: a light vehicle crosses the travel limit in ~0.2 s, so it is named
+        # after valve_open_time, not valve_time
+        if not self._valve_fresh or dev <= p.valve_open_tolerance + p.valve_band:
+            d.valve_open_since_ns = -1
+        elif d.valve_open_since_ns < 0:
+            d.valve_open_since_ns = now
         io = self._io_fresh
         if not io or m.bleed_closed == last.bleed_energised:
             d.bleed_bad_since_ns = -1

@@ -78,6 +78,8 @@ class SafetyParams:
     leak_warn_fraction: float
     valve_tolerance: float
     valve_time_ns: int
+    valve_open_tolerance: float
+    valve_open_time_ns: int
     feedback_time_ns: int
     integrity_window_cycles: int
     foreign_frames_max: int
@@ -163,6 +165,8 @@ class SafetyParams:
             leak_warn_fraction=sc.leak_warn_fraction,
             valve_tolerance=sc.valve_tolerance,
             valve_time_ns=round(sc.valve_time_s * 1e9),
+            valve_open_tolerance=sc.valve_open_tolerance,
+            valve_open_time_ns=round(sc.valve_open_time_s * 1e9),
             feedback_time_ns=round(sc.feedback_time_s * 1e9),
             integrity_window_cycles=max(1, round(sc.integrity_window_s * per_s)),
             foreign_frames_max=sc.foreign_frames_max,

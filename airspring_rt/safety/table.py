@@ -166,7 +166,9 @@ def _bus_integrity(m: Measurements, d: Derived, p: SafetyParams) -> bool:
 
 
 def _valve_feedback(m: Measurements, d: Derived, p: SafetyParams) -> bool:
-    return d.valve_bad_since_ns >= 0 and d.since(d.valve_bad_since_ns) >= p.valve_time_ns
+    return (d.valve_bad_since_ns >= 0 and d.since(d.valve_bad_since_ns) >= p.valve_time_ns) or (
+        d.valve_open_since_ns >= 0 and d.since(d.valve_open_since_ns) >= p.valve_open_time_ns
+    )
 
 
 def _valve_fault(m: Measurements, d: Derived, p: SafetyParams) -> bool:
@@ -574,7 +576,9 @@ def build_table(p: SafetyParams) -> tuple[Interlock, ...]:
             clear=_C.ON_RESET, scope=_S.ALWAYS, arming=_R.BLOCKS, trusts_control=False,
             bound_ns=p.valve_time_ns + 2 * per, values=_v_valve,
             condition="stem position further than valve_tolerance (+ deadband, hysteresis, "
-            "stiction) from a model of the positioner following the command, for valve_time",
+            "stiction) from a model of the positioner following the command, for valve_time; "
+            "or more open than the model by valve_open_tolerance (+ the same band) for "
+            "valve_open_time",
             reason="supply valve not where it was commanded (stuck, or commanded by someone "
             "else): isolation valve closed, venting",
             why="a valve that ignores its command may be open; the isolation valve upstream "
