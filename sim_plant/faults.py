@@ -25,6 +25,8 @@ height_sensor_jump         a constant offset on the potentiometer reading from t
 pressure_sensor_open       spring transducer open: reads 0 (below its live zero) and flags it
 pressure_sensor_stuck      the spring transducer reads the value plus its configured noise, no flag
                            (e.g. 0 psig: its isolation valve left shut); value: gauge Pa
+pressure_sensor_drift      the spring transducer reading gets an offset growing from the onset at
+                           the value's rate; value: Pa/s of gauge pressure (no flag)
 leak                       a leak to atmosphere; value: coefficient in K_N's units (in^2/s)
 supply_lost                the supply pressure falls to 0 psig
 supply_valve_stuck_open    the control-valve stem goes to the value's opening (at the actuator's
@@ -87,6 +89,7 @@ FAULTS: dict[str, str | None] = {
     "rogue_adc": "m",
     "rogue_adc_replay": "s",
     "rogue_valve_command": "",
+    "pressure_sensor_drift": "Pa/s",
 }
 CAN_ONLY = frozenset(
     {"bus_off", "frame_corruption", "rogue_adc", "rogue_adc_replay", "rogue_valve_command"}

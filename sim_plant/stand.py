@@ -42,7 +42,12 @@ from sim_plant.faults import Faults
 _NORMAL_BATCH = 3072
 
 # Sensor faults whose effect depends on when they began (sensed()).
-_ONSET_FAULTS = ("height_sensor_stuck", "height_sensor_drift", "height_sensor_jump")
+_ONSET_FAULTS = (
+    "height_sensor_stuck",
+    "height_sensor_drift",
+    "height_sensor_jump",
+    "pressure_sensor_drift",
+)
 
 
 @dataclass
@@ -339,9 +344,9 @@ class SimulatedStand:
         return self._noise
 
     def _stuck_drift_jump(self, v: float, p: float) -> tuple[float, float]:
-        """``height_sensor_stuck`` / ``_drift`` / ``_jump`` and ``pressure_sensor_stuck``: no
-        flag, the readings stay inside the ADC's input ranges (a gauge transducer reads no
-        lower than 0), the noise is each sensor's configured RMS."""
+        """``height_sensor_stuck`` / ``_drift`` / ``_jump``, ``pressure_sensor_drift`` and
+        ``pressure_sensor_stuck``: no flag, the readings stay inside the ADC's input ranges (a
+        gauge transducer reads no lower than 0), the noise is each sensor's configured RMS."""
         prm = self.params
         onset = self._onset
         if onset:
@@ -354,6 +359,10 @@ class SimulatedStand:
             if jump is not None:
                 v += prm.pot_gain_v_per_m * jump[1]
             v = min(max(v, 0.0), prm.pot_adc_full_scale_v)
+            p_drift = onset.get("pressure_sensor_drift")
+            if p_drift is not None:
+                p += p_drift[1] * (self.t_s - p_drift[0])
+                p = min(max(p, 0.0), prm.spring_sensor_range_gauge_pa)
         stuck_p = self.faults.active.get("pressure_sensor_stuck")
         if stuck_p is not None:
             p = stuck_p + prm.spring_sensor_noise_rms_pa * self._fault_noise()[1]
