@@ -1,0 +1,156 @@
+"""Random-sequence safety tests: seeded random timelines (``tests/random_timelines.py``) in
+lockstep through both I/O paths, the invariants of ``tests/invariants.py`` on every cycle
+against the plant's truth (docs/SAFETY.md, "Random-sequence safety tests").
+
+CI runs :data:`DIRECT_SEEDS` through ``io: direct`` and :data:`CAN_SEEDS` through ``io: can``
+with the short ``ci`` profile (a few hundred runs, spread over ``RANDOM_SAFETY_JOBS`` worker
+processes, default 2), plus :data:`REGRESSION_SEEDS` — seeds that failed once, each with what
+failed and what was fixed — and the reduced scenarios of
+``tests/scenarios/safety/regressions/`` (with their ``expect:``). The benchmark
+``benchmarks/bench_random_safety.py`` runs ≥ 10,000 with the longer ``full`` profile. A failure
+names the seed and the path; reproduce it with
+``.venv/bin/python benchmarks/bench_random_safety.py --seed S --io IO --profile P``.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+from pathlib import Path
+
+import pytest
+
+from airspring_rt.app.scenario import load_scenario
+from sim_plant.faults import CAN_ONLY, FAULTS
+from tests.conftest import ROOT
+from tests.random_timelines import (
+    MENU,
+    Outcome,
+    random_scenario,
+    run_scenario_checked,
+    run_seed,
+    run_seed_args,
+    to_yaml,
+)
+from tests.test_safety_scenarios import test_safety_scenario as check_safety_scenario
+
+DIRECT_SEEDS = range(150)
+CAN_SEEDS = range(150, 250)
+
+#: (seed, io, profile) that failed once, and why; run always.
+REGRESSION_SEEDS: list[tuple[int, str, str]] = []
+REGRESSIONS = ROOT / "tests" / "scenarios" / "safety" / "regressions"
+
+_CASES = sorted(
+    {(s, "direct", "ci") for s in DIRECT_SEEDS}
+    | {(s, "can", "ci") for s in CAN_SEEDS}
+    | set(REGRESSION_SEEDS),
+    key=lambda c: (c[2], c[1], c[0]),
+)
+
+
+@pytest.fixture(scope="module")
+def outcomes(request: pytest.FixtureRequest) -> dict[tuple[int, str, str], Outcome]:
+    """Every selected case of this module, run once, in parallel."""
+    wanted = [
+        item.callspec.params["case"]
+        for item in request.session.items
+        if item.module is request.module
+        and hasattr(item, "callspec")
+        and "case" in item.callspec.params
+    ]
+    jobs = int(os.environ.get("RANDOM_SAFETY_JOBS", "2"))
+    if jobs <= 1 or len(wanted) <= 1:
+        return {case: run_seed(*case) for case in wanted}
+    with multiprocessing.get_context("spawn").Pool(jobs) as pool:
+        done = pool.map(run_seed_args, wanted, chunksize=2)
+    return {(o.seed, o.io, o.profile): o for o in done}
+
+
+def _message(o: Outcome) -> str:
+    lines = [f"{o.key}: {len(o.violations)} violation(s), trips {list(o.trips)}"]
+    lines += [f"  t={t:.3f} s  {what}" for t, what in o.violations]
+    lines.append(
+        "reproduce: .venv/bin/python benchmarks/bench_random_safety.py "
+        f"--seed {o.seed} --io {o.io} --profile {o.profile}"
+    )
+    return "\n".join(lines)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", [pytest.param(c, id=f"{c[1]}-{c[0]}-{c[2]}") for c in _CASES])
+def test_random_timeline_keeps_the_invariants(
+    case: tuple[int, str, str], outcomes: dict[tuple[int, str, str], Outcome]
+) -> None:
+    o = outcomes[case]
+    assert o.violations == (), _message(o)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", sorted(REGRESSIONS.glob("*.yaml")), ids=lambda p: p.stem)
+def test_regression_scenario(path: Path) -> None:
+    """The reduced scenario of a seed that failed once: the invariants on every cycle and its
+    ``expect:``, checked as every safety scenario is (tests/test_safety_scenarios.py)."""
+    scn = load_scenario(path)
+    check_safety_scenario(f"{REGRESSIONS.name}/{path.name}", scn.io)
+
+
+def test_the_generator_is_deterministic_and_covers_the_menu(tmp_path: Path) -> None:
+    """Same seed, same timeline; direct draws no CAN-only fault; over the CI seeds every
+    action and every fault is drawn, and absurd weight rates and set-points among them; a
+    generated scenario survives to_yaml/load_scenario."""
+    seen: set[str] = set()
+    faults: set[str] = set()
+    absurd = {"weight_rate": 0, "set_height": 0, "step": 0}
+    for seed, io, profile in _CASES:
+        scn = random_scenario(seed, io, profile)
+        assert scn == random_scenario(seed, io, profile)
+        cfg = scn.cfg
+        w_lo, w_hi = cfg.vehicle.weight_min_n, cfg.vehicle.weight_max_n
+        assert w_lo <= scn.weight_n <= w_hi
+        assert 0 < scn.duration_s <= 40.0
+        assert [a.t_ns for a in scn.timeline] == sorted(a.t_ns for a in scn.timeline)
+        for a in scn.timeline:
+            seen.add(a.do)
+            if a.do == "fault":
+                faults.add(a.args["name"])
+                assert io == "can" or a.args["name"] not in CAN_ONLY, (seed, a)
+            if a.do == "weight_ramp":
+                assert w_lo <= a.args["to"] <= w_hi
+            if a.do == "weight_rate" and abs(a.args["value"]) >= 1e5:
+                absurd["weight_rate"] += 1
+            if a.do in ("set_height", "step") and abs(a.args["value"]) >= 0.1:
+                absurd[a.do] += 1
+    assert seen >= set(MENU) | {"clear_fault"}, set(MENU) - seen
+    assert faults == set(FAULTS), set(FAULTS) - faults
+    assert min(absurd.values()) >= 3, absurd
+    scn = random_scenario(3, "can", "full")
+    path = tmp_path / "s.yaml"
+    path.write_text(to_yaml(scn, "seed 3", config=str(ROOT / "config" / "sim.yaml")))
+    back = load_scenario(path)
+    assert [(a.t_ns, a.do) for a in back.timeline] == [(a.t_ns, a.do) for a in scn.timeline]
+    assert back.weight_n == pytest.approx(scn.weight_n) and back.start == scn.start
+    assert back.duration_s == scn.duration_s and back.io == "can"
+    for a, b in zip(scn.timeline, back.timeline, strict=True):
+        for key, value in a.args.items():
+            if isinstance(value, float):
+                assert b.args[key] == pytest.approx(value), (a, b)
+            else:
+                assert b.args[key] == value, (a, b)
+
+
+def test_the_ci_profile_is_the_full_profile_shortened() -> None:
+    """Same weight, start and menu as the benchmark's profile for a seed; only the duration
+    and the number of actions shrink."""
+    for seed in range(20):
+        full, ci = random_scenario(seed, "direct", "full"), random_scenario(seed, "direct", "ci")
+        assert ci.weight_n == full.weight_n and ci.start == full.start
+        assert 6.0 <= ci.duration_s <= 14.0
+        assert 15.0 <= full.duration_s <= 40.0
+
+
+def test_a_short_random_run_is_checked_through_can() -> None:
+    """One run through ``io: can`` in the quick tier, so the path's plumbing (rogue senders,
+    the warm-up) is exercised without the slow marker."""
+    _, inv = run_scenario_checked(random_scenario(10_001, "can", "ci"))
+    assert inv.violations == []
