@@ -77,6 +77,13 @@ class InterlockBank:
             CLEAR_PREDICATES.get(il.name) for il in self.table
         ]
         self._index = {il.name: k for k, il in enumerate(self.table)}
+        # evaluate()'s per-row constants, unpacked once: (index, predicate, scope as an index
+        # into (always, armed, controlling), debounce)
+        scope_index = {Scope.ALWAYS: 0, Scope.ARMED: 1, Scope.CONTROLLING: 2}
+        self._hot: tuple[tuple[int, Predicate, int, int], ...] = tuple(
+            (k, il.predicate, scope_index[il.scope], il.debounce_ns)
+            for k, il in enumerate(self.table)
+        )
         self._names: tuple[str, ...] = ()
         self._highest = Action.NONE
         self._trusted = True
@@ -124,42 +131,45 @@ class InterlockBank:
     # -- evaluation -------------------------------------------------------------------------
 
     def evaluate(self, now_ns: int, m: Measurements, d: Derived) -> tuple[InterlockEvent, ...]:
-        """One cycle: update conditions, debounce, trip and clear. Returns the edges."""
+        """One cycle: update conditions, debounce, trip and clear. Returns the edges.
+
+        A row out of scope is not evaluated (its condition is false); a row whose condition is
+        false and that is not active has nothing more to do (the common case, kept short)."""
         events: list[InterlockEvent] | None = None
         p = self.p
-        armed = d.armed
-        controlling = d.controlling
-        for k, il in enumerate(self.table):
-            sc = il.scope
-            in_scope = (
-                sc is Scope.ALWAYS
-                or (sc is Scope.ARMED and armed)
-                or (sc is Scope.CONTROLLING and controlling)
-            )
-            c = in_scope and il.predicate(m, d, p)
-            self.cond[k] = c
-            if c:
-                if self.since_ns[k] < 0:
-                    self.since_ns[k] = now_ns
-                self.clear_since_ns[k] = -1
-                if not self.active[k] and now_ns - self.since_ns[k] >= il.debounce_ns:
-                    self.active[k] = True
+        in_scope = (True, d.armed, d.controlling)
+        cond = self.cond
+        since = self.since_ns
+        active = self.active
+        clear_since = self.clear_since_ns
+        for k, predicate, scope, debounce_ns in self._hot:
+            if in_scope[scope] and predicate(m, d, p):
+                cond[k] = True
+                if since[k] < 0:
+                    since[k] = now_ns
+                clear_since[k] = -1
+                if not active[k] and now_ns - since[k] >= debounce_ns:
+                    active[k] = True
                     events = events or []
                     events.append(self._event("trip", k, now_ns, m, d))
                 continue
-            self.since_ns[k] = -1
-            if not self.active[k] or il.clear is not ClearRule.WHEN_CLEAR or self._forced[k]:
+            cond[k] = False
+            since[k] = -1
+            if not active[k]:
+                continue
+            il = self.table[k]
+            if il.clear is not ClearRule.WHEN_CLEAR or self._forced[k]:
                 continue
             cp = self._clear_pred[k]
             clear_now = cp(m, d, p) if cp is not None else True
             if not clear_now:
-                self.clear_since_ns[k] = -1
+                clear_since[k] = -1
                 continue
-            if self.clear_since_ns[k] < 0:
-                self.clear_since_ns[k] = now_ns
-            if now_ns - self.clear_since_ns[k] >= il.clear_ns:
-                self.active[k] = False
-                self.clear_since_ns[k] = -1
+            if clear_since[k] < 0:
+                clear_since[k] = now_ns
+            if now_ns - clear_since[k] >= il.clear_ns:
+                active[k] = False
+                clear_since[k] = -1
                 events = events or []
                 events.append(self._event("clear", k, now_ns, m, d))
         if events is None:
