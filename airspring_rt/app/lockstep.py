@@ -266,7 +266,9 @@ class LockstepRunner:
         dt_s = period * 1e-9
         actions = list(scn.timeline)
         ai = 0
-        cols: dict[str, list[float]] = {c: [] for c in COLUMNS}
+        # one row per cycle, in COLUMNS order (split into columns at the end)
+        rows: list[tuple[float, ...]] = []
+        append_row = rows.append
         rec = self.recorder
         last_state: State | None = None
         last_mode: Mode | None = None
@@ -285,7 +287,7 @@ class LockstepRunner:
                     labels[c.seq] = (label, a.line)
                     cmds.append(c)
                 ai += 1
-            due = [p for p in self._pending if p.t_ns <= t]
+            due = [p for p in self._pending if p.t_ns <= t] if self._pending else None
             if due:
                 self._pending = [p for p in self._pending if p.t_ns > t]
                 for p in due:
@@ -331,31 +333,15 @@ class LockstepRunner:
                 last_mode = r.mode
             st = self.stand.state
             truth = self.stand.truth() if rec is not None else None
-            cols["t_s"].append(t * 1e-9)
-            cols["height_m"].append(r.height_m)
-            cols["height_command_m"].append(r.height_command_m)
-            cols["height_target_m"].append(r.height_target_m)
-            cols["height_error_m"].append(r.height_error_m)
-            cols["pressure_gauge_pa"].append(r.pressure_gauge_pa)
-            cols["valve_command"].append(r.valve_command)
-            cols["valve_position"].append(st.valve_position)
-            cols["flow_command_kg_s"].append(r.flow_command_kg_s)
-            cols["weight_n"].append(st.weight_n)
-            cols["true_height_m"].append(st.height_m)
-            cols["true_pressure_gauge_pa"].append(st.pressure_abs_pa - p_atm)
-            cols["exciter_enabled"].append(float(r.exciter_enabled))
-            cols["bleed_open"].append(float(r.bleed_open))
-            cols["armed"].append(float(r.state is State.ARMED))
-            cols["mode_sealed"].append(float(r.mode is Mode.SEALED))
-            cols["exec_ns"].append(float(r.exec_ns))
-            cols["integral_vs"].append(r.integral_vs)
-            cols["feedforward_kg_s"].append(r.feedforward_kg_s)
-            cols["saturated"].append(float(r.saturated))
-            cols["io_errors"].append(float(r.io_errors))
-            cols["true_velocity_m_s"].append(st.velocity_m_s)
-            cols["isolation_open"].append(float(r.isolation_open))
-            cols["fault"].append(float(r.state is State.FAULT))
-            cols["weight_rate_n_s"].append(r.weight_rate_n_s)
+            armed = r.state is State.ARMED
+            append_row((t * 1e-9, r.height_m, r.height_command_m, r.height_target_m,
+                    r.height_error_m, r.pressure_gauge_pa, r.valve_command, st.valve_position,
+                    r.flow_command_kg_s, st.weight_n, st.height_m, st.pressure_abs_pa - p_atm,
+                    float(r.exciter_enabled), float(r.bleed_open), float(armed),
+                    float(r.mode is Mode.SEALED), float(r.exec_ns), r.integral_vs,
+                    r.feedforward_kg_s, float(r.saturated), float(r.io_errors),
+                    st.velocity_m_s, float(r.isolation_open), float(r.state is State.FAULT),
+                    r.weight_rate_n_s))  # fmt: skip
             for obs in self.observers:
                 obs(self, r)
             if rec is not None:
@@ -370,13 +356,19 @@ class LockstepRunner:
         final = {"state": r.state.value, "mode": r.mode.value, "exciter_enabled": r.exciter_enabled}
         return RunResult(
             scenario=scn,
-            columns={c: np.asarray(v, dtype=float) for c, v in cols.items()},
+            columns=_columns(rows),
             events=self.events,
             commands=self.commands,
             final=final,
             wall_s=wall,
             cycles=n_cycles,
         )
+
+
+def _columns(rows: list[tuple[float, ...]]) -> dict[str, np.ndarray]:
+    """The per-cycle rows as one float array per column (COLUMNS order)."""
+    table = np.array(rows, dtype=float).reshape(len(rows), len(COLUMNS))
+    return {c: np.ascontiguousarray(table[:, j]) for j, c in enumerate(COLUMNS)}
 
 
 def run_scenario(
