@@ -174,6 +174,15 @@ class SimulatedStand:
         self._applied_key = key
         if f.changes != self._fault_changes:
             self._note_fault_onsets()
+        active = f.active
+        inp = self.inputs
+        if not active:  # no fault: the commands as they are (the general path's values)
+            self.inputs = pm.PlantInputs(
+                self._valve_cmd, self._supply_set_gauge_pa, self._bleed_open,
+                inp.excitation_force_n, inp.weight_rate_n_s, inp.weight_target_n, 0.0,
+                inp.relief_enabled, False, self._isolation_open,
+            )  # fmt: skip
+            return
         cmd = 0.0 if f.on("valve_node_silent") else self._valve_cmd
         if f.on("supply_valve_stuck_open"):  # the stem goes there and stays, whatever commanded
             cmd = f.value("supply_valve_stuck_open")
@@ -187,15 +196,12 @@ class SimulatedStand:
         if io_dead:
             self.exciter_enabled = False
         supply = 0.0 if f.on("supply_lost") else self._supply_set_gauge_pa
-        self.inputs = replace(
-            self.inputs,
-            valve_command=cmd,
-            bleed_open=bleed_open,
-            valve_stuck=f.on("valve_stuck"),
-            leak_coefficient_m2_s=f.value("leak"),
-            supply_pressure_gauge_pa=supply,
-            supply_isolation_open=isolation_open,
-        )
+        # (PlantInputs in field order: dataclasses.replace's values, without its introspection)
+        self.inputs = pm.PlantInputs(
+            cmd, supply, bleed_open, inp.excitation_force_n, inp.weight_rate_n_s,
+            inp.weight_target_n, f.value("leak"), inp.relief_enabled, f.on("valve_stuck"),
+            isolation_open,
+        )  # fmt: skip
 
     def set_weight_ramp(self, rate_n_s: float, target_n: float | None) -> None:
         self.inputs = replace(self.inputs, weight_rate_n_s=rate_n_s, weight_target_n=target_n)
@@ -446,6 +452,47 @@ class DirectIo:
         return now_ns - t, vals
 
     def read(self, now_ns: int) -> Measurements:
+        st = self.stand
+        if st.faults.active:
+            return self._read_faulted(now_ns)
+        # No fault: every node is alive and reports now (age 0), nothing is flagged but a pot
+        # at a rail; the same values as the general path (_read_faulted), without its tuples.
+        v, p, s = st.sensed()
+        pot_ok = not pot_at_rail(pot_counts(v))
+        prm = st.params
+        state = st.state
+        relief = state.pressure_abs_pa - prm.atmospheric_pressure_abs_pa > (
+            prm.relief_setpoint_gauge_pa
+        )
+        x = state.valve_position
+        faults = 0
+        if self._stuck.update(self._valve_target, x, round(st.t_s * 1e9)):  # plant time
+            faults |= VALVE_FAULT_STUCK
+        if no_instrument_air(state.supply_pressure_gauge_pa):
+            faults |= VALVE_FAULT_NO_SUPPLY
+        inp = st.inputs
+        bleed_closed = not inp.bleed_open
+        exciter_on = st.exciter_enabled
+        isolation_open = inp.supply_isolation_open
+        switch = st.pressure_switch_high()
+        estop_ok = self.estop_ok
+        zone_clear = self.zone_clear
+        last = self._last
+        last["adc"] = (now_ns, (v, p, s, float(pot_ok), 1.0, 1.0))
+        last["valve"] = (now_ns, (x, float(faults)))
+        last["io"] = (now_ns, (float(bleed_closed), float(estop_ok), float(zone_clear),
+                               float(relief), float(exciter_on), float(isolation_open),
+                               float(switch)))  # fmt: skip
+        lim = self.node_timeout_ns
+        ok = lim >= 0  # age 0
+        fresh = self.data_timeout_ns > 0  # age 0
+        return Measurements(
+            now_ns, v, prm.pot_supply_v, p, s, x, bleed_closed, isolation_open,
+            float(estop_ok) > 0.5, float(zone_clear) > 0.5, relief, switch, exciter_on, 0, 0, 0, 0,
+            fresh and pot_ok, fresh, fresh, faults, ok, ok, ok, True, ok, 0, 0, 0, 0,
+        )  # fmt: skip
+
+    def _read_faulted(self, now_ns: int) -> Measurements:
         st = self.stand
         v, p, s = st.sensed()
         pot_ok, p_ok, s_ok = st.sensor_flags()
