@@ -31,6 +31,8 @@ from airspring_rt.commands import Command, CommandBounds, CommandKind, CommandRe
 from airspring_rt.config import IN_M, LB_N, StandConfig
 from airspring_rt.io import IoPort, Measurements, Outputs
 from airspring_rt.safety.actions import (
+    BASE_REACTION,
+    CONTEXT_RULES,
     HOLD_OUTPUTS,
     Action,
     Context,
@@ -162,6 +164,7 @@ class ControlCycle:
     _steady_since_ns: int = field(init=False, default=0)  # the set-point last moved
     _entry_damping: bool = field(init=False, default=False)  # entered control while bouncing
     write_failures: int = field(init=False, default=0)
+    _limit_kg_s: float = field(init=False, default=0.0)  # the valve's full-open flow now
 
     def __post_init__(self) -> None:
         self.params = ctl.ControllerParams.from_config(self.cfg)
@@ -216,10 +219,14 @@ class ControlCycle:
             self.params, self._h_design_m + self._target_m, self._h_design_m
         )
 
-    def _control_input(self, m: Measurements, damping: bool = False) -> ctl.ControlInput:
-        limit = self.valve.max_flow_kg_s(
+    def _flow_limit(self, m: Measurements) -> float:
+        """The valve's full-open flow at this cycle's pressures (computed once a cycle)."""
+        return self.valve.max_flow_kg_s(
             m.spring_pressure_gauge_pa + self._p_atm, m.supply_pressure_gauge_pa + self._p_atm
         )
+
+    def _control_input(self, m: Measurements, damping: bool = False) -> ctl.ControlInput:
+        limit = self._limit_kg_s
         d = self._est.d
         gf = self.params.gain_v_per_m
         v0 = self.params.voltage_at_design_height_v
@@ -236,7 +243,7 @@ class ControlCycle:
 
     @staticmethod
     def _controlling_mode(mode: Mode) -> bool:
-        return mode in (Mode.TYPE0, Mode.TYPE1)
+        return mode in _CONTROLLING_MODES
 
     def _prearm(self, m: Measurements) -> tuple[str, ...]:
         return self._bank.prearm_failures(m, self._est.d) + self._design
@@ -383,10 +390,11 @@ class ControlCycle:
                 now_ns, dt_ns, t0, f"io.read: {type(exc).__name__}: {exc}", commands
             )
         self._last_m = m
+        self._limit_kg_s = self._flow_limit(m)
         sup = self._sup
         bank = self._bank
         armed = sup.state is State.ARMED
-        reacting = self._reaction.controlling and sup.state is not State.DISARMED
+        reacting = self._reaction in _CONTROLLING and sup.state is not State.DISARMED
         cs = self._ctl
         d = self._est.update(
             m, dt_ns, armed=armed, controlling=reacting and self._controlling_mode(self._mode),
@@ -421,13 +429,16 @@ class ControlCycle:
         self._check_feedforward(d, events)
         # the reaction: the action in force, shaped by the situation
         action = sup.action(bank.highest)
-        ctx = Context(
-            weight_falling=d.weight_falling,
-            pressure_excess=d.pressure_excess,
-            moving=d.moving,
-            control_trusted=bank.control_trusted,
-        )
-        reaction, why = choose_reaction(action, ctx)
+        if action in _RULED_ACTIONS:
+            ctx = Context(
+                weight_falling=d.weight_falling,
+                pressure_excess=d.pressure_excess,
+                moving=d.moving,
+                control_trusted=bank.control_trusted,
+            )
+            reaction, why = choose_reaction(action, ctx)
+        else:  # no context rule names this action: choose_reaction's base reaction
+            reaction, why = BASE_REACTION[action], ""
         state = sup.state
         if state is State.DISARMED:
             if self._landing and not (action >= Action.HOLD) and bank.control_trusted:
@@ -439,7 +450,7 @@ class ControlCycle:
             self._landing = False
         elif state is State.ARMED and not self._controlling_mode(self._mode):
             reaction = Reaction.HOLD if self._mode is Mode.SEALED else Reaction.VENT
-        elif reaction.controlling and not (self._ctl is not None or state is State.ARMED):
+        elif reaction in _CONTROLLING and not (self._ctl is not None or state is State.ARMED):
             reaction = Reaction.HOLD  # in fault without a running loop: nothing to continue
         if reaction is not self._reaction:
             events.append(SafetyEvent("reaction", reaction.value, action.label, why or
@@ -490,7 +501,7 @@ class ControlCycle:
     ) -> tuple[Outputs, ctl.ControlOutput]:
         """The outputs of the reaction (the reaction table, applied)."""
         sup = self._sup
-        if reaction.controlling and self._controlling_mode(self._mode):
+        if reaction in _CONTROLLING and self._mode in _CONTROLLING_MODES:
             # the damper acts on a bounce, never on a move the loop was asked for: only once
             # the set-point has stood still for DAMPER_SETTLE_NS
             moving = self._est.d.moving
@@ -537,11 +548,13 @@ class ControlCycle:
         return Outputs.safe(), _IDLE
 
     def _valve_outputs(self, flow_kg_s: float, m: Measurements, exciter: bool) -> Outputs:
-        opening = self.valve.opening_for_flow(
-            flow_kg_s,
-            m.spring_pressure_gauge_pa + self._p_atm,
-            m.supply_pressure_gauge_pa + self._p_atm,
-        )
+        # ValveModel.opening_for_flow at this cycle's pressures, with the full-open flow it
+        # would compute (the same arguments) taken from the cycle
+        if flow_kg_s <= 0.0:
+            opening = 0.0
+        else:
+            w_max = self._limit_kg_s
+            opening = 1.0 if w_max <= 0.0 else self.valve.opening_for_fraction(flow_kg_s / w_max)
         return Outputs(
             valve_opening=opening,
             valve_enable=True,
@@ -590,9 +603,7 @@ class ControlCycle:
             valve_command=outputs.valve_opening,
             valve_position=m.valve_position,
             flow_command_kg_s=out.flow_command_kg_s,
-            flow_limit_kg_s=self.valve.max_flow_kg_s(
-                m.spring_pressure_gauge_pa + self._p_atm, m.supply_pressure_gauge_pa + self._p_atm
-            ),
+            flow_limit_kg_s=self._limit_kg_s,
             bleed_open=outputs.bleed_open,
             isolation_open=outputs.supply_isolation_open,
             exciter_enabled=outputs.exciter_enable,
@@ -609,8 +620,8 @@ class ControlCycle:
             results=results,
             exec_ns=self.exec_clock() - t0,
             trips=trips,
-            safety_action=action.label,
-            reaction=self._reaction.value,
+            safety_action=_ACTION_LABEL[action],
+            reaction=_REACTION_VALUE[self._reaction],
             lift_phase=cs.lift_phase if cs is not None else 0,
             weight_estimate_n=d.weight_est_n,
             weight_rate_estimate_n_s=d.weight_rate_est_n_s,
@@ -658,3 +669,10 @@ class ControlCycle:
 
 
 _IDLE = ctl.ControlOutput(0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, False)
+# Hot-path lookups, computed once: Reaction.controlling, Action.label, Reaction.value, the
+# actions some context rule names (choose_reaction returns the base reaction for the others)
+_CONTROLLING = frozenset(r for r in Reaction if r.controlling)
+_CONTROLLING_MODES = frozenset((Mode.TYPE0, Mode.TYPE1))
+_ACTION_LABEL = {a: a.label for a in Action}
+_REACTION_VALUE = {r: r.value for r in Reaction}
+_RULED_ACTIONS = frozenset(rule.action for rule in CONTEXT_RULES)
