@@ -149,6 +149,8 @@ class ControllerParams:
     lags: tuple[LagDiscretisation, ...]  # index k-1: k whole periods
 
     def lag_for(self, dt_s: float) -> LagDiscretisation:
+        if dt_s == self.period_s and self.lags:  # the usual case: k = 1 below
+            return self.lags[0]
         k = round(dt_s / self.period_s)
         if 1 <= k <= len(self.lags) and abs(k * self.period_s - dt_s) <= 1e-3 * self.period_s:
             return self.lags[k - 1]
@@ -384,7 +386,10 @@ def damper_flow_kg_s(p: ControllerParams, meas: ControlInput) -> float:
 
 def _clamp_integral(p: ControllerParams, integral_vs: float) -> float:
     lim = p.integrator_limit_v * p.tau_i_s / p.G_i
-    return min(max(integral_vs, -lim), lim)
+    # min(max(integral_vs, -lim), lim), without the builtin calls (the same values, NaN too)
+    lo = -lim
+    x = lo if lo > integral_vs else integral_vs
+    return lim if lim < x else x
 
 
 def set_target(p: ControllerParams, s: ControllerState, target_v: float) -> ControllerState:
@@ -472,8 +477,10 @@ def step(
     e1 = sp - v
     e0_cmd = p.G_i * (e1 + s.integral_vs / p.tau_i_s) if s.mode == "type1" else sp
     u = e0_cmd - v
-    # gain compensation from the filtered pressure
-    a = min(1.0, dt_s * p.compensation_alpha_per_s)
+    # gain compensation from the filtered pressure (min/max below as conditional expressions:
+    # the same values, NaN included, without the builtin calls)
+    a = dt_s * p.compensation_alpha_per_s
+    a = a if a < 1.0 else 1.0
     sched_p = s.schedule_pressure_pa + a * (meas.spring_pressure_gauge_pa - s.schedule_pressure_pa)
     scale = _gain_scale(p, sched_p)
     k = p.flow_gain_kg_s_per_v * scale
@@ -492,7 +499,9 @@ def step(
         ff += p.bleed_coefficient_kg_s_per_pa * ff_offset
     # the output uses the filter state reached so far (its input u is held over this period)
     w = s.bias_kg_s + k * s.lag2 + ff + damper_flow_kg_s(p, meas)
-    w_cmd = min(max(w, 0.0), meas.flow_limit_kg_s)
+    w_cmd = 0.0 if w < 0.0 else w
+    limit = meas.flow_limit_kg_s
+    w_cmd = limit if limit < w_cmd else w_cmd
     saturated = w_cmd != w
     lag = p.lag_for(dt_s)
     lag1 = lag.phi11 * s.lag1 + lag.gam1 * u
@@ -506,29 +515,12 @@ def step(
             not saturated or (w > w_cmd and not pushes_up) or (w < w_cmd and pushes_up)
         ):
             integral = _clamp_integral(p, integral + e1 * dt_s)
+    # (positional, in field order: mode, setpoint, target, slew, lag1, lag2, integral, bias,
+    # schedule pressure, feed-forward offset, entry pressure, lift phase, lift weight)
     new = ControllerState(
-        mode=s.mode,
-        setpoint_v=sp,
-        target_v=s.target_v,
-        slew_v_s=s.slew_v_s,
-        lag1=lag1,
-        lag2=lag2,
-        integral_vs=integral,
-        bias_kg_s=s.bias_kg_s,
-        schedule_pressure_pa=sched_p,
-        ff_pressure_offset_pa=ff_offset,
-        entry_pressure_abs_pa=s.entry_pressure_abs_pa,
-        lift_phase=LIFT_NONE,
-        lift_weight_n=s.lift_weight_n,
-    )
-    out = ControlOutput(
-        flow_command_kg_s=w_cmd,
-        flow_unclamped_kg_s=w,
-        error_v=u,
-        e1_v=e1,
-        e0_command_v=e0_cmd,
-        gain_scale=scale,
-        feedforward_kg_s=ff,
-        saturated=saturated,
-    )
+        s.mode, sp, s.target_v, s.slew_v_s, lag1, lag2, integral, s.bias_kg_s, sched_p,
+        ff_offset, s.entry_pressure_abs_pa, LIFT_NONE, s.lift_weight_n,
+    )  # fmt: skip
+    # (flow command, unclamped, error u, e1, E0, gain scale, feed-forward, saturated)
+    out = ControlOutput(w_cmd, w, u, e1, e0_cmd, scale, ff, saturated)
     return new, out
