@@ -214,6 +214,16 @@ class Estimators:
         self._was_armed = False
         self._valve_fresh = False
         self._io_fresh = False
+        # per-period constants (recomputed when the period changes): _set_dt
+        self._dt = math.nan
+        self._decay = 1.0  # exp(−dt / 1 s), the envelopes' peak-hold decay
+        self._env_a = 1.0  # min(1, dt / ENVELOPE_RATE_TAU_S)
+        self._weight_a = 1.0  # min(1, dt / 0.5 s)
+        self._valve_gain = 1.0  # 1 − exp(−dt / τ_valve)
+        self._k_follow = (
+            p.nozzle_coefficient_m2_s * p.area_m2 * p.gamma * p.gas_constant
+            / (p.volume_design_m3 * p.gravity_m_s2)
+        )  # fmt: skip
 
     # -- life cycle ---------------------------------------------------------------------------
 
@@ -228,6 +238,16 @@ class Estimators:
         return self.d.center_m
 
     # -- the update ---------------------------------------------------------------------------
+
+    def _set_dt(self, dt: float) -> None:
+        """The constants of a period of ``dt`` s (the same expressions as where they are used)."""
+        self._dt = dt
+        self._decay = math.exp(-dt / 1.0)
+        a = dt / ENVELOPE_RATE_TAU_S
+        self._env_a = a if a < 1.0 else 1.0
+        a = dt / 0.5
+        self._weight_a = a if a < 1.0 else 1.0
+        self._valve_gain = 1.0 - math.exp(-dt / self.p.valve_tau_s)
 
     def update(
         self,
@@ -247,7 +267,9 @@ class Estimators:
         now = m.t_ns
         d.t_ns = now
         d.dt_ns = dt_ns
-        dt = max(dt_ns, 1) * 1e-9
+        dt = (1 if dt_ns < 1 else dt_ns) * 1e-9  # max(dt_ns, 1)
+        if dt != self._dt:
+            self._set_dt(dt)
         d.armed = armed
         d.controlling = controlling
         d.lifting = lifting
@@ -267,8 +289,11 @@ class Estimators:
         )
         self._height(m, dt, h_ok, armed, height_command_m)
         pg = m.spring_pressure_gauge_pa
+        stale = p.stale_ns
         fresh = (
-            max(m.height_age_ns, m.valve_age_ns, m.io_age_ns) <= p.stale_ns
+            m.height_age_ns <= stale  # (max of the three ages ≤ stale_ns)
+            and m.valve_age_ns <= stale
+            and m.io_age_ns <= stale
             and m.adc_node_ok
             and m.valve_node_ok
             and m.io_node_ok
@@ -322,7 +347,8 @@ class Estimators:
         d.foreign_frames = m.foreign_frames - self._int_foreign[i]
         # a frame lost to a bad CRC (or any rejection) explains the counter skip after it
         rejected = m.io_errors - self._int_rej[i]
-        d.alive_anomalies = max(0, m.alive_anomalies - self._int_alive[i] - rejected)
+        alive = m.alive_anomalies - self._int_alive[i] - rejected
+        d.alive_anomalies = alive if alive > 0 else 0  # max(0, ·)
         d.node_rx_errors = m.node_rx_errors - self._int_node[i]
         self._int_foreign[i] = m.foreign_frames
         self._int_alive[i] = m.alive_anomalies
@@ -382,19 +408,24 @@ class Estimators:
         osc = 2.0 * zeta * bp.yd / w
         d.oscillation_m = osc
         amp = math.hypot(osc, 2.0 * zeta * bp.ydd / (w * w))
-        decay = math.exp(-dt / 1.0)
-        d.amplitude_m = max(amp, d.amplitude_m * decay)
+        decay = self._decay
+        # (max(a, b) as b if b > a else a below: the same value, NaN included)
+        held = d.amplitude_m * decay
+        d.amplitude_m = held if held > amp else amp
         # the envelope the exciter window watches must not wait for the band-pass to ring up
         # (a resonant drive on 8,000 lb reaches 0.25 in within a quarter period): the motion
         # about the slow centre in quadrature, (h − c)² + (ḣ/ω)², from the fast filters
         x = dh - d.center_m
         raw = math.sqrt(x * x + (d.rate_m_s / w) ** 2)
-        env = max(raw, self._env * decay)
+        held = self._env * decay
+        env = held if held > raw else raw
         self._env = env
-        a = min(1.0, dt / ENVELOPE_RATE_TAU_S)
+        a = self._env_a
         d.amplitude_rate_m_s += a * ((env - self._amp_prev) / dt - d.amplitude_rate_m_s)
         self._amp_prev = env
-        d.envelope_m = abs(d.center_m) + env + max(d.amplitude_rate_m_s, 0.0) * p.envelope_horizon_s
+        growth = d.amplitude_rate_m_s
+        growth = 0.0 if growth < 0.0 else growth
+        d.envelope_m = abs(d.center_m) + env + growth * p.envelope_horizon_s
         if armed and not d.airborne and abs(dh) < p.exciter_window_m:
             d.airborne = True
 
@@ -411,7 +442,9 @@ class Estimators:
                 )
                 / (p.area_m2 * pg)
             )
-            d.omega_n_rad_s = min(math.sqrt(w2), 4.0 * p.omega_ref_rad_s)
+            w_n = math.sqrt(w2)
+            cap = 4.0 * p.omega_ref_rad_s
+            d.omega_n_rad_s = cap if cap < w_n else w_n  # min(w_n, cap)
         floor = 2.0 * (p.pressure_max_pa / 65536.0)
         if p.pressure_dithers and pg == self._last_p and pg > floor and m.pressure_valid:
             d.pressure_stuck_cycles += 1
@@ -477,7 +510,7 @@ class Estimators:
         if math.isnan(self._w_filt):
             self._w_filt = w_inst
             d.weight_valid_since_ns = now
-        a = min(1.0, dt / 0.5)
+        a = self._weight_a
         self._w_filt += a * (w_inst - self._w_filt)
         d.weight_est_n = self._w_filt
         old = self._weight_hist.push(self._w_filt)
@@ -515,9 +548,11 @@ class Estimators:
         # the positioner: lag and rate limit toward the command (0 when disabled)
         u = last.valve_opening if last.valve_enable else 0.0
         x = d.valve_model
-        step = (u - x) * (1.0 - math.exp(-dt / p.valve_tau_s))
+        step = (u - x) * self._valve_gain
         lim = p.valve_rate_per_s * dt
-        x += min(max(step, -lim), lim)
+        lo = -lim
+        step = lo if lo > step else step  # min(max(step, −lim), lim)
+        x += lim if lim < step else step
         d.valve_model = x
         dev = m.valve_position - x
         d.valve_deviation = dev
@@ -561,10 +596,7 @@ class Estimators:
         p, d = self.p, self.d
         t = d.temperature_k if d.temperature_k > 0 else p.rt_cfg_m2_s2 / p.gas_constant
         p_abs = pg + p.atmospheric_pressure_abs_pa
-        k_follow = (
-            p.nozzle_coefficient_m2_s * p.area_m2 * p.gamma * p.gas_constant
-            / (p.volume_design_m3 * p.gravity_m_s2)
-        )  # fmt: skip
+        k_follow = self._k_follow
         d.followable_n_s = k_follow * t * p_abs
         rate = -d.weight_rate_cmd_n_s
         w = d.weight_known_n
