@@ -208,14 +208,15 @@ class GasObserver:
         # mass: the flows, pulled slowly to the isentrope through the measured state
         m_new = m + dm
         m_meas = v * (p_abs / self._k_gas) ** (1.0 / g)
-        m_new += (m_meas - m_new) * min(1.0, dt_s / MASS_TAU_S)
+        pull = dt_s / MASS_TAU_S
+        m_new += (m_meas - m_new) * (pull if pull < 1.0 else 1.0)  # min(1, ·)
         # leak: integrate the mass innovation (e in ln p is γ δM/M) — not while something
         # else explains it (the caller knows: the force balance moving, a lift-off fill)
         if learn_leak:
             self.leak_kg_s -= (e / g) * m / LEAK_TAU_S
         if self.leak_kg_s < 0.0 and not bleed_open and w_in == 0.0:
             self.leak_kg_s = 0.0  # a sealed spring cannot gain air: no negative leak
-        self.mass_kg = max(m_new, 1e-9)
+        self.mass_kg = 1e-9 if m_new < 1e-9 else m_new  # max(m_new, 1e-9)
         self.inflow_kg_s = w_in
         self.outflow_kg_s = w_out
         self._ln_p, self._ln_v, self._p_abs = ln_p, ln_v, p_abs
