@@ -328,6 +328,7 @@ class SimulatedEcus:
     ) -> None:
         if period_ns <= 0:
             raise ValueError("period_ns must be positive")
+        self._ranges: dict[tuple[str, str], tuple[float | None, float | None]] = {}
         self.stand = stand
         self.bus = bus
         self.codec = codec
@@ -503,9 +504,13 @@ class SimulatedEcus:
 
     def _clamp(self, message: str, signal: str, value: float) -> tuple[float, bool]:
         """Clamp to the DBC range (a sender clamps, docs/CAN.md "Bus and conventions")."""
-        info = self.codec.message(message).signal(signal)
-        lo = info.minimum if info.minimum is not None else value
-        hi = info.maximum if info.maximum is not None else value
+        key = (message, signal)
+        rng = self._ranges.get(key)
+        if rng is None:  # the DBC's range, looked up once per signal
+            info = self.codec.message(message).signal(signal)
+            rng = self._ranges[key] = (info.minimum, info.maximum)
+        lo = rng[0] if rng[0] is not None else value
+        hi = rng[1] if rng[1] is not None else value
         if math.isnan(value):  # report the bottom of the range, flagged
             return lo, True
         if value < lo:
