@@ -112,6 +112,7 @@ from typing import Any, Final
 
 import can
 from can import BusState
+from can.bus import LOG as _CAN_LOG
 
 from airspring_rt.config import CanConfig, StandConfig
 from airspring_rt.errors import AirspringError
@@ -270,6 +271,17 @@ class FaultableBus(can.BusABC):
         if f.corrupt_rate > 0.0 and f.rng.random() < f.corrupt_rate:
             msg = _corrupted(msg, f.rng)
         self.inner.send(msg, timeout)
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        """``BusABC.recv``; for ``timeout=0`` (how the cycle polls) one call of
+        :meth:`_recv_internal`, without BusABC's clock reads: the same result."""
+        if timeout != 0.0:
+            return super().recv(timeout)
+        msg, _ = self._recv_internal(0.0)
+        if msg and self._matches_filters(msg):  # (BusABC.recv's test: an empty frame is falsy)
+            _CAN_LOG.log(self.RECV_LOGGING_LEVEL, "Received: %s", msg)
+            return msg
+        return None
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         msg = self.inner.recv(timeout)

@@ -18,6 +18,7 @@ import threading
 from typing import Any
 
 import can
+from can.bus import LOG as _LOG
 
 _channels: dict[str, list[InProcessBus]] = {}
 _lock = threading.Lock()
@@ -44,6 +45,20 @@ class InProcessBus(can.BusABC):
         for bus in _channels.get(self._channel, ()):
             if bus is not self or self._own:
                 bus._queue.append(msg)
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        """``BusABC.recv``; for ``timeout=0`` (how lockstep polls) one look at the queue, without
+        its clock reads: the same result (a frame that passes the filters, or None)."""
+        if timeout != 0.0:
+            return super().recv(timeout)
+        try:
+            msg = self._queue.popleft()
+        except IndexError:
+            return None
+        if msg and self._matches_filters(msg):  # (BusABC.recv's test: an empty frame is falsy)
+            _LOG.log(self.RECV_LOGGING_LEVEL, "Received: %s", msg)
+            return msg
+        return None
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         try:
