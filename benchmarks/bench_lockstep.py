@@ -231,21 +231,32 @@ def whole_command(path: Path, io: str) -> tuple[float, float | None]:
 # -- the equivalence check --------------------------------------------------------------------
 
 
-def _check_paths() -> list[Path]:
+def _check_paths(quick: bool = False) -> list[tuple[Path, float | None]]:
+    """The scenarios of the check and their durations (None: the file's). ``quick``: the
+    type 1 step, 20 s of the drain (5 s hold, 15 s of ramp) and the safety scenarios of ≤ 8 s."""
+    from airspring_rt.app.scenario import load_scenario
+
     base = ROOT / "tests" / "scenarios"
-    return [base / n for n in CHECK_SCENARIOS] + sorted((base / "safety").glob("*.yaml"))
+    safety = sorted((base / "safety").glob("*.yaml"))
+    if not quick:
+        return [(base / n, None) for n in CHECK_SCENARIOS] + [(s, None) for s in safety]
+    out: list[tuple[Path, float | None]] = [
+        (base / "step_type1.yaml", None),
+        (base / "drain_feedforward.yaml", 20.0),
+    ]
+    return out + [(s, None) for s in safety if load_scenario(s).duration_s <= 8.0]
 
 
-def dump(out: Path, paths: list[Path]) -> None:
+def dump(out: Path, paths: list[tuple[Path, float | None]]) -> None:
     """Run every scenario through both paths; save columns, events and commands."""
     from airspring_rt.app.lockstep import LockstepRunner
 
     arrays: dict[str, np.ndarray] = {}
     texts: dict[str, Any] = {}
-    for path in paths:
+    for path, duration_s in paths:
         for io in ("direct", "can"):
             key = f"{path.relative_to(ROOT)}|{io}"
-            res = LockstepRunner(_load(path, io)).run()
+            res = LockstepRunner(_load(path, io, duration_s)).run()
             for c, v in res.columns.items():
                 if c != "exec_ns":
                     arrays[f"{key}|{c}"] = v
@@ -254,8 +265,8 @@ def dump(out: Path, paths: list[Path]) -> None:
     out.with_suffix(".json").write_text(json.dumps(texts, default=str))
 
 
-def check(other: Path) -> int:
-    paths = _check_paths()
+def check(other: Path, quick: bool = False) -> int:
+    paths = _check_paths(quick)
     with tempfile.TemporaryDirectory(prefix="bench_lockstep_check_") as tmp_s:
         tmp = Path(tmp_s)
         results = {}
@@ -263,7 +274,10 @@ def check(other: Path) -> int:
             env = dict(os.environ, PYTHONPATH=str(tree))
             t0 = time.perf_counter()
             subprocess.run(
-                [sys.executable, __file__, "--dump", str(tmp / label)], check=True, env=env
+                [sys.executable, __file__, "--dump", str(tmp / label)]
+                + (["--quick"] if quick else []),
+                check=True,
+                env=env,
             )
             print(f"  ran {len(paths)} scenarios x 2 paths in {label} ({tree}): "
                   f"{time.perf_counter() - t0:.0f} s")  # fmt: skip
@@ -316,13 +330,14 @@ def main() -> int:
     ap.add_argument("--no-command", action="store_true", help="skip the whole-command timing")
     ap.add_argument("--no-breakdown", action="store_true")
     ap.add_argument("--check", type=Path, default=None, metavar="OTHER_TREE")
+    ap.add_argument("--quick", action="store_true", help="--check: a shorter set of scenarios")
     ap.add_argument("--dump", type=Path, default=None, help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.dump is not None:
-        dump(a.dump, _check_paths())
+        dump(a.dump, _check_paths(a.quick))
         return 0
     if a.check is not None:
-        return check(a.check)
+        return check(a.check, a.quick)
     ios = ("direct", "can") if a.io == "both" else (a.io,)
     name = a.scenario.name
     print(f"lockstep, {name}, no recording (best of {a.repeat}; load {os.getloadavg()[0]:.1f})")
