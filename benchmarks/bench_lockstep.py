@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path and "--dump" not in sys.argv:  # --dump: the code on PYTHONPATH
+if str(ROOT) not in sys.path and not os.environ.get("PYTHONPATH"):  # else: the code there
     sys.path.insert(0, str(ROOT))
 
 DEFAULT_SCENARIO = ROOT / "tests" / "scenarios" / "drain_feedforward.yaml"
