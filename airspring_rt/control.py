@@ -432,10 +432,14 @@ def _gain_scale(p: ControllerParams, pressure_gauge_pa: float) -> float:
     if p.compensation == "none":
         return 1.0
     # bounded: a vented spring (vehicle on its stops) must still get a usable gain to fill
-    pg = max(pressure_gauge_pa, 0.2 * p.reference_pressure_gauge_pa)
+    # (min/max as conditional expressions: the same values, NaN included)
+    low = 0.2 * p.reference_pressure_gauge_pa
+    pg = low if low > pressure_gauge_pa else pressure_gauge_pa
     if p.compensation == "pressure":
-        return min(pg / p.reference_pressure_gauge_pa, 5.0)
-    return min((pg + p.atmospheric_pressure_abs_pa) / p.reference_pressure_abs_pa, 5.0)
+        s = pg / p.reference_pressure_gauge_pa
+    else:
+        s = (pg + p.atmospheric_pressure_abs_pa) / p.reference_pressure_abs_pa
+    return 5.0 if s > 5.0 else s
 
 
 def step(

@@ -381,7 +381,7 @@ class ControlCycle:
         t0 = self.exec_clock()
         dt_ns = self.cfg.control.period_ns if self._last_t_ns is None else now_ns - self._last_t_ns
         self._last_t_ns = now_ns
-        dt_s = max(dt_ns, 1) * 1e-9
+        dt_s = (1 if dt_ns < 1 else dt_ns) * 1e-9  # max(dt_ns, 1)
         faults: tuple[str, ...] = ()
         try:
             m = self.io.read(now_ns)

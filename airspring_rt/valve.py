@@ -48,7 +48,8 @@ class ValveModel:
 
     def characteristic_fraction(self, opening: float) -> float:
         """f(x), the fraction of full flow at stem position x (0..1, clipped)."""
-        x = min(max(opening, 0.0), 1.0)
+        x = 0.0 if opening < 0.0 else opening  # min(max(opening, 0), 1): the same, NaN too
+        x = 1.0 if x > 1.0 else x
         if self.characteristic == "linear":
             return x
         r = self.rangeability
@@ -56,7 +57,8 @@ class ValveModel:
 
     def opening_for_fraction(self, fraction: float) -> float:
         """x = f⁻¹(fraction), clipped to 0..1."""
-        f = min(max(fraction, 0.0), 1.0)
+        f = 0.0 if fraction < 0.0 else fraction  # min(max(fraction, 0), 1)
+        f = 1.0 if f > 1.0 else f
         if self.characteristic == "linear":
             return f
         r = self.rangeability
@@ -71,7 +73,8 @@ class ValveModel:
         if r <= b:
             return 1.0
         z = (r - b) / (1.0 - b)
-        return math.sqrt(max(0.0, 1.0 - z * z))
+        q = 1.0 - z * z
+        return math.sqrt(q if q > 0.0 else 0.0)  # max(0, q)
 
     def max_flow_kg_s(self, spring_abs_pa: float, supply_abs_pa: float) -> float:
         """Flow with the valve full open at these pressures."""

@@ -187,10 +187,12 @@ class SafetyParams:
         return (height_v - self.voltage_at_design_height_v) / self.gain_v_per_m
 
     def area_m2_at(self, dh_m: float) -> float:
-        return max(self.area_m2 - self.area_slope_m * dh_m, 1e-9)
+        a = self.area_m2 - self.area_slope_m * dh_m
+        return 1e-9 if a < 1e-9 else a  # max(a, 1e-9), without the builtin call
 
     def volume_m3_at(self, dh_m: float) -> float:
-        return max(self.volume_design_m3 + self.volume_slope_m2 * dh_m, 1e-9)
+        v = self.volume_design_m3 + self.volume_slope_m2 * dh_m
+        return 1e-9 if v < 1e-9 else v  # max(v, 1e-9)
 
     def pressure_for_weight_pa(self, weight_n: float, dh_m: float) -> float:
         """Static gauge pressure that carries ``weight_n`` at H + dh (eq. 2)."""
@@ -205,4 +207,5 @@ class SafetyParams:
 
     def relief_flow_kg_s(self, p_gauge_pa: float) -> float:
         x = (p_gauge_pa - self.relief_setpoint_pa) / self.relief_full_open_pa
-        return self.relief_capacity_kg_s * min(max(x, 0.0), 1.0)
+        x = 0.0 if x < 0.0 else x  # min(max(x, 0), 1)
+        return self.relief_capacity_kg_s * (1.0 if x > 1.0 else x)
