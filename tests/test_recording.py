@@ -236,15 +236,12 @@ class _Log:
         return lambda event, **kw: self.events.append((level, event, kw))
 
 
-def test_daemon_rotates_files_and_keeps_every_cycle_once(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
+def test_daemon_rotates_files_and_keeps_every_cycle_once(tmp_path: Path) -> None:
     from airspring_rt.app import daemon as daemon_mod
     from airspring_rt.app.config_loader import load_config
-    from airspring_rt.app.rt import RealtimeStatus
 
-    # no gc.freeze, timer slack or affinity for the pytest process
-    monkeypatch.setattr(daemon_mod, "prepare_realtime", lambda **_: RealtimeStatus())
+    # the loop runs in a spawned process of its own: gc.freeze, timer slack and affinity are
+    # applied there, never to the pytest process
     overlay = _write_config(tmp_path, _free_port(), '  record:\n    flush_interval: "50 ms"\n')
     cfg = load_config(overlay)
     record = dataclasses.replace(cfg.daemon.record, rotate_size_bytes=16 * 1024)  # < 1 MiB min

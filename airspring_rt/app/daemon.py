@@ -1,40 +1,43 @@
 """``airspringd --config FILE``: the composition root that the stand computer runs.
 
-Threads, and who owns what:
+Two processes, and who owns what:
 
-* **main thread = the control loop**: the :class:`~airspring_rt.app.rt.RealtimeRunner` calls
-  one :class:`~airspring_rt.cycle.ControlCycle` per period. Per cycle it drains the command
-  queue (non-blocking), runs the cycle, offers the report to a bounded queue (drops counted,
-  never waits). No logging, no formatting, no file or socket I/O besides the CAN driver.
-* **consumer thread**: takes reports off the queue; sends MAVLink telemetry; polls MAVLink for
-  commands and parameter changes; acks each command when its result comes back in a report;
-  writes events and every report to the recorder's queue; renders logs (one event per state
-  change, trip, refusal, command, drop — nothing per cycle); pings the systemd watchdog only
-  when the loop has completed cycles since the last ping.
-* **recorder thread** (:class:`drivers.recorder.RecorderThread`): MCAP files.
-* **the embedded simulator** (``config/sim.yaml``): the simulated plant and its three CAN nodes
-  on a ``virtual`` bus (:mod:`airspring_rt.app.simrig`), stepped *in the loop thread* around
-  each cycle — nodes report, the cycle runs, the nodes take the commands, the plant advances by
-  the measured time. So a stall of this shared, noisy machine stalls the simulated nodes with
-  the loop instead of tripping their 20 ms watchdogs on a loop that was not at fault (a real
-  node on its own CPU would see the stall; tests/test_two_process.py runs that rig).
+* **the loop process** (:mod:`airspring_rt.app.loopproc`, spawned at start): the
+  :class:`~airspring_rt.app.rt.RealtimeRunner` calls one :class:`~airspring_rt.cycle.ControlCycle`
+  per period against the I/O port (the stand's CAN bus, or the embedded simulator's plant and
+  nodes on a ``virtual`` bus, stepped around each cycle); the nodes' heartbeats; READY and
+  WATCHDOG from completed cycles. SCHED_FIFO, affinity and locked memory are applied to it
+  alone. No MAVLink, no recording, no logging.
+* **the I/O process** (this module, the main process at normal priority): takes the loop's
+  reports off a shared-memory ring; sends MAVLink telemetry; polls MAVLink for commands and
+  parameter changes and puts them on the loop's bounded command ring; acks each command when
+  its result comes back in a report; records events and every report (the recorder thread,
+  :class:`drivers.recorder.RecorderThread`); renders logs (one event per state change, trip,
+  refusal, command, drop — nothing per cycle). A new config or parameter set is loaded,
+  validated and built into a cycle here; the loop swaps it in between two cycles.
 
-Start is always ``disarmed``. SIGTERM/SIGINT: the loop stops, safe outputs are written and
-confirmed from the nodes' feedback, ``STOPPING=1``, exit 0. SIGHUP: the config file is read
-again and its controller parameters applied — only while disarmed (otherwise refused and
-logged). Exit status: 0 clean stop, 2 bad configuration, 1 anything else.
+Start is always ``disarmed``. SIGTERM/SIGINT (to this process): the loop is asked to stop,
+writes the safe outputs until the nodes confirm them, ``STOPPING=1``, exit 0. SIGHUP: the
+config file is read again and its controller parameters applied — only while disarmed
+(otherwise refused and logged). If the loop process ends unasked, this process says so (log,
+STATUSTEXT) and exits 1; if this process dies, the loop writes the safe outputs and exits, and
+the nodes' watchdogs hold them. Exit status: 0 clean stop, 2 bad configuration, 1 anything else.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import os
-import queue
+import pickle
+import select
 import signal
+import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -47,15 +50,13 @@ from airspring_rt.app.lockstep import (
     report_to_dict,
 )
 from airspring_rt.app.logs import configure_logging
-from airspring_rt.app.rt import RealtimeRunner, RealtimeStatus, prepare_realtime
+from airspring_rt.app.loopproc import LoopSpec, build_cycle
+from airspring_rt.app.rt import RealtimeStatus
 from airspring_rt.app.sdnotify import SdNotifier
-from airspring_rt.app.simrig import SimCanRig, build_sim_can, load_codec
+from airspring_rt.app.shmring import Ring
 from airspring_rt.config import StandConfig
-from airspring_rt.cycle import Command, CommandKind, ControlCycle, CycleReport
+from airspring_rt.cycle import CycleReport
 from airspring_rt.errors import AirspringError, ConfigError
-from airspring_rt.io import Measurements, Outputs
-from airspring_rt.supervisor import State
-from drivers.can_io import CanIo, open_bus
 from drivers.mavlink_link import (
     SIM_FAULT_NAMES,
     SIM_INPUT_NAMES,
@@ -82,7 +83,11 @@ from drivers.recorder import (
 EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_BAD_CONFIG = 2
-REPORT_QUEUE_SIZE = 1024
+# loop -> I/O: ~4 s of reports at 250 Hz; I/O -> loop: commands and whole cycles (config swaps)
+REPORT_RING_SLOTS = 1024
+REPORT_SLOT_BYTES = 8192
+COMMAND_RING_SLOTS = 64
+COMMAND_SLOT_BYTES = 256 * 1024
 CONFIG_TOPIC = "/airspring/config"
 LOG_TOPIC = "/log"
 
@@ -121,21 +126,22 @@ def _override(name: str, value: float) -> tuple[str, Any]:
 
 @dataclasses.dataclass
 class Shared:
-    """What the loop and the consumer share: queues, counters, flags (no locks needed)."""
+    """The I/O process's view of the loop: counters from its reports, flags set by signals."""
 
-    commands: queue.SimpleQueue[Command] = dataclasses.field(default_factory=queue.SimpleQueue)
-    reports: queue.SimpleQueue[tuple[CycleReport, int]] = dataclasses.field(
-        default_factory=queue.SimpleQueue
-    )
     cycles: int = 0
     dropped_reports: int = 0
     stop: threading.Event = dataclasses.field(default_factory=threading.Event)
     reload: threading.Event = dataclasses.field(default_factory=threading.Event)
-    pending_cfg: StandConfig | None = None
     last_state: str = "disarmed"
 
 
+ReportSubscriber = Callable[[CycleReport, int], None]
+
+
 class Daemon:
+    """The I/O process: spawns the loop process (:mod:`airspring_rt.app.loopproc`) and serves
+    MAVLink, the recorder and the logs from the loop's reports."""
+
     def __init__(
         self,
         cfg: StandConfig,
@@ -152,41 +158,34 @@ class Daemon:
         self.shared = Shared()
         self.notifier = SdNotifier()
         self.rt: RealtimeStatus = RealtimeStatus()
-        self.rig: SimCanRig | None = None
-        self._last_sim_ns: int | None = None
         self.record_dir = record_dir
         self.recording = record_dir is not None
-        self.io = self._build_io()
-        self.cycle = self._new_cycle(cfg)
+        self.to_io = Ring(REPORT_RING_SLOTS, REPORT_SLOT_BYTES)
+        self.to_loop = Ring(COMMAND_RING_SLOTS, COMMAND_SLOT_BYTES)
         self.mav = self._build_mavlink()
         self.recorder = self._build_recorder() if record_dir is not None else None
         self._seq = 0
         self._pending: dict[int, Inbound] = {}
-        self._runner: RealtimeRunner | None = None
+        self._pending_sim: dict[int, Inbound] = {}
         self._overrides: dict[str, Any] = {}
+        self._proc: Any = None
+        self._loop_pid: int | None = None
+        self._stopped: dict[str, Any] | None = None
+        self._fatal: tuple[int, str] | None = None
+        self._started = False
+        self.subscribers: list[ReportSubscriber] = []
+        self.recorder_ok = True
+        self._last: CycleReport | None = None
+        self._last_state: str | None = None
+        self._last_mode: str | None = None
+        self._late_recent_ns = 0
+
+    def subscribe(self, fn: ReportSubscriber) -> None:
+        """``fn(report, late_ns)`` for every cycle report the I/O process receives, in order
+        (commissioning programmes, a live view). Runs in the I/O process; must not block."""
+        self.subscribers.append(fn)
 
     # -- construction --------------------------------------------------------------------
-
-    def _build_io(self) -> CanIo:
-        cfg = self.cfg
-        if cfg.sim is not None:
-            from sim_plant.stand import SimulatedStand
-
-            stand = SimulatedStand(cfg)
-            self.rig = build_sim_can(cfg, stand, seed=cfg.sim.seed)
-            self.log.info("io", path="simulated stand on CAN", channel=self.rig.channel)
-            return self.rig.io
-        codec = load_codec(cfg)
-        self.log.info("io", path="CAN", interface=cfg.can.interface, channel=cfg.can.channel)
-        return CanIo(open_bus(cfg.can), codec, cfg, bus_factory=lambda: open_bus(cfg.can))
-
-    def _blockers(self, cfg: StandConfig) -> tuple[str, ...]:
-        req = [r.strip() for r in cfg.daemon.realtime.require.split(",") if r.strip()]
-        missing = self.rt.missing([r for r in req if r != "none"])
-        return tuple(f"real-time: {m} did not take effect" for m in missing)
-
-    def _new_cycle(self, cfg: StandConfig) -> ControlCycle:
-        return ControlCycle(cfg, self.io, time.perf_counter_ns, extra_blockers=self._blockers(cfg))
 
     def _build_mavlink(self) -> MavlinkComponent:
         m = self.cfg.daemon.mavlink
@@ -245,138 +244,127 @@ class Daemon:
             rotate_interval_s=rec_cfg.rotate_interval_s,
         )
 
-    # -- the control loop (main thread) ----------------------------------------------------
+    # -- the loop process ------------------------------------------------------------------
 
-    def _step(self, now_ns: int) -> int:
-        sh = self.shared
-        cmds: list[Command] = []
-        for _ in range(32):
-            try:
-                cmds.append(sh.commands.get_nowait())
-            except queue.Empty:
-                break
-        pending = sh.pending_cfg
-        if pending is not None and self.cycle.state is State.DISARMED and not cmds:
-            mode = self.cycle.mode
-            self.cycle = self._new_cycle(pending)
-            self.cfg = pending
-            sh.pending_cfg = None
-            cmds.append(Command(kind=CommandKind.MODE, mode=mode, source="reload"))
-        self._sim_before(now_ns)
-        r = self.cycle.run(now_ns, cmds)
-        self._sim_after(now_ns, r.state.value, r.mode.value)
-        sh.cycles += 1
-        if sh.reports.qsize() < REPORT_QUEUE_SIZE:
-            sh.reports.put((r, now_ns))
-        else:
-            sh.dropped_reports += 1
-        return r.exec_ns
+    def _spawn_loop(self) -> None:
+        """Start the loop process: a fresh interpreter (``python -m …loopproc``) that imports
+        only the loop's modules; the two rings' memfds are passed to it, the spec on stdin."""
+        spec = LoopSpec(
+            cfg=self.cfg,
+            to_io=self.to_io.descriptor(),
+            to_loop=self.to_loop.descriptor(),
+            parent_pid=os.getpid(),
+            duration_s=self.duration_s,
+            watchdog_interval_ns=self.notifier.watchdog_interval_ns,
+        )
+        self._proc = subprocess.Popen(
+            [sys.executable, "-m", "airspring_rt.app.loopproc"],
+            stdin=subprocess.PIPE, pass_fds=(self.to_io.fd, self.to_loop.fd),
+        )  # fmt: skip
+        assert self._proc.stdin is not None
+        self._proc.stdin.write(pickle.dumps(spec, protocol=pickle.HIGHEST_PROTOCOL))
+        self._proc.stdin.close()
+
+    def _wait_started(self, timeout_s: float = 60.0) -> bool:
+        """Until the loop process says it runs (or fails, or dies)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            self._drain_loop()
+            if self._started or self._fatal is not None:
+                return self._started
+            if self._proc.poll() is not None:
+                self._drain_loop()
+                return self._started
+            for inb in self.mav.poll():  # answer "starting" meanwhile; commands wait in the ring
+                self._inbound(inb)
+            with contextlib.suppress(OSError, ValueError):
+                select.select([self.mav.fileno()], [], [], 0.01)
+        self._fatal = (EXIT_FAILED, f"the loop process did not start within {timeout_s:.0f} s")
+        return False
+
+    def _send_to_loop(self, *msg: object) -> bool:
+        """Offer one message to the loop (bounded: a full ring refuses, never waits)."""
+        return self.to_loop.offer_obj(msg)
+
+    def _drain_loop(self, limit: int = 4096) -> int:
+        """Handle what the loop process sent: reports and messages, in order."""
+        got = 0
+        for msg in self.to_io.drain(limit):
+            tag = msg[0]
+            if tag == "r":
+                got += 1
+                self._report(msg[1], msg[2])
+            elif tag == "sim":
+                self._sim_result(msg[1], msg[2], msg[3])
+            elif tag == "swapped":
+                self.log.info("parameters applied", source=msg[1])
+            elif tag == "log":
+                getattr(self.log, msg[1])(msg[2], **msg[3])
+            elif tag == "started":
+                self._started = True
+                self.rt = msg[1]
+                self._loop_pid = msg[3]
+                self.log.info("io", **msg[2])
+                self.log.info("realtime", loop_pid=msg[3], **self.rt.as_dict())
+            elif tag == "stopped":
+                self._stopped = msg[1]
+            elif tag == "fatal":
+                self._fatal = (msg[1], msg[2])
+        return got
 
     def run(self) -> int:
-        cfg = self.cfg
-        rt = cfg.daemon.realtime
-        cpus = () if rt.cpus.strip() == "all" else tuple(int(c) for c in rt.cpus.split(","))
-        self.rt = prepare_realtime(priority=rt.priority, cpus=cpus, lock_memory=rt.lock_memory)
-        self.cycle = self._new_cycle(cfg)  # with the real-time requirements known
-        self.log.info("realtime", **self.rt.as_dict())
+        self._spawn_loop()
+        if not self._wait_started():
+            code, reason = self._fatal or (EXIT_FAILED, "the loop process ended at start")
+            self.log.error("start failed", reason=reason, loop_exit=self._proc.returncode)
+            try:
+                self._proc.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                self._proc.kill()
+                self._proc.wait()
+            self.mav.close()
+            return code
         if self.recorder is not None:
             self.recorder.start()
-        consumer = threading.Thread(target=self._consume, name="consumer", daemon=True)
-        consumer.start()
-        t_end = (
-            None if self.duration_s is None else time.monotonic_ns() + int(self.duration_s * 1e9)
-        )
-        self._runner = runner = RealtimeRunner(cfg.control.period_ns, self._step)
-        self.notifier.ready("disarmed")
         self.log.info("started", state="disarmed", config=str(self.config_path))
-        sh = self.shared
-
-        def should_stop() -> bool:
-            return sh.stop.is_set() or (t_end is not None and time.monotonic_ns() >= t_end)
-
+        code = EXIT_OK
         try:
-            runner.run(should_stop)
+            code = self._consume()
         finally:
-            confirmed = self._safe_shutdown()
-            sh.stop.set()
-            consumer.join(timeout=5.0)
-            self.notifier.stopping("stopped")
-            st = runner.stats
+            self._finish()
+        return code
+
+    def _finish(self) -> None:
+        proc = self._proc
+        if proc.poll() is None:
+            self._send_to_loop("stop")
+            deadline = time.monotonic() + 5.0
+            while proc.poll() is None and time.monotonic() < deadline:
+                self._drain_loop()
+                time.sleep(0.01)
+            if proc.poll() is None:
+                self.log.error("loop process did not stop; killed", pid=proc.pid)
+                proc.kill()
+            proc.wait(timeout=5.0)
+        self._drain_loop()
+        self.notifier.stopping("stopped")
+        st = self._stopped or {}
+        self.shared.cycles = int(st.get("cycles", 0))
+        self.shared.dropped_reports = self.to_io.dropped + int(st.get("backlog_lost", 0))
+        self.log.info(
+            "stopped", **{k: v for k, v in st.items() if k != "dropped_reports"},
+            dropped_reports=self.shared.dropped_reports, loop_exit=proc.returncode,
+        )  # fmt: skip
+        if self.recorder is not None:
+            self.recorder.stop()
+            rst = self.recorder.stats()
             self.log.info(
-                "stopped",
-                safe_outputs_confirmed=confirmed,
-                cycles=st.cycles,
-                missed_periods=st.missed_periods,
-                lateness=st.lateness.summary(),
-                execution=st.execution.summary(),
-                dropped_reports=sh.dropped_reports,
-            )
-            if self.recorder is not None:
-                self.recorder.stop()
-                rst = self.recorder.stats()
-                self.log.info(
-                    "recorder stopped", written=rst.written, lost=rst.lost, dropped=rst.dropped,
-                    errors=rst.errors, files=rst.files_opened, rotations=rst.rotations,
-                )  # fmt: skip
-            self.mav.close()
-            if self.rig is not None:
-                self.rig.close()
-            else:
-                self.io.close()
-        return EXIT_OK
+                "recorder stopped", written=rst.written, lost=rst.lost, dropped=rst.dropped,
+                errors=rst.errors, files=rst.files_opened, rotations=rst.rotations,
+            )  # fmt: skip
+        self.mav.close()
 
-    def _wait_for_nodes(self, timeout_s: float = 3.0) -> bool:
-        """Boot: hold the de-energised outputs (the nodes need a command to leave "boot") until
-        every node reports operational, for at most ``timeout_s``; the control loop then starts
-        disarmed. If a node never comes, the loop starts anyway and node_lost says so."""
-        period = self.cfg.control.period_ns
-        deadline = time.monotonic_ns() + int(timeout_s * 1e9)
-        while time.monotonic_ns() < deadline:
-            now = time.monotonic_ns()
-            m = self._exchange(Outputs.safe(), now)
-            if m.nodes_ok and m.height_age_ns < 5 * period:
-                return True
-            time.sleep(period * 1e-9)
-        return False
-
-    def _sim_before(self, now: int) -> None:
-        """Embedded simulator: the plant advances by the measured time, the nodes report."""
-        rig = self.rig
-        if rig is None:
-            return
-        if self._last_sim_ns is not None:
-            rig.stand.advance((now - self._last_sim_ns) * 1e-9)
-        self._last_sim_ns = now
-        rig.before_cycle(now)
-
-    def _sim_after(self, now: int, state: str, mode: str) -> None:
-        if self.rig is not None:
-            self.rig.after_cycle(now, state, mode)
-        else:
-            self.io.set_status(state, mode)
-
-    def _exchange(self, outputs: Outputs, now: int) -> Measurements:
-        """One read/write outside the cycle (boot, shutdown), stepping the embedded simulator."""
-        self._sim_before(now)
-        m = self.io.read(now)
-        self.io.write(outputs, now)
-        self._sim_after(now, "disarmed", self.cycle.mode.value)
-        return m
-
-    def _safe_shutdown(self) -> bool:
-        """Write the de-energised outputs for up to 0.5 s until the nodes confirm them."""
-        period = self.cfg.control.period_ns
-        t = time.monotonic_ns()
-        deadline = t + 500_000_000
-        while time.monotonic_ns() < deadline:
-            now = time.monotonic_ns()
-            m = self._exchange(Outputs.safe(), now)
-            if m.valve_position < 0.01 and not m.bleed_closed and not m.exciter_on:
-                return True
-            time.sleep(period * 1e-9)
-        return False
-
-    # -- the consumer thread ----------------------------------------------------------------
+    # -- the consumer (the I/O process's main thread) ----------------------------------------
 
     def _log_event(self, t_ns: int, kind: str, name: str, detail: str, level: str = "info") -> None:
         getattr(self.log, level)(kind, name=name, detail=detail)
@@ -388,61 +376,68 @@ class Daemon:
                 LOG_TOPIC, t_ns, log_message(time.time_ns(), lvl, f"{kind} {name}: {detail}")
             )
 
-    def _consume(self) -> None:
+    def _report(self, r: CycleReport, late_ns: int) -> None:
+        """One cycle report from the loop: state changes, events, command results, recording."""
+        self._last = r
+        self._late_recent_ns = max(self._late_recent_ns, late_ns)
+        if r.state.value != self._last_state or r.mode.value != self._last_mode:
+            self._log_event(r.t_ns, "state", r.state.value, f"{r.state.value} {r.mode.value}")
+            self.notifier.status(f"{r.state.value} {r.mode.value}")
+            self._last_state, self._last_mode = r.state.value, r.mode.value
+            self.shared.last_state = r.state.value
+        for ev in r.safety_events:
+            lvl = "warning" if ev.kind in ("trip", "refused") else "info"
+            self._log_event(r.t_ns, ev.kind, ev.name, ev.detail, lvl)
+            self.mav.statustext(4 if lvl == "warning" else 6, f"{ev.name}: {ev.detail}")
+        for res in r.results:
+            inb = self._pending.pop(res.command.seq, None)
+            if inb is not None:
+                self.mav.ack(inb, res.accepted, res.reason)
+            self._log_event(
+                r.t_ns, "command", res.command.kind.value,
+                ("accepted: " if res.accepted else "refused: ") + res.reason,
+                "info" if res.accepted else "warning",
+            )  # fmt: skip
+        if self.recorder is not None and self.recording:
+            self.recorder.offer(CYCLE_TOPIC, r.t_ns, report_to_dict(r))
+        for fn in self.subscribers:
+            fn(r, late_ns)
+
+    def _telemetry(self, last: CycleReport) -> dict[str, object]:
+        """What MAVLink telemetry and ``airspringctl status`` show of the latest report."""
+        lat, self._late_recent_ns = self._late_recent_ns, 0
+        return report_view(
+            last, lateness_ns=lat, recording=self.recording, recorder_ok=self.recorder_ok,
+            ready_to_arm=last.state.value == "disarmed" and not last.trips,
+        )  # fmt: skip
+
+    def _loop_ended(self) -> int:
+        """The loop process ended without being asked to: report it, exit non-zero."""
+        self._drain_loop()
+        code = self._proc.returncode
+        why = self._fatal[1] if self._fatal is not None else f"exit status {code}"
+        if self._stopped is not None and self._stopped.get("reason") == "duration":
+            return EXIT_OK
+        if self._stopped is not None and self._stopped.get("reason") == "SIGTERM":
+            self.log.warning("loop process stopped by SIGTERM", pid=self._proc.pid)
+            return EXIT_OK
+        self.log.error("loop process ended", pid=self._proc.pid, exit=code, reason=why)
+        self.mav.statustext(2, f"controller loop ended ({why[-80:]}); the nodes vent")
+        return EXIT_FAILED
+
+    def _consume(self) -> int:
         sh = self.shared
-        last: CycleReport | None = None
-        last_state = last_mode = None
-        last_ping_cycles = 0
-        next_ping = 0
-        dropped_seen = 0
         rec_errors_seen = 0
         rec_error_ns = 0
         next_rec_check = 0
-        self.recorder_ok = True
-        wd = self.notifier.watchdog_interval_ns
+        dropped_seen = 0
+        sock = self.mav.fileno()
         while not sh.stop.is_set():
-            got = False
-            try:
-                r, _ = sh.reports.get(timeout=0.005)
-                got = True
-            except queue.Empty:
-                r = None
-            while r is not None:
-                last = r
-                if r.state.value != last_state or r.mode.value != last_mode:
-                    self._log_event(
-                        r.t_ns, "state", r.state.value, f"{r.state.value} {r.mode.value}"
-                    )
-                    self.notifier.status(f"{r.state.value} {r.mode.value}")
-                    last_state, last_mode = r.state.value, r.mode.value
-                    sh.last_state = r.state.value
-                for ev in r.safety_events:
-                    lvl = "warning" if ev.kind in ("trip", "refused") else "info"
-                    self._log_event(r.t_ns, ev.kind, ev.name, ev.detail, lvl)
-                    self.mav.statustext(4 if lvl == "warning" else 6, f"{ev.name}: {ev.detail}")
-                for res in r.results:
-                    inb = self._pending.pop(res.command.seq, None)
-                    if inb is not None:
-                        self.mav.ack(inb, res.accepted, res.reason)
-                    self._log_event(
-                        r.t_ns, "command", res.command.kind.value,
-                        ("accepted: " if res.accepted else "refused: ") + res.reason,
-                        "info" if res.accepted else "warning",
-                    )  # fmt: skip
-                if self.recorder is not None and self.recording:
-                    self.recorder.offer(CYCLE_TOPIC, r.t_ns, report_to_dict(r))
-                try:
-                    r, _ = sh.reports.get_nowait()
-                except queue.Empty:
-                    r = None
-            if last is not None and got:
-                lat = self._runner.stats.lateness.max_ns if self._runner else 0
-                self.mav.publish(
-                    report_view(last, lateness_ns=lat, recording=self.recording,
-                                recorder_ok=self.recorder_ok,
-                                ready_to_arm=last.state.value == "disarmed" and not last.trips),
-                    time.monotonic_ns(),
-                )  # fmt: skip
+            got = self._drain_loop()
+            if self._proc.poll() is not None:
+                return self._loop_ended()
+            if self._last is not None and got:
+                self.mav.publish(self._telemetry(self._last), time.monotonic_ns())
             for inb in self.mav.poll():
                 self._inbound(inb)
             for name, value in self.params.drain_changes():
@@ -464,52 +459,45 @@ class Daemon:
                     )  # fmt: skip
                     self.mav.statustext(4, f"recorder: {rst.last_error}")
                     self._log_event(
-                        r_t(last), "warning", "recorder", str(rst.last_error), "warning"
+                        r_t(self._last), "warning", "recorder", str(rst.last_error), "warning"
                     )
                 elif not self.recorder_ok and tnow - rec_error_ns > 6_000_000_000:
                     self.recorder_ok = True  # no new error for longer than a retry interval
                     self.log.info("recorder", recovered=True, files=rst.files_opened)
-            if sh.dropped_reports != dropped_seen:
-                self.log.warning("reports dropped", total=sh.dropped_reports)
-                dropped_seen = sh.dropped_reports
-            if wd is not None:
-                tnow = time.monotonic_ns()
-                if sh.cycles > last_ping_cycles and tnow >= next_ping:
-                    self.notifier.watchdog()
-                    last_ping_cycles = sh.cycles
-                    next_ping = tnow + wd // 3
+            dropped = self.to_io.dropped
+            if dropped != dropped_seen:
+                self.log.warning("reports dropped", total=dropped)
+                dropped_seen = dropped
+            if not got:
+                with contextlib.suppress(OSError, ValueError):
+                    select.select([sock], [], [], 0.004)
+        return EXIT_OK
+
+    # -- operator commands (MAVLink) --------------------------------------------------------
+
+    def _sim_result(self, seq: int, ok: bool, detail: str) -> None:
+        inb = self._pending_sim.pop(seq, None)
+        if inb is not None:
+            self.mav.ack(inb, ok, detail)
+        if ok:
+            self._log_event(r_t(self._last), "sim", detail.split(" ", maxsplit=1)[0], detail)
 
     def _sim_request(self, inb: Inbound) -> None:
-        """Fault injection into the embedded simulator (refused on the real stand)."""
-        rig = self.rig
-        if rig is None:
+        """Fault injection into the embedded simulator (refused on the real stand): applied by
+        the loop process between two cycles; the ack comes back with its result."""
+        if self.cfg.sim is None:
             self.mav.ack(inb, False, "no simulator here: this is the real stand")
             return
+        self._seq += 1
+        p = inb.params
         if inb.kind is InboundKind.SIM_FAULT:
-            from sim_plant.faults import FaultError
-
-            name = SIM_FAULT_NAMES[int(inb.params[0])]
-            on = inb.params[2] == 1.0
-            try:
-                if on:
-                    unit = _fault_unit(name)
-                    rig.stand.faults.set(name, inb.params[1] if unit is not None else None)
-                else:
-                    rig.stand.faults.clear(name)
-            except FaultError as exc:
-                self.mav.ack(inb, False, str(exc))
-                return
-            detail = f"fault {name} {'on' if on else 'cleared'}"
+            msg = ("sim_fault", SIM_FAULT_NAMES[int(p[0])], float(p[1]), p[2] == 1.0)
         else:
-            name = SIM_INPUT_NAMES[int(inb.params[0])]
-            good = inb.params[1] == 1.0
-            if name == "estop":
-                rig.ecus.estop_ok = good
-            else:
-                rig.ecus.zone_clear = good
-            detail = f"{name} {'good' if good else 'bad'}"
-        self.mav.ack(inb, True, detail)
-        self._log_event(time.monotonic_ns(), "sim", name, detail)
+            msg = ("sim_input", SIM_INPUT_NAMES[int(p[0])], 0.0, p[1] == 1.0)
+        if not self._send_to_loop("sim", self._seq, *msg):
+            self.mav.ack(inb, False, "controller busy: command queue full, try again")
+            return
+        self._pending_sim[self._seq] = inb
 
     def _inbound(self, inb: Inbound) -> None:
         if inb.kind in (InboundKind.SIM_FAULT, InboundKind.SIM_INPUT):
@@ -528,8 +516,19 @@ class Daemon:
         if cmd is None:
             self.mav.ack(inb, False, "not a cycle command")
             return
+        if not self._send_to_loop("cmd", cmd):
+            self.mav.ack(inb, False, "controller busy: command queue full, try again")
+            return
         self._pending[self._seq] = inb
-        self.shared.commands.put(cmd)
+
+    # -- parameters and reload: built and validated here, swapped in by the loop -----------
+
+    def _offer_config(self, new: StandConfig) -> bool:
+        cycle = build_cycle(new, self.rt)
+        if not self._send_to_loop("cycle", cycle):
+            self.log.warning("parameters refused", reason="command queue full or cycle too large")
+            return False
+        return True
 
     def _param_change(self, name: str, value: float) -> None:
         if self.shared.last_state != "disarmed":
@@ -541,9 +540,10 @@ class Daemon:
         except ConfigError as exc:
             self.log.warning("param refused", name=name, reason=str(exc))
             return
-        self._overrides[key] = v
-        self.shared.pending_cfg = new
-        self.log.info("param", name=name, value=value)
+        if self._offer_config(new):
+            self._overrides[key] = v
+            self.cfg = new
+            self.log.info("param", name=name, value=value)
 
     def _reload(self) -> None:
         if self.shared.last_state != "disarmed":
@@ -555,18 +555,13 @@ class Daemon:
         except ConfigError as exc:
             self.log.warning("reload refused", reason=str(exc))
             return
-        self.shared.pending_cfg = new
-        self.log.info("reload", config=str(self.config_path))
+        if self._offer_config(new):
+            self.cfg = new
+            self.log.info("reload", config=str(self.config_path))
 
 
 def r_t(report: CycleReport | None) -> int:
     return report.t_ns if report is not None else time.monotonic_ns()
-
-
-def _fault_unit(name: str) -> str | None:
-    from sim_plant.faults import FAULTS
-
-    return FAULTS[name]
 
 
 def build_parser() -> argparse.ArgumentParser:

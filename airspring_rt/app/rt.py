@@ -190,6 +190,7 @@ class RealtimeRunner:
         self.clock = clock
         self.sleep_until = sleep_until or self._sleep_until
         self.stats = RunnerStats()
+        self.last_late_ns = 0  # the step now running: its wake-up lateness, whole periods included
 
     def _sleep_until(self, deadline_ns: int) -> None:
         # CPython's time.sleep uses clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME) internally
@@ -206,6 +207,7 @@ class RealtimeRunner:
             self.sleep_until(deadline)
             now = self.clock()
             late = now - deadline
+            self.last_late_ns = max(late, 0)  # uncapped: a stall shows whole
             if late >= period:
                 skipped = late // period
                 st.missed_periods += skipped

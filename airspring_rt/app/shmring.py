@@ -1,0 +1,122 @@
+"""A single-producer single-consumer ring of fixed-size slots in shared memory.
+
+The loop process and the I/O process of the daemon talk through two of these
+(:mod:`airspring_rt.app.loopproc`): cycle reports and messages loop → I/O, commands and new
+cycles I/O → loop. Fixed layout, no locks, no allocation in the shared block:
+
+``[head u64][pad][tail u64][pad][dropped u64][pad] slot 0 … slot n-1``
+
+each slot ``[length u32][payload …]`` of ``slot_bytes``. Only the producer writes ``head`` and
+``dropped``, only the consumer ``tail`` (each on a cache line of its own). The producer writes
+the slot, then advances ``head``; the consumer reads the slot, then advances ``tail``. On x86
+(total store order) and CPython (``struct.pack_into`` is a plain store of 8 aligned bytes) a
+reader never sees a head ahead of its slot's bytes. :meth:`offer` never waits: a full ring, or a
+payload too large for a slot, is refused and counted in ``dropped``.
+
+The block is an anonymous ``memfd`` mapped in both processes: the child inherits the file
+descriptor (``pass_fds``) and maps it again (:meth:`Ring.attach`); nothing is left behind in
+``/dev/shm`` by a crash of either.
+"""
+
+from __future__ import annotations
+
+import mmap
+import os
+import pickle
+import struct
+from typing import Any
+
+_U64 = struct.Struct("<Q")
+_U32 = struct.Struct("<I")
+_HEAD, _TAIL, _DROPPED = 0, 64, 128
+_HEADER = 192
+
+
+class Ring:
+    """SPSC ring; one process calls :meth:`offer`, the other :meth:`take` / :meth:`drain`."""
+
+    def __init__(self, slots: int, slot_bytes: int, *, fd: int | None = None) -> None:
+        if slots < 2 or slot_bytes < 16:
+            raise ValueError(f"ring needs >= 2 slots of >= 16 bytes, got {slots} × {slot_bytes}")
+        self.slots = slots
+        self.slot_bytes = slot_bytes
+        size = _HEADER + slots * slot_bytes
+        if fd is None:
+            fd = os.memfd_create("airspring-ring", 0)  # inheritable only where passed
+            os.ftruncate(fd, size)
+        self.fd = fd
+        self._map = mmap.mmap(fd, size)
+        self._buf = memoryview(self._map)
+
+    def descriptor(self) -> tuple[int, int, int]:
+        """What the other process needs to :meth:`attach` (its fd passed with ``pass_fds``)."""
+        return (self.fd, self.slots, self.slot_bytes)
+
+    @classmethod
+    def attach(cls, descriptor: tuple[int, int, int]) -> Ring:
+        fd, slots, slot_bytes = descriptor
+        return cls(slots, slot_bytes, fd=fd)
+
+    # -- counters ---------------------------------------------------------------------------
+
+    def _get(self, off: int) -> int:
+        return int(_U64.unpack_from(self._buf, off)[0])
+
+    def _put(self, off: int, v: int) -> None:
+        _U64.pack_into(self._buf, off, v)
+
+    @property
+    def dropped(self) -> int:
+        """Payloads refused by :meth:`offer` (ring full or too large)."""
+        return self._get(_DROPPED)
+
+    @property
+    def head(self) -> int:
+        """Payloads written so far."""
+        return self._get(_HEAD)
+
+    def pending(self) -> int:
+        return self._get(_HEAD) - self._get(_TAIL)
+
+    def free(self) -> int:
+        return self.slots - self.pending()
+
+    # -- producer ---------------------------------------------------------------------------
+
+    def offer(self, payload: bytes) -> bool:
+        """Write one payload if a slot is free and it fits; never waits. False: dropped."""
+        head = self._get(_HEAD)
+        n = len(payload)
+        if head - self._get(_TAIL) >= self.slots or n > self.slot_bytes - 4:
+            self._put(_DROPPED, self._get(_DROPPED) + 1)
+            return False
+        off = _HEADER + (head % self.slots) * self.slot_bytes
+        _U32.pack_into(self._buf, off, n)
+        self._buf[off + 4 : off + 4 + n] = payload
+        self._put(_HEAD, head + 1)
+        return True
+
+    def offer_obj(self, obj: object) -> bool:
+        return self.offer(pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL))
+
+    # -- consumer ---------------------------------------------------------------------------
+
+    def take(self) -> bytes | None:
+        tail = self._get(_TAIL)
+        if tail >= self._get(_HEAD):
+            return None
+        off = _HEADER + (tail % self.slots) * self.slot_bytes
+        (n,) = _U32.unpack_from(self._buf, off)
+        data = bytes(self._buf[off + 4 : off + 4 + n])
+        self._put(_TAIL, tail + 1)
+        return data
+
+    def drain(self, limit: int) -> list[Any]:
+        """Up to ``limit`` payloads, unpickled, oldest first."""
+        out: list[Any] = []
+        for _ in range(limit):
+            data = self.take()
+            if data is None:
+                break
+            out.append(pickle.loads(data))  # our own process wrote it
+        return out

@@ -1,0 +1,199 @@
+"""The daemon's two processes: the shared-memory rings between them, the loop's swap of a new
+cycle between two cycles, and what each process does when the other is killed with SIGKILL."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from airspring_rt.app.config_loader import load_config
+from airspring_rt.app.loopproc import Loop, LoopSpec, build_cycle, build_port
+from airspring_rt.app.rt import RealtimeStatus
+from airspring_rt.app.shmring import Ring
+from airspring_rt.cycle import Command, CommandKind
+from tests.conftest import ROOT
+from tests.test_daemon import BIN, _free_port, _write_config
+
+# -- the ring ---------------------------------------------------------------------------------
+
+
+def test_ring_keeps_order_counts_drops_and_never_waits() -> None:
+    r = Ring(4, 64)
+    assert [r.offer(bytes([i])) for i in range(6)] == [True] * 4 + [False] * 2
+    assert r.dropped == 2 and r.pending() == 4
+    assert r.take() == b"\x00"
+    assert r.offer(b"late")  # a slot is free again
+    assert r.offer(b"x" * 61) is False and r.dropped == 3  # larger than a slot: refused
+    assert [r.take() for _ in range(5)] == [b"\x01", b"\x02", b"\x03", b"late", None]
+    assert r.offer(b"")  # an empty payload is a payload
+    assert r.take() == b""
+
+
+def test_ring_wraps_many_times() -> None:
+    r = Ring(3, 32)
+    for i in range(1000):
+        assert r.offer_obj(("n", i))
+        assert r.drain(10) == [("n", i)]
+    assert r.head == 1000 and r.dropped == 0
+
+
+def test_ring_crosses_a_process_boundary(tmp_path: Path) -> None:
+    """A child attaches to the memfd passed to it and writes; we read what it wrote."""
+    r = Ring(8, 128)
+    code = (
+        "import sys; from airspring_rt.app.shmring import Ring\n"
+        f"w = Ring.attach({r.descriptor()!r})\n"
+        "[w.offer_obj(('child', i)) for i in range(10)]\n"
+    )
+    subprocess.run([sys.executable, "-c", code], pass_fds=(r.fd,), cwd=ROOT, check=True, timeout=60)
+    assert r.drain(100) == [("child", i) for i in range(8)]
+    assert r.dropped == 2  # the ring held 8; the child was never blocked
+
+
+# -- the loop, in this process ----------------------------------------------------------------
+
+
+@pytest.fixture
+def loop() -> Loop:
+    cfg = load_config(ROOT / "config" / "sim.yaml")
+    to_io, to_loop = Ring(256, 8192), Ring(8, 256 * 1024)
+    spec = LoopSpec(cfg, to_io.descriptor(), to_loop.descriptor(), parent_pid=os.getppid())
+    lp = Loop(spec, RealtimeStatus(), build_port(cfg))
+    lp._test_rings = (to_io, to_loop)  # type: ignore[attr-defined]
+    return lp
+
+
+def _run(lp: Loop, n: int, t0: int) -> int:
+    period = lp.cfg.control.period_ns
+    for i in range(n):
+        lp._step(t0 + i * period)
+    return t0 + n * period
+
+
+def test_a_new_cycle_is_swapped_in_between_cycles_while_disarmed(loop: Loop) -> None:
+    to_io, to_loop = loop._test_rings  # type: ignore[attr-defined]
+    try:
+        t = _run(loop, 5, 10**9)
+        old = loop.cycle
+        cfg2 = load_config(ROOT / "config" / "sim.yaml", {"control.g0_scale": 0.5})
+        assert to_loop.offer_obj(("cycle", build_cycle(cfg2, RealtimeStatus())))
+        # a command in the same cycle defers the swap: commands are never lost to a swap
+        assert to_loop.offer_obj(("cmd", Command(kind=CommandKind.MODE, seq=7)))
+        t = _run(loop, 1, t)
+        assert loop.cycle is old
+        t = _run(loop, 1, t)
+        assert loop.cycle is not old and loop.cycle.cfg.control.g0_scale == 0.5
+        assert loop.cycle.io is loop.port.io  # bound to the loop's own port
+        msgs = to_io.drain(10_000)
+        assert ("swapped", cfg2.source) in msgs
+        reports = [m[1] for m in msgs if m[0] == "r"]
+        assert [r.seq for r in reports][-2:] == [6, 1]  # the new cycle counts from 1
+        assert any(res.command.seq == 7 for r in reports for res in r.results)
+        _run(loop, 3, t)
+        assert loop.cycle.state.value == "disarmed"
+    finally:
+        loop.port.close()
+
+
+def test_the_loop_never_waits_for_a_full_ring(loop: Loop) -> None:
+    """The I/O process takes nothing: quiet reports are dropped and counted; reports with a
+    result are kept in the backlog and arrive, in order, once the ring drains."""
+    to_io, to_loop = loop._test_rings  # type: ignore[attr-defined]
+    try:
+        n = to_io.slots + 50
+        t = _run(loop, n, 10**9)
+        assert to_io.pending() == to_io.slots and to_io.dropped >= 40
+        to_loop.offer_obj(("cmd", Command(kind=CommandKind.MODE, seq=42)))
+        _run(loop, 1, t)
+        assert loop.backlog  # it waits here, not in the loop's call
+        to_io.drain(to_io.slots)
+        _run(loop, 1, t + loop.cfg.control.period_ns)
+        got = [m for m in to_io.drain(100) if m[0] == "r"]
+        assert any(res.command.seq == 42 for m in got for res in m[1].results)
+    finally:
+        loop.port.close()
+
+
+# -- SIGKILL of either process ----------------------------------------------------------------
+
+
+def _children(pid: int) -> list[int]:
+    path = Path(f"/proc/{pid}/task/{pid}/children")
+    return [int(p) for p in path.read_text().split()] if path.exists() else []
+
+
+def _start(tmp: Path) -> tuple[subprocess.Popen[str], int, Path]:
+    cfg = _write_config(tmp, _free_port())
+    err = tmp / "err.txt"
+    proc = subprocess.Popen(
+        [str(BIN / "airspringd"), "--config", str(cfg), "--no-record"],
+        stdout=subprocess.DEVNULL, stderr=err.open("w"), text=True, cwd=tmp,
+    )  # fmt: skip
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        if '"event": "nodes"' in err.read_text():
+            kids = _children(proc.pid)
+            assert len(kids) == 1, kids
+            return proc, kids[0], err
+        assert proc.poll() is None, err.read_text()
+        time.sleep(0.1)
+    proc.kill()
+    raise AssertionError("the loop never started: " + err.read_text()[-2000:])
+
+
+def _events(err: Path) -> list[dict[str, object]]:
+    return [json.loads(ln) for ln in err.read_text().splitlines() if ln.startswith("{")]
+
+
+def test_sigkill_of_the_loop_ends_the_io_process_non_zero(tmp_path: Path) -> None:
+    proc, loop_pid, err = _start(tmp_path)
+    try:
+        os.kill(loop_pid, signal.SIGKILL)
+        assert proc.wait(timeout=20) == 1
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    ended = [e for e in _events(err) if e["event"] == "loop process ended"]
+    assert ended and ended[0]["exit"] == -signal.SIGKILL, _events(err)[-3:]
+
+
+def test_sigkill_of_the_io_process_makes_the_loop_vent_and_exit(tmp_path: Path) -> None:
+    proc, loop_pid, _ = _start(tmp_path)
+    try:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and Path(f"/proc/{loop_pid}").exists():
+            st = Path(f"/proc/{loop_pid}/stat").read_text().split()
+            if st[2] == "Z":  # exited; its new parent has not reaped it yet
+                break
+            time.sleep(0.05)
+        gone = not Path(f"/proc/{loop_pid}").exists() or st[2] == "Z"
+        assert gone, "the loop process outlived the I/O process by 10 s"
+    finally:
+        if Path(f"/proc/{loop_pid}").exists():
+            os.kill(loop_pid, signal.SIGKILL)
+
+
+def test_simulator_requests_are_applied_by_the_loop_between_cycles(loop: Loop) -> None:
+    to_io, to_loop = loop._test_rings  # type: ignore[attr-defined]
+    try:
+        to_loop.offer_obj(("sim", 3, "sim_input", "estop", 0.0, False))
+        to_loop.offer_obj(("sim", 4, "sim_fault", "leak", 1e-6, True))
+        to_loop.offer_obj(("sim", 5, "sim_fault", "no_such_fault", 0.0, True))
+        _run(loop, 1, 10**9)
+        sims = [m for m in to_io.drain(100) if m[0] == "sim"]
+        assert sims[0] == ("sim", 3, True, "estop bad", "sim_input")
+        assert sims[1][:3] == ("sim", 4, True) and loop.port.rig.stand.faults.on("leak")  # type: ignore[attr-defined]
+        assert sims[2][:3] == ("sim", 5, False)
+        assert loop.port.rig.ecus.estop_ok is False  # type: ignore[attr-defined]
+    finally:
+        loop.port.close()
