@@ -120,10 +120,19 @@ With ``signing_key`` (32 bytes, see :func:`load_signing_key`) every outgoing mes
 and every STATE-CHANGING message — the commands of the table above and PARAM_SET — must carry
 a valid MAVLink 2 signature with that key and a timestamp newer than the last one accepted
 from the same (link id, system, component) stream; a stream seen for the first time may be at
-most one minute behind our clock (the rule of pymavlink's ``check_signature``). Anything else is
+most one minute behind our clock (the rule of pymavlink's ``check_signature``); no timestamp
+may be more than ``max_future_skew_s`` (10 s) *ahead* of our wall clock. Anything else is
 refused (COMMAND_ACK DENIED, or PARAM_VALUE with the old value, after a STATUSTEXT "unsigned
-command refused" / "bad signature: command refused" / "replayed command refused") and counted
-in ``refused_unsigned`` / ``refused_bad_signature`` / ``refused_replay``. Read-only traffic
+command refused" / "bad signature: command refused" / "replayed command refused" / "signing
+timestamp … ahead …") and counted in ``refused_unsigned`` / ``refused_bad_signature`` /
+``refused_replay`` / ``refused_future``.
+
+Two ways signing could be turned against the operator are closed. A received timestamp never
+moves our own signing clock (ours follows the wall clock only), and a far-future one is
+refused: one validly signed frame stamped years ahead can neither lock out every later command
+nor make us sign ahead. The stream table is kept in ``signing_state`` (a JSON file, written
+atomically after every accepted signed message), so a frame captured before a restart is
+refused as a replay after it. Read-only traffic
 (heartbeats, parameter reads and lists, message requests) and unknown commands are answered
 whether signed or not, so an unsigned ground station can still watch.
 
@@ -149,6 +158,7 @@ import contextlib
 import enum
 import hashlib
 import hmac
+import json
 import math
 import os
 import socket
@@ -402,6 +412,7 @@ _MAX_TEXT_BYTES: Final = 200  # longer texts are cut (4 chunks)
 _UINT16_MAX: Final = 65535
 _SIGNATURE_LEN: Final = 13  # link id (1) + timestamp (6) + signature (6)
 _NEW_STREAM_SLACK: Final = 6000 * 1000  # 60 s in 10 µs units, as pymavlink
+_TS_PER_S: Final = 100_000  # signing timestamp units (10 µs) per second
 _SIGNING_EPOCH_S: Final = 1420070400  # 2015-01-01, the MAVLink signing epoch
 _FLOAT32 = struct.Struct("<f")
 
@@ -693,6 +704,8 @@ class _Stats:
     refused_unsigned: int = 0
     refused_bad_signature: int = 0
     refused_replay: int = 0
+    refused_future: int = 0
+    signing_state_errors: int = 0
     params_set: int = 0
     params_refused: int = 0
     param_reads: int = 0
@@ -729,6 +742,8 @@ class MavlinkComponent:
         max_peers: int = 8,
         max_datagrams_per_poll: int = 64,
         sw_version: int = 0x00010000,
+        signing_state: str | os.PathLike[str] | None = None,
+        max_future_skew_s: float = 10.0,
     ) -> None:
         if not (1 <= system_id <= 255 and 1 <= component_id <= 255):
             raise ValueError("system_id and component_id must be 1..255")
@@ -763,7 +778,10 @@ class MavlinkComponent:
             self._mav.signing.sign_outgoing = True
             self._mav.signing.link_id = 0
             self._mav.signing.timestamp = _signing_timestamp(wall_clock_ns())
-        self._streams: dict[tuple[int, int, int], int] = {}
+        self._max_future = int(max_future_skew_s * _TS_PER_S)
+        self._future_s = 0.0
+        self._state_path = Path(signing_state) if signing_state is not None else None
+        self._streams: dict[tuple[int, int, int], int] = self._load_streams()
         self._peers: dict[Address, int] = {}  # address -> last heard (clock ns)
         self._max_peers = max_peers
         self._peer_timeout_ns = int(peer_timeout_s * 1e9)
@@ -907,7 +925,8 @@ class MavlinkComponent:
         return ok
 
     def _signature(self, m: Any) -> str:
-        """'ok', 'unsigned', 'bad' or 'replay' for a received message (key configured)."""
+        """'ok', 'unsigned', 'bad', 'future' or 'replay' for a received message (key
+        configured)."""
         assert self._key is not None
         buf = bytes(getattr(m, "_msgbuf", b""))
         hdr = m.get_header()
@@ -921,16 +940,56 @@ class MavlinkComponent:
         link_id = buf[-13]
         tlow, thigh = struct.unpack("<IH", buf[-12:-6])
         ts = tlow + (thigh << 32)
+        now_ts = _signing_timestamp(self._wall_ns())
+        if ts > now_ts + self._max_future:
+            self._future_s = (ts - now_ts) / _TS_PER_S
+            return "future"  # refused, and it moves nothing
         stream = (link_id, hdr.srcSystem, hdr.srcComponent)
         last = self._streams.get(stream)
         if last is not None:
             if ts <= last:
                 return "replay"
-        elif ts + _NEW_STREAM_SLACK < self._mav.signing.timestamp:
+        elif ts + _NEW_STREAM_SLACK < now_ts:
             return "replay"
         self._streams[stream] = ts
-        self._mav.signing.timestamp = max(self._mav.signing.timestamp, ts)
+        self._save_streams()
         return "ok"
+
+    def _load_streams(self) -> dict[tuple[int, int, int], int]:
+        """The persisted stream table (empty when there is none or it cannot be read)."""
+        path = self._state_path
+        if path is None or not path.exists():
+            return {}
+        try:
+            raw = json.loads(path.read_text())
+            return {
+                (int(k[0]), int(k[1]), int(k[2])): int(v)
+                for k, v in ((key.split(","), val) for key, val in raw["streams"].items())
+            }
+        except (OSError, ValueError, KeyError, TypeError, IndexError, AttributeError) as exc:
+            raise SigningKeyError(
+                f"{path}: the signing stream table cannot be read ({exc}); without it a frame "
+                "captured before this restart could be replayed. Remove the file only if no "
+                "signed frame of the last minute can have been captured"
+            ) from exc
+
+    def _save_streams(self) -> None:
+        path = self._state_path
+        if path is None:
+            return
+        text = json.dumps(
+            {"streams": {f"{a},{b},{c}": t for (a, b, c), t in self._streams.items()}}
+        )
+        tmp = path.with_name(path.name + ".tmp")
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+            with os.fdopen(fd, "w") as f:
+                f.write(text)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        except OSError:
+            self._stats.signing_state_errors += 1
 
     def _check_signed(self, m: Any) -> tuple[bool, str]:
         """(allowed, refusal text) for a state-changing message; counts refusals."""
@@ -945,6 +1004,12 @@ class MavlinkComponent:
         if sig == "bad":
             self._stats.refused_bad_signature += 1
             return False, "bad signature: command refused"
+        if sig == "future":
+            self._stats.refused_future += 1
+            return False, (
+                f"signing timestamp {self._future_s:.0f} s ahead of the daemon's clock: command "
+                "refused (check the ground station's clock)"
+            )
         self._stats.refused_replay += 1
         return False, "replayed command refused"
 
@@ -1373,6 +1438,8 @@ class MavlinkComponent:
             "refused_unsigned": s.refused_unsigned,
             "refused_bad_signature": s.refused_bad_signature,
             "refused_replay": s.refused_replay,
+            "refused_future": s.refused_future,
+            "signing_state_errors": s.signing_state_errors,
             "params_set": s.params_set,
             "params_refused": s.params_refused,
             "param_reads": s.param_reads,

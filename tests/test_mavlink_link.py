@@ -848,3 +848,62 @@ def test_sim_fault_names_match_the_simulator() -> None:
     from sim_plant.faults import FAULTS
 
     assert tuple(FAULTS) == SIM_FAULT_NAMES
+
+
+def test_a_validly_signed_far_future_packet_neither_locks_out_nor_moves_our_clock(
+    signed_stand: Stand,
+) -> None:
+    """Issue 11: one frame with the right key stamped 10 years ahead used to raise our signing
+    clock, and every later command (DISARM included) was refused as a replay until restart."""
+    ahead = RawPeer(signed_stand.port, key=KEY, link_id=3)
+    ahead.mav.signing.timestamp += 10 * 365 * 86_400 * 100_000  # 10 years in 10 µs units
+    try:
+        ahead.send(ahead.mav.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))
+        assert ahead.wait("COMMAND_ACK").result == mavlink.MAV_RESULT_DENIED
+        st = signed_stand.comp.stats()
+        assert st["refused_future"] == 1 and st["refused_replay"] == 0
+        hb = ahead.wait(
+            "HEARTBEAT", timeout=3.0
+        )  # our own signing clock still follows the wall clock
+        ts = int.from_bytes(hb._msgbuf[-12:-6], "little")
+        assert abs(ts / 100_000 - (time.time() - 1420070400)) < 5.0
+    finally:
+        ahead.close()
+    with MavlinkClient(LOOPBACK, signed_stand.port, signing_key=KEY, timeout_s=1.5) as c:
+        assert c.arm()[0] and c.disarm()[0]  # the operator is not locked out
+    just_inside = RawPeer(signed_stand.port, key=KEY, link_id=4)
+    just_inside.mav.signing.timestamp += 5 * 100_000  # 5 s ahead: within the 10 s skew
+    try:
+        just_inside.send(just_inside.mav.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))
+        assert just_inside.wait("COMMAND_ACK").result == mavlink.MAV_RESULT_ACCEPTED
+    finally:
+        just_inside.close()
+
+
+def test_a_frame_captured_before_a_restart_is_refused_after_it(tmp_path: Path) -> None:
+    state = tmp_path / "streams.json"
+    with Stand(_component(signing_key=KEY, signing_state=state)) as first:
+        peer = RawPeer(first.port, key=KEY)
+        try:
+            frame = peer.send(peer.mav.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))
+            assert peer.wait("COMMAND_ACK").result == mavlink.MAV_RESULT_ACCEPTED
+        finally:
+            peer.close()
+    assert state.stat().st_mode & 0o077 == 0  # kept private
+    with Stand(_component(signing_key=KEY, signing_state=state)) as second:  # "restarted"
+        eve = RawPeer(second.port)
+        try:
+            eve.sock.send(frame)  # well under a minute old
+            assert eve.wait("COMMAND_ACK").result == mavlink.MAV_RESULT_DENIED
+            assert second.comp.stats()["refused_replay"] == 1 and not second.inbound
+        finally:
+            eve.close()
+        with MavlinkClient(LOOPBACK, second.port, signing_key=KEY, timeout_s=1.5) as c:
+            assert c.arm()[0]  # a fresh frame on the same stream still gets in
+
+
+def test_an_unreadable_stream_table_refuses_to_start(tmp_path: Path) -> None:
+    state = tmp_path / "streams.json"
+    state.write_text("{not json")
+    with pytest.raises(MavlinkError, match="stream table"):
+        _component(signing_key=KEY, signing_state=state)

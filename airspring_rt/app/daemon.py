@@ -191,6 +191,7 @@ class Daemon:
         m = self.cfg.daemon.mavlink
         host, _, port = m.address.rpartition(":")
         key = load_signing_key(Path(m.signing_key)) if m.signing_key else None
+        state = signing_state_path(Path(m.signing_key)) if m.signing_key else None
         specs = [
             ParamSpec(
                 name,
@@ -209,6 +210,7 @@ class Daemon:
             system_id=m.system_id,
             component_id=m.component_id,
             signing_key=key,
+            signing_state=state,
             params=table,
             telemetry_hz=m.telemetry_rate_hz,
         )
@@ -558,6 +560,15 @@ class Daemon:
         if self._offer_config(new):
             self.cfg = new
             self.log.info("reload", config=str(self.config_path))
+
+
+def signing_state_path(key_path: Path) -> Path:
+    """Where the signing stream table is kept across restarts: systemd's state directory
+    (``StateDirectory=``, writable under ``ProtectSystem=strict``), otherwise beside the key."""
+    state_dir = os.environ.get("STATE_DIRECTORY")
+    if state_dir:
+        return Path(state_dir.split(":")[0]) / "mavlink-streams.json"
+    return key_path.with_name(key_path.name + ".streams.json")
 
 
 def r_t(report: CycleReport | None) -> int:
