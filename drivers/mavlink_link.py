@@ -112,7 +112,11 @@ first report, CRITICAL when the last report is older than ``stale_after_s`` or t
 fault, ACTIVE when armed, STANDBY otherwise.
 
 NAMED_VALUE_FLOAT names (:data:`NAMED_VALUES`, SI units in the name): ``h_m``, ``h_err_m``,
-``p_gauge_pa``, ``valve_cmd`` (0..1), ``mode`` (custom mode number), ``late_us``, ``exec_us``.
+``p_gauge_pa``, ``valve_cmd`` (0..1), ``mode`` (custom mode number), ``late_us`` (the worst
+wake-up lateness since the last telemetry, uncapped), ``exec_us``; and, when the report
+carries them (the daemon's loop health over the last minute), ``miss_min`` (missed periods),
+``gap_us`` (worst gap between two cycles), ``late99_us`` and ``exec99_us`` (p99 lateness and
+execution).
 
 Signing
 -------
@@ -404,7 +408,13 @@ NAMED_VALUES: Final[Mapping[str, tuple[str, float]]] = {
     "mode": ("mode", 1.0),
     "late_us": ("lateness_ns", 1e-3),
     "exec_us": ("exec_ns", 1e-3),
+    # the loop's timing over the last minute (sent only when the report carries them)
+    "miss_min": ("missed_per_min", 1.0),
+    "gap_us": ("worst_gap_ns", 1e-3),
+    "late99_us": ("late_p99_ns", 1e-3),
+    "exec99_us": ("exec_p99_ns", 1e-3),
 }
+_OPTIONAL_VALUES: Final = frozenset({"miss_min", "gap_us", "late99_us", "exec99_us"})
 assert all(len(n) <= 10 for n in NAMED_VALUES)
 
 _STATUSTEXT_LEN: Final = 50
@@ -1417,6 +1427,8 @@ class MavlinkComponent:
         boot_ms = max(0, (now - self._start_ns) // 1_000_000) & 0xFFFFFFFF
         msgs = []
         for name, (key, scale) in NAMED_VALUES.items():
+            if name in _OPTIONAL_VALUES and self._r(key) is None:
+                continue
             v = float(self._mode_number()) if key == "mode" else self._num(key) * scale
             msgs.append(self._mav.named_value_float_encode(boot_ms, name.encode("ascii"), v))
         return msgs

@@ -81,6 +81,12 @@ def _fmt_status(st: dict[str, Any]) -> str:
         lines.append(f"valve      {v['valve_cmd'] * 100:.1f} % open")
     if "late_us" in v:
         lines.append(f"lateness   {v['late_us']:.0f} us (max recent)")
+    if "miss_min" in v:
+        lines.append(
+            f"loop       {v['miss_min']:.0f} missed periods, worst gap "
+            f"{v.get('gap_us', 0) / 1e3:.1f} ms, p99 lateness {v.get('late99_us', 0):.0f} us, "
+            f"p99 execution {v.get('exec99_us', 0):.0f} us (last minute)"
+        )
     bad = [n for n, s in st.get("sensors", {}).items() if s["present"] and not s["healthy"]]
     lines.append(f"unhealthy  {', '.join(bad) if bad else 'none'}")
     for t in st.get("messages", [])[-5:]:

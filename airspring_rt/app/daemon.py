@@ -50,6 +50,7 @@ from airspring_rt.app.lockstep import (
     report_to_dict,
 )
 from airspring_rt.app.logs import configure_logging
+from airspring_rt.app.loophealth import LoopHealth, cannot_hold_period, overrun_advice
 from airspring_rt.app.loopproc import LoopSpec, build_cycle
 from airspring_rt.app.rt import RealtimeStatus
 from airspring_rt.app.sdnotify import SdNotifier
@@ -179,6 +180,9 @@ class Daemon:
         self._last_state: str | None = None
         self._last_mode: str | None = None
         self._late_recent_ns = 0
+        self.health = LoopHealth(cfg.control.period_ns)
+        self._health_view: dict[str, object] = {}
+        self._health_at_ns = 0
 
     def subscribe(self, fn: ReportSubscriber) -> None:
         """``fn(report, late_ns)`` for every cycle report the I/O process receives, in order
@@ -382,6 +386,7 @@ class Daemon:
         """One cycle report from the loop: state changes, events, command results, recording."""
         self._last = r
         self._late_recent_ns = max(self._late_recent_ns, late_ns)
+        self.health.add(r.t_ns, r.dt_ns, late_ns, r.exec_ns)
         if r.state.value != self._last_state or r.mode.value != self._last_mode:
             self._log_event(r.t_ns, "state", r.state.value, f"{r.state.value} {r.mode.value}")
             self.notifier.status(f"{r.state.value} {r.mode.value}")
@@ -391,6 +396,8 @@ class Daemon:
             lvl = "warning" if ev.kind in ("trip", "refused") else "info"
             self._log_event(r.t_ns, ev.kind, ev.name, ev.detail, lvl)
             self.mav.statustext(4 if lvl == "warning" else 6, f"{ev.name}: {ev.detail}")
+            if ev.kind == "trip" and ev.name == "loop_overrun":
+                self._explain_overrun(r.t_ns, ev.detail)
         for res in r.results:
             inb = self._pending.pop(res.command.seq, None)
             if inb is not None:
@@ -405,12 +412,42 @@ class Daemon:
         for fn in self.subscribers:
             fn(r, late_ns)
 
+    def _explain_overrun(self, t_ns: int, detail: str) -> None:
+        """After a loop_overrun trip: what was measured and what it suggests."""
+        rtc = self.cfg.daemon.realtime
+        text = overrun_advice(
+            detail, self.health.summary(), self.rt, self.cfg.control.period_ns, rtc.priority
+        )
+        self._log_event(t_ns, "advice", "loop_overrun", text, "warning")
+        self.mav.statustext(4, text)
+
+    def _loop_timing(self) -> dict[str, object]:
+        """The loop's timing over the last minute (recomputed at most 4 times a second)."""
+        now = time.monotonic_ns()
+        if now - self._health_at_ns >= 250_000_000:
+            self._health_at_ns = now
+            h = self.health.summary(now)
+            self._health_view = {
+                "missed_per_min": h.missed_periods,
+                "worst_gap_ns": h.worst_gap_ns,
+                "late_p99_ns": h.late_p99_ns,
+                "exec_p99_ns": h.exec_p99_ns,
+            }
+        return self._health_view
+
+    def prearm_warning(self) -> str | None:
+        """A warning (not a refusal) when the last minute shows the host cannot hold the
+        period; sent before an ARM is passed on."""
+        stall_ns = round(self.cfg.safety.stall_s * 1e9)
+        return cannot_hold_period(self.health.summary(), self.cfg.control.period_ns, stall_ns)
+
     def _telemetry(self, last: CycleReport) -> dict[str, object]:
         """What MAVLink telemetry and ``airspringctl status`` show of the latest report."""
         lat, self._late_recent_ns = self._late_recent_ns, 0
         return report_view(
             last, lateness_ns=lat, recording=self.recording, recorder_ok=self.recorder_ok,
             ready_to_arm=last.state.value == "disarmed" and not last.trips,
+            **self._loop_timing(),
         )  # fmt: skip
 
     def _loop_ended(self) -> int:
@@ -513,6 +550,11 @@ class Daemon:
             self.mav.ack(inb, True, "recording" if self.recording else "recording paused")
             self.log.info("record", on=self.recording)
             return
+        if inb.kind is InboundKind.ARM:
+            warning = self.prearm_warning()
+            if warning is not None:
+                self.log.warning("pre-arm warning", reason=warning)
+                self.mav.statustext(4, f"pre-arm warning: {warning}")
         self._seq += 1
         cmd = inb.to_command(self._seq)
         if cmd is None:
