@@ -104,6 +104,10 @@ class Stand:
             "dt_ns": 1_000_000,
             "lateness_ns": 25_000,
             "ready_to_arm": self.ready,
+            "missed_per_min": 3,
+            "worst_gap_ns": 9_000_000,
+            "late_p99_ns": 31_000,
+            "exec_p99_ns": 70_000,
         }
 
     def _run(self) -> None:
@@ -246,6 +250,8 @@ def test_heartbeat_seen_and_status(client: MavlinkClient) -> None:
     assert isinstance(values, dict) and set(values) == set(NAMED_VALUES)
     assert values["mode"] == 2 and math.isclose(values["late_us"], 25.0)
     assert math.isclose(values["p_gauge_pa"], 2.0e5)
+    assert values["miss_min"] == 3 and math.isclose(values["gap_us"], 9000.0)
+    assert math.isclose(values["late99_us"], 31.0) and math.isclose(values["exec99_us"], 70.0)
 
 
 def test_wait_heartbeat_times_out_with_clear_error() -> None:
