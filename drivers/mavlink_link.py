@@ -19,6 +19,16 @@ by ONE consumer thread of the daemon (never by the control loop) and is not thre
 
 Every peer that sends us a datagram is remembered (up to ``max_peers``, forgotten after
 ``peer_timeout_s`` of silence) and receives the telemetry; answers go to the asking peer only.
+A peer beyond a full table is not taken in and no one is evicted for it: it gets one STATUSTEXT
+saying so (at most one per ``refusal_interval_s`` per address) and nothing else; counted in
+``peers_refused``.
+
+Inbound protection, before any parsing: a datagram longer than ``max_datagram_bytes`` (a few
+MAVLink frames; 2 KiB) is dropped (``oversized``); each source address has a token bucket of
+``peer_rate_hz`` datagrams per second (burst ``peer_burst``), beyond which its datagrams are
+dropped unread (``rate_limited``); the per-address buckets are a bounded table (addresses past
+it share one bucket). Each :meth:`poll` reads at most ``max_datagrams_per_poll`` datagrams, so
+the parse work per call is bounded whatever arrives.
 
 Identity. ``MAV_TYPE_GENERIC`` with ``MAV_AUTOPILOT_GENERIC``, component id 1, system id 1 by
 default. QGroundControl shows a vehicle only for component 1, a non-zero system id and a type
@@ -422,6 +432,7 @@ _MAX_TEXT_BYTES: Final = 200  # longer texts are cut (4 chunks)
 _UINT16_MAX: Final = 65535
 _SIGNATURE_LEN: Final = 13  # link id (1) + timestamp (6) + signature (6)
 _NEW_STREAM_SLACK: Final = 6000 * 1000  # 60 s in 10 µs units, as pymavlink
+_BUCKETS_MAX: Final = 1024  # per-address rate buckets kept (the rest share one)
 _TS_PER_S: Final = 100_000  # signing timestamp units (10 µs) per second
 _SIGNING_EPOCH_S: Final = 1420070400  # 2015-01-01, the MAVLink signing epoch
 _FLOAT32 = struct.Struct("<f")
@@ -726,6 +737,9 @@ class _Stats:
     send_errors: int = 0
     recv_errors: int = 0
     peers_forgotten: int = 0
+    peers_refused: int = 0
+    rate_limited: int = 0
+    oversized: int = 0
 
 
 class MavlinkComponent:
@@ -754,6 +768,10 @@ class MavlinkComponent:
         sw_version: int = 0x00010000,
         signing_state: str | os.PathLike[str] | None = None,
         max_future_skew_s: float = 10.0,
+        peer_rate_hz: float = 200.0,
+        peer_burst: int = 400,
+        max_datagram_bytes: int = 2048,
+        refusal_interval_s: float = 10.0,
     ) -> None:
         if not (1 <= system_id <= 255 and 1 <= component_id <= 255):
             raise ValueError("system_id and component_id must be 1..255")
@@ -796,6 +814,13 @@ class MavlinkComponent:
         self._max_peers = max_peers
         self._peer_timeout_ns = int(peer_timeout_s * 1e9)
         self._max_dgrams = max_datagrams_per_poll
+        self._max_dgram_bytes = max_datagram_bytes
+        self._rate_per_ns = peer_rate_hz / 1e9
+        self._burst = float(peer_burst)
+        self._buckets: dict[Address, list[float]] = {}  # address -> [tokens, last ns]
+        self._shared_bucket = [self._burst, 0.0]
+        self._refused_at: dict[Address, int] = {}
+        self._refusal_ns = int(refusal_interval_s * 1e9)
         self._hb_period_ns = int(1e9 / heartbeat_hz)
         self._tm_period_ns = int(1e9 / telemetry_hz)
         self._stale_ns = int(stale_after_s * 1e9)
@@ -863,18 +888,51 @@ class MavlinkComponent:
                 except OSError:
                     self._stats.send_errors += 1
 
-    def _touch_peer(self, addr: Address, now_ns: int) -> None:
+    def _touch_peer(self, addr: Address, now_ns: int) -> bool:
+        """Remember (or refresh) a peer; False when the table is full (nobody is evicted)."""
         if addr not in self._peers and len(self._peers) >= self._max_peers:
-            oldest = min(self._peers, key=self._peers.__getitem__)
-            del self._peers[oldest]
-            self._stats.peers_forgotten += 1
+            self._stats.peers_refused += 1
+            last = self._refused_at.get(addr)
+            if last is None or now_ns - last >= self._refusal_ns:
+                if len(self._refused_at) >= 4 * _BUCKETS_MAX:
+                    self._refused_at.clear()
+                self._refused_at[addr] = now_ns
+                text = f"refused: peer table full ({self._max_peers} ground stations)"
+                self._sendto(self._statustext_msgs(mavlink.MAV_SEVERITY_WARNING, text), [addr])
+            return False
         self._peers[addr] = now_ns
+        return True
+
+    def _admit(self, addr: Address, size: int, now_ns: int) -> bool:
+        """Before parsing: size, then the address's token bucket."""
+        if size > self._max_dgram_bytes:
+            self._stats.oversized += 1
+            return False
+        b = self._buckets.get(addr)
+        if b is None:
+            if len(self._buckets) < _BUCKETS_MAX:
+                b = self._buckets[addr] = [self._burst, float(now_ns)]
+            else:
+                b = self._shared_bucket
+        tokens = min(self._burst, b[0] + (now_ns - b[1]) * self._rate_per_ns)
+        b[1] = float(now_ns)
+        if tokens < 1.0:
+            b[0] = tokens
+            self._stats.rate_limited += 1
+            return False
+        b[0] = tokens - 1.0
+        return True
 
     def _expire_peers(self, now_ns: int) -> None:
         for a, t in list(self._peers.items()):
             if now_ns - t > self._peer_timeout_ns:
                 del self._peers[a]
                 self._stats.peers_forgotten += 1
+        if len(self._buckets) >= _BUCKETS_MAX // 2:  # full buckets of silent addresses go
+            full = self._burst - 1.0
+            for a, b in list(self._buckets.items()):
+                if b[0] + (now_ns - b[1]) * self._rate_per_ns >= full and a not in self._peers:
+                    del self._buckets[a]
 
     # -- receiving ----------------------------------------------------------------------
 
@@ -891,6 +949,8 @@ class MavlinkComponent:
                 self._stats.recv_errors += 1
                 break
             self._stats.datagrams += 1
+            if not self._admit(tuple(addr), len(data), now):
+                continue
             try:
                 self._datagram(data, tuple(addr), now, out)
             except Exception:  # a peer must never be able to raise through poll
@@ -921,7 +981,8 @@ class MavlinkComponent:
         if not good:
             return
         new_peer = addr not in self._peers
-        self._touch_peer(addr, now)
+        if not self._touch_peer(addr, now):
+            return
         if new_peer:  # a new ground station sees us at once, not at the next 1 Hz tick
             self._sendto([self._heartbeat(now), self._sys_status(now)], [addr])
         for m in good:
@@ -1464,6 +1525,9 @@ class MavlinkComponent:
             "recv_errors": s.recv_errors,
             "peers": len(self._peers),
             "peers_forgotten": s.peers_forgotten,
+            "peers_refused": s.peers_refused,
+            "rate_limited": s.rate_limited,
+            "oversized": s.oversized,
         }
 
 

@@ -913,3 +913,58 @@ def test_an_unreadable_stream_table_refuses_to_start(tmp_path: Path) -> None:
     state.write_text("{not json")
     with pytest.raises(MavlinkError, match="stream table"):
         _component(signing_key=KEY, signing_state=state)
+
+
+# -- inbound protection (issue 11) ------------------------------------------------------------
+
+
+def test_a_peer_beyond_a_full_table_is_refused_with_a_statustext_not_by_evicting() -> None:
+    with Stand(_component(max_peers=2)) as s:
+        a, b, c = RawPeer(s.port), RawPeer(s.port), RawPeer(s.port)
+        try:
+            for p in (a, b):
+                p.send(p.mav.heartbeat_encode(6, 8, 0, 0, 0))
+                p.wait("HEARTBEAT")
+            c.send(c.mav.heartbeat_encode(6, 8, 0, 0, 0))
+            refusal = c.wait("STATUSTEXT", timeout=2.0)
+            assert refusal.text == "refused: peer table full (2 ground stations)"
+            c.send(c.mav.heartbeat_encode(6, 8, 0, 0, 0))  # again: no second text within 10 s
+            assert not [m for m in c.recv(0.5) if m.get_type() == "STATUSTEXT"]
+            for p in (a, b):  # the two already in keep their telemetry
+                assert p.wait("NAMED_VALUE_FLOAT", timeout=2.0)
+            st = s.comp.stats()
+            assert st["peers_refused"] == 2 and st["peers_forgotten"] == 0
+            c.send(c.mav.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))
+            assert not [m for m in c.recv(0.5) if m.get_type() == "COMMAND_ACK"]
+            assert not s.inbound  # a refused peer's command goes nowhere
+        finally:
+            for p in (a, b, c):
+                p.close()
+
+
+def test_a_flooding_peer_is_rate_limited_before_parsing_and_others_are_answered() -> None:
+    with Stand(_component(peer_rate_hz=50.0, peer_burst=20)) as s:
+        flood, op = RawPeer(s.port), RawPeer(s.port)
+        try:
+            frame = flood.send(flood.mav.param_request_list_encode(1, 1))
+            t0 = time.monotonic()
+            for _ in range(2000):
+                flood.sock.send(frame)
+            time.sleep(0.3)
+            op.send(op.mav.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))
+            assert op.wait("COMMAND_ACK", timeout=2.0).result == mavlink.MAV_RESULT_ACCEPTED
+            st = s.comp.stats()
+            allowed = 20 + 50 * (time.monotonic() - t0) + 2  # the burst plus the rate
+            assert st["param_lists"] <= allowed, st  # however many the kernel let through
+            assert st["rate_limited"] >= st["datagrams"] - allowed - 2 > 0, st
+        finally:
+            flood.close()
+            op.close()
+    with Stand(_component()) as s2:
+        big = RawPeer(s2.port)
+        try:
+            big.sock.send(b"\xfd" * 3000)
+            time.sleep(0.2)
+            assert s2.comp.stats()["oversized"] == 1
+        finally:
+            big.close()
