@@ -19,9 +19,11 @@ by ONE consumer thread of the daemon (never by the control loop) and is not thre
 
 Every peer that sends us a datagram is remembered (up to ``max_peers``, forgotten after
 ``peer_timeout_s`` of silence) and receives the telemetry; answers go to the asking peer only.
-A peer beyond a full table is not taken in and no one is evicted for it: it gets one STATUSTEXT
-saying so (at most one per ``refusal_interval_s`` per address) and nothing else; counted in
-``peers_refused``.
+When the table is full, a new peer takes the place of the longest-silent one only if that one
+has been silent for ``idle_evict_s`` (5 s: a one-shot ``airspringctl`` or a closed ground
+station; a live one sends HEARTBEAT at 1 Hz). Otherwise nobody is evicted: the new peer gets one
+STATUSTEXT saying it is refused (at most one per ``refusal_interval_s`` per address) and nothing
+else; counted in ``peers_refused``.
 
 Inbound protection, before any parsing: a datagram longer than ``max_datagram_bytes`` (a few
 MAVLink frames; 2 KiB) is dropped (``oversized``); each source address has a token bucket of
@@ -772,6 +774,7 @@ class MavlinkComponent:
         peer_burst: int = 400,
         max_datagram_bytes: int = 2048,
         refusal_interval_s: float = 10.0,
+        idle_evict_s: float = 5.0,
     ) -> None:
         if not (1 <= system_id <= 255 and 1 <= component_id <= 255):
             raise ValueError("system_id and component_id must be 1..255")
@@ -821,6 +824,7 @@ class MavlinkComponent:
         self._shared_bucket = [self._burst, 0.0]
         self._refused_at: dict[Address, int] = {}
         self._refusal_ns = int(refusal_interval_s * 1e9)
+        self._idle_evict_ns = int(idle_evict_s * 1e9)
         self._hb_period_ns = int(1e9 / heartbeat_hz)
         self._tm_period_ns = int(1e9 / telemetry_hz)
         self._stale_ns = int(stale_after_s * 1e9)
@@ -891,6 +895,12 @@ class MavlinkComponent:
     def _touch_peer(self, addr: Address, now_ns: int) -> bool:
         """Remember (or refresh) a peer; False when the table is full (nobody is evicted)."""
         if addr not in self._peers and len(self._peers) >= self._max_peers:
+            oldest = min(self._peers, key=self._peers.__getitem__)
+            if now_ns - self._peers[oldest] >= self._idle_evict_ns:  # gone quiet: a one-shot
+                del self._peers[oldest]  # client (airspringctl) or a closed ground station
+                self._stats.peers_forgotten += 1
+                self._peers[addr] = now_ns
+                return True
             self._stats.peers_refused += 1
             last = self._refused_at.get(addr)
             if last is None or now_ns - last >= self._refusal_ns:

@@ -919,7 +919,7 @@ def test_an_unreadable_stream_table_refuses_to_start(tmp_path: Path) -> None:
 
 
 def test_a_peer_beyond_a_full_table_is_refused_with_a_statustext_not_by_evicting() -> None:
-    with Stand(_component(max_peers=2)) as s:
+    with Stand(_component(max_peers=2, idle_evict_s=60.0)) as s:
         a, b, c = RawPeer(s.port), RawPeer(s.port), RawPeer(s.port)
         try:
             for p in (a, b):
@@ -939,6 +939,25 @@ def test_a_peer_beyond_a_full_table_is_refused_with_a_statustext_not_by_evicting
             assert not s.inbound  # a refused peer's command goes nowhere
         finally:
             for p in (a, b, c):
+                p.close()
+
+
+def test_a_peer_silent_for_the_idle_limit_makes_room() -> None:
+    """One-shot clients (each airspringctl call is a new port) must not fill the table."""
+    with Stand(_component(max_peers=2, idle_evict_s=0.3)) as s:
+        old, live, new = RawPeer(s.port), RawPeer(s.port), RawPeer(s.port)
+        try:
+            old.send(old.mav.heartbeat_encode(6, 8, 0, 0, 0))
+            old.wait("HEARTBEAT")
+            for _ in range(4):
+                live.send(live.mav.heartbeat_encode(6, 8, 0, 0, 0))
+                time.sleep(0.15)
+            new.send(new.mav.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))
+            assert new.wait("COMMAND_ACK", timeout=2.0).result == mavlink.MAV_RESULT_ACCEPTED
+            st = s.comp.stats()
+            assert st["peers_forgotten"] == 1 and st["peers_refused"] == 0
+        finally:
+            for p in (old, live, new):
                 p.close()
 
 

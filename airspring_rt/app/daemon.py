@@ -88,6 +88,7 @@ EXIT_BAD_CONFIG = 2
 REPORT_RING_SLOTS = 1024
 REPORT_SLOT_BYTES = 8192
 COMMAND_RING_SLOTS = 64
+MAX_PEERS = 32  # ground stations and clients heard within 5 s that get telemetry
 COMMAND_SLOT_BYTES = 256 * 1024
 CONFIG_TOPIC = "/airspring/config"
 LOG_TOPIC = "/log"
@@ -217,6 +218,7 @@ class Daemon:
             signing_state=state,
             params=table,
             telemetry_hz=m.telemetry_rate_hz,
+            max_peers=MAX_PEERS,
         )
         self.params = table
         self.log.info("mavlink", address=m.address, signing=key is not None)

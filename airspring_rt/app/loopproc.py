@@ -337,6 +337,7 @@ class Loop:
                     "cycles": st.cycles,
                     "missed_periods": st.missed_periods,
                     "lateness": st.lateness.summary(),
+                    "lateness_uncapped": st.wakeup.summary(),
                     "execution": st.execution.summary(),
                     "dropped_reports": self.to_io.dropped,
                     "backlog_lost": self.backlog_lost,

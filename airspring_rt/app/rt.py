@@ -165,8 +165,9 @@ class RunnerStats:
     cycles: int = 0
     missed_periods: int = 0  # whole periods skipped because a wake-up came too late
     overruns: int = 0  # wake-ups that missed at least one deadline
-    lateness: Histogram = field(default_factory=Histogram)
+    lateness: Histogram = field(default_factory=Histogram)  # after skipped periods: < 1 period
     execution: Histogram = field(default_factory=Histogram)
+    wakeup: Histogram = field(default_factory=Histogram)  # uncapped: a stall shows whole
 
 
 class RealtimeRunner:
@@ -208,6 +209,7 @@ class RealtimeRunner:
             now = self.clock()
             late = now - deadline
             self.last_late_ns = max(late, 0)  # uncapped: a stall shows whole
+            st.wakeup.add(self.last_late_ns)
             if late >= period:
                 skipped = late // period
                 st.missed_periods += skipped
