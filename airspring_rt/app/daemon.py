@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import json
 import os
 import pickle
 import select
@@ -52,6 +53,7 @@ from airspring_rt.app.lockstep import (
 from airspring_rt.app.logs import configure_logging
 from airspring_rt.app.loophealth import LoopHealth, cannot_hold_period, overrun_advice
 from airspring_rt.app.loopproc import LoopSpec, build_cycle
+from airspring_rt.app.resolved import resolved_values, source_chain
 from airspring_rt.app.rt import RealtimeStatus
 from airspring_rt.app.sdnotify import SdNotifier
 from airspring_rt.app.shmring import Ring
@@ -158,6 +160,7 @@ class Daemon:
         self.log = log
         self.duration_s = duration_s
         self.shared = Shared()
+        self._wall_offset_ns = time.time_ns() - time.monotonic_ns()
         self.notifier = SdNotifier()
         self.rt: RealtimeStatus = RealtimeStatus()
         self.record_dir = record_dir
@@ -239,10 +242,11 @@ class Daemon:
             rec.register(EVENTS_TOPIC, "airspring.Event", _EVENT_SCHEMA)
             rec.register(LOG_TOPIC, FOXGLOVE_LOG_SCHEMA_NAME, FOXGLOVE_LOG_SCHEMA)
             rec.register(
-                CONFIG_TOPIC, "airspring.Config", schema_for_fields({"source": str, "yaml": str})
+                CONFIG_TOPIC,
+                "airspring.Config",
+                schema_for_fields({"source": str, "yaml": str, "files": str, "resolved": str}),
             )
-            text = self.config_path.read_text() if self.config_path.is_file() else ""
-            rec.write(CONFIG_TOPIC, time.time_ns(), {"source": cfg.source, "yaml": text})
+            rec.write(CONFIG_TOPIC, time.time_ns(), self._config_message())
             return rec
 
         return RecorderThread(
@@ -251,6 +255,23 @@ class Daemon:
             rotate_bytes=int(rec_cfg.rotate_size_bytes),
             rotate_interval_s=rec_cfg.rotate_interval_s,
         )
+
+    def _config_message(self) -> dict[str, object]:
+        """Once per file: the top file's text, every file of its ``base:`` chain (JSON list of
+        {path, text}) and the resolved configuration in force (JSON list of {key, value,
+        unit}, SI units as stored)."""
+        chain = source_chain(self.config_path) if self.config_path.is_file() else []
+        return {
+            "source": self.cfg.source,
+            "yaml": chain[0][1] if chain else "",
+            "files": json.dumps([{"path": p, "text": t} for p, t in chain]),
+            "resolved": json.dumps(resolved_values(self.cfg)),
+        }
+
+    def _wall(self, t_ns: int) -> int:
+        """A loop time (CLOCK_MONOTONIC) as wall-clock epoch ns, the recordings' one clock
+        (one offset per run, so log times never step backwards within a run)."""
+        return t_ns + self._wall_offset_ns
 
     # -- the loop process ------------------------------------------------------------------
 
@@ -305,7 +326,7 @@ class Daemon:
             elif tag == "sim":
                 self._sim_result(msg[1], msg[2], msg[3])
             elif tag == "swapped":
-                self.log.info("parameters applied", source=msg[1])
+                self._log_event(r_t(self._last), "applied", "parameters", f"in force ({msg[1]})")
             elif tag == "log":
                 getattr(self.log, msg[1])(msg[2], **msg[3])
             elif tag == "started":
@@ -378,11 +399,10 @@ class Daemon:
         getattr(self.log, level)(kind, name=name, detail=detail)
         if self.recorder is not None and self.recording:
             ev = {"t_ns": t_ns, "t_s": t_ns * 1e-9, "kind": kind, "name": name, "detail": detail}
-            self.recorder.offer(EVENTS_TOPIC, t_ns, ev)
+            wall = self._wall(t_ns)
+            self.recorder.offer(EVENTS_TOPIC, wall, ev)
             lvl = LogLevel.WARNING if level == "warning" else LogLevel.INFO
-            self.recorder.offer(
-                LOG_TOPIC, t_ns, log_message(time.time_ns(), lvl, f"{kind} {name}: {detail}")
-            )
+            self.recorder.offer(LOG_TOPIC, wall, log_message(wall, lvl, f"{kind} {name}: {detail}"))
 
     def _report(self, r: CycleReport, late_ns: int) -> None:
         """One cycle report from the loop: state changes, events, command results, recording."""
@@ -404,13 +424,15 @@ class Daemon:
             inb = self._pending.pop(res.command.seq, None)
             if inb is not None:
                 self.mav.ack(inb, res.accepted, res.reason)
+            if res.command.source == "reload":
+                continue  # the mode carried over a swap: not an operator's command
             self._log_event(
                 r.t_ns, "command", res.command.kind.value,
                 ("accepted: " if res.accepted else "refused: ") + res.reason,
                 "info" if res.accepted else "warning",
             )  # fmt: skip
         if self.recorder is not None and self.recording:
-            self.recorder.offer(CYCLE_TOPIC, r.t_ns, report_to_dict(r))
+            self.recorder.offer(CYCLE_TOPIC, self._wall(r.t_ns), report_to_dict(r))
         for fn in self.subscribers:
             fn(r, late_ns)
 
@@ -586,10 +608,14 @@ class Daemon:
         except ConfigError as exc:
             self.log.warning("param refused", name=name, reason=str(exc))
             return
+        old = _param_value(self.cfg, name)
         if self._offer_config(new):
             self._overrides[key] = v
             self.cfg = new
             self.log.info("param", name=name, value=value)
+            self._log_event(
+                r_t(self._last), "param", name, f"{key}: {old!r} -> {_param_value(new, name)!r}"
+            )
 
     def _reload(self) -> None:
         if self.shared.last_state != "disarmed":
@@ -601,9 +627,20 @@ class Daemon:
         except ConfigError as exc:
             self.log.warning("reload refused", reason=str(exc))
             return
+        before = {row["key"]: row for row in resolved_values(self.cfg)}
         if self._offer_config(new):
+            changed = [
+                f"{row['key']}: {before[row['key']]['value']!r} -> {row['value']!r}"
+                f"{' ' + row['unit'] if row['unit'] else ''}"
+                for row in resolved_values(new)
+                if row["key"] in before and before[row["key"]]["value"] != row["value"]
+            ]
             self.cfg = new
-            self.log.info("reload", config=str(self.config_path))
+            self.log.info("reload", config=str(self.config_path), changed=changed)
+            self._log_event(
+                r_t(self._last), "reload", str(self.config_path),
+                "; ".join(changed) if changed else "no value changed",
+            )  # fmt: skip
 
 
 def signing_state_path(key_path: Path) -> Path:

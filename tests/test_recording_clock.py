@@ -1,0 +1,78 @@
+"""Issue 11, F: one clock in the recordings (wall-clock epoch ns as every topic's log time, the
+monotonic stamp kept in the payload), the resolved configuration beside each source file, and a
+parameter change recorded as its own event with old and new values. The daemon runs in this
+process (its loop in a process of its own), driven through its report-subscriber hook."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+from airspring_rt.app import daemon as daemon_mod
+from airspring_rt.app.config_loader import load_config
+from airspring_rt.cycle import CycleReport
+from drivers.recorder import read_messages
+from tests.conftest import ROOT
+from tests.test_daemon import _free_port, _write_config
+
+
+class _Log:
+    def __init__(self) -> None:
+        self.events: list[tuple[str, str, dict[str, Any]]] = []
+
+    def __getattr__(self, level: str) -> Any:
+        return lambda event, **kw: self.events.append((level, event, kw))
+
+
+def test_one_wall_clock_resolved_config_and_parameter_events(tmp_path: Path) -> None:
+    overlay = _write_config(  # a loaded test host must not trip loop_overrun: not the point here
+        tmp_path,
+        _free_port(),
+        '  record:\n    flush_interval: "50 ms"\nsafety:\n  stall: "10 s"\n'
+        "  overrun_fraction: 1.0\n  overrun_factor: 10.0\n",
+    )
+    rec_dir = tmp_path / "runs"
+    log = _Log()
+    dmn = daemon_mod.Daemon(
+        load_config(overlay), overlay, record_dir=rec_dir, log=log, duration_s=4.0
+    )
+    seen: list[int] = []
+
+    def on_report(r: CycleReport, late_ns: int) -> None:
+        seen.append(r.seq)
+        if len(seen) == 100:  # from the I/O process, as a programme would
+            assert r.state.value == "disarmed", r.trips
+            dmn._param_change("CTL_G0_SCALE", 0.5)
+
+    dmn.subscribe(on_report)
+    wall0 = time.time_ns()
+    assert dmn.run() == 0
+    wall1 = time.time_ns()
+    assert len(seen) > 200 and seen[:3] == [1, 2, 3]
+    (f,) = rec_dir.glob("*.mcap")
+    msgs = list(read_messages(f))
+    topics = {m.topic for m in msgs}
+    assert {"/airspring/cycle", "/airspring/events", "/log", "/airspring/config"} <= topics
+    for m in msgs:  # every topic on the wall clock: one file spans seconds, not 57 years
+        assert wall0 - 10**9 <= m.log_time_ns <= wall1 + 10**9, (m.topic, m.log_time_ns)
+    cyc = [m for m in msgs if m.topic == "/airspring/cycle"]
+    offsets = {m.log_time_ns - m.message["t_ns"] for m in cyc}
+    assert len(offsets) == 1  # the monotonic t_ns kept in the payload, one offset per run
+
+    (cfg_msg,) = [m.message for m in msgs if m.topic == "/airspring/config"]
+    files = json.loads(cfg_msg["files"])
+    assert [Path(x["path"]).name for x in files] == ["stand.yaml", "sim.yaml", "langley.yaml"]
+    assert files[1]["text"] == (ROOT / "config" / "sim.yaml").read_text()
+    resolved = {row["key"]: row for row in json.loads(cfg_msg["resolved"])}
+    assert resolved["control.loop_rate"]["unit"] == "Hz"
+    assert resolved["control.g0_scale"]["value"] == 1.0  # the config in force at the file's start
+
+    events = [m.message for m in msgs if m.topic == "/airspring/events"]
+    param = [e for e in events if e["kind"] == "param"]
+    assert len(param) == 1 and param[0]["name"] == "CTL_G0_SCALE"
+    assert param[0]["detail"] == "control.g0_scale: 1.0 -> 0.5"
+    assert any(e["kind"] == "applied" for e in events)  # swapped in by the loop
+    assert not [e for e in events if e["kind"] == "command"]  # no spurious "mode accepted"
+    assert 1 in seen[100:], "the new cycle (seq from 1) never came into force"
