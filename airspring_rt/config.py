@@ -518,10 +518,20 @@ class CanConfig:
 
 @dataclass(frozen=True, kw_only=True)
 class MavlinkConfig:
-    """The daemon's MAVLink 2 endpoint (UDP). Loopback by default: operators reach it from
-    the stand computer itself or through an SSH tunnel."""
+    """The daemon's MAVLink 2 endpoint (UDP). Loopback by default; a stand-network address
+    (the control room's ground station) only with ``signing_key`` and ``allow``."""
 
-    address: str = plain("address", "host:port the daemon listens on (127.0.0.1 / ::1)")
+    address: str = plain(
+        "address",
+        "host:port the daemon listens on: loopback, or a stand-network address with "
+        "signing_key and allow",
+    )
+    allow: str = plain(
+        "allow",
+        "comma list of peer networks (CIDR) that may talk to a non-loopback address; "
+        "loopback peers always may",
+        "",
+    )
     system_id: int = count("system_id", 1, 255, "MAVLink system id (QGC needs != 0)")
     component_id: int = count("component_id", 1, 255, "MAVLink component id (QGC: 1)")
     signing_key: str | None = plain(

@@ -25,7 +25,9 @@ station; a live one sends HEARTBEAT at 1 Hz). Otherwise nobody is evicted: the n
 STATUSTEXT saying it is refused (at most one per ``refusal_interval_s`` per address) and nothing
 else; counted in ``peers_refused``.
 
-Inbound protection, before any parsing: a datagram longer than ``max_datagram_bytes`` (a few
+Inbound protection, before any parsing: with ``allow_networks`` (the daemon's
+``daemon.mavlink.allow``), a datagram from a source outside them (loopback always passes) is
+dropped unanswered (``refused_network``); a datagram longer than ``max_datagram_bytes`` (a few
 MAVLink frames; 2 KiB) is dropped (``oversized``); each source address has a token bucket of
 ``peer_rate_hz`` datagrams per second (burst ``peer_burst``), beyond which its datagrams are
 dropped unread (``rate_limited``); the per-address buckets are a bounded table (addresses past
@@ -174,6 +176,7 @@ import contextlib
 import enum
 import hashlib
 import hmac
+import ipaddress
 import json
 import math
 import os
@@ -742,6 +745,7 @@ class _Stats:
     peers_refused: int = 0
     rate_limited: int = 0
     oversized: int = 0
+    refused_network: int = 0
 
 
 class MavlinkComponent:
@@ -775,6 +779,7 @@ class MavlinkComponent:
         max_datagram_bytes: int = 2048,
         refusal_interval_s: float = 10.0,
         idle_evict_s: float = 5.0,
+        allow_networks: Iterable[ipaddress.IPv4Network | ipaddress.IPv6Network] = (),
     ) -> None:
         if not (1 <= system_id <= 255 and 1 <= component_id <= 255):
             raise ValueError("system_id and component_id must be 1..255")
@@ -825,6 +830,8 @@ class MavlinkComponent:
         self._refused_at: dict[Address, int] = {}
         self._refusal_ns = int(refusal_interval_s * 1e9)
         self._idle_evict_ns = int(idle_evict_s * 1e9)
+        self._allow = tuple(allow_networks)
+        self._allowed: dict[str, bool] = {}  # source host -> verdict (bounded)
         self._hb_period_ns = int(1e9 / heartbeat_hz)
         self._tm_period_ns = int(1e9 / telemetry_hz)
         self._stale_ns = int(stale_after_s * 1e9)
@@ -913,8 +920,26 @@ class MavlinkComponent:
         self._peers[addr] = now_ns
         return True
 
+    def _host_allowed(self, host: str) -> bool:
+        ok = self._allowed.get(host)
+        if ok is None:
+            try:
+                ip = ipaddress.ip_address(host.split("%", 1)[0])
+            except ValueError:
+                ok = False
+            else:
+                ip = getattr(ip, "ipv4_mapped", None) or ip
+                ok = ip.is_loopback or any(ip in n for n in self._allow)
+            if len(self._allowed) >= _BUCKETS_MAX:
+                self._allowed.clear()
+            self._allowed[host] = ok
+        return ok
+
     def _admit(self, addr: Address, size: int, now_ns: int) -> bool:
-        """Before parsing: size, then the address's token bucket."""
+        """Before parsing: the allow-list, size, then the address's token bucket."""
+        if self._allow and not self._host_allowed(addr[0]):
+            self._stats.refused_network += 1
+            return False
         if size > self._max_dgram_bytes:
             self._stats.oversized += 1
             return False
@@ -1538,6 +1563,7 @@ class MavlinkComponent:
             "peers_refused": s.peers_refused,
             "rate_limited": s.rate_limited,
             "oversized": s.oversized,
+            "refused_network": s.refused_network,
         }
 
 

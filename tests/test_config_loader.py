@@ -156,3 +156,57 @@ def test_optional_string_may_be_null(tmp_path: Path) -> None:
         _replace("signing_key: /etc/airspring-rt/mavlink.key", "signing_key: null"),
     )
     assert load_config(p).daemon.mavlink.signing_key is None
+
+
+# -- the stand network (issue 11, E): 192.0.2.x is TEST-NET, a value only, never contacted ----
+
+
+def _mav(tmp_path: Path, body: str) -> Path:
+    return _write(
+        tmp_path,
+        f"base: {ROOT / 'config' / 'sim.yaml'}\ndaemon:\n  mavlink:\n{body}",
+        name="net.yaml",
+    )
+
+
+@pytest.mark.parametrize(
+    ("body", "key", "says"),
+    [
+        ('    address: "192.0.2.10:14560"\n', "daemon.mavlink.address", "signing_key"),
+        (
+            '    address: "192.0.2.10:14560"\n    signing_key: /k\n',
+            "daemon.mavlink.allow",
+            "allow-list",
+        ),
+        (
+            '    address: "192.0.2.10:14560"\n    signing_key: /k\n    allow: "0.0.0.0/0"\n',
+            "daemon.mavlink.allow",
+            "every address",
+        ),
+        (
+            '    address: "127.0.0.1:14560"\n    allow: "10.1.2.3/8"\n',
+            "daemon.mavlink.allow",
+            "CIDR",
+        ),
+        ('    address: "stand.example:14560"\n', "daemon.mavlink.address", "IP address"),
+        ('    address: "14560"\n', "daemon.mavlink.address", "host:port"),
+    ],
+)
+def test_a_stand_network_address_needs_signing_and_an_allow_list(
+    tmp_path: Path, body: str, key: str, says: str
+) -> None:
+    with pytest.raises(ConfigError, match=key) as exc:
+        load_config(_mav(tmp_path, body))
+    assert says in str(exc.value)
+
+
+def test_a_stand_network_address_with_signing_and_allow_list_loads(tmp_path: Path) -> None:
+    cfg = load_config(
+        _mav(
+            tmp_path,
+            '    address: "192.0.2.10:14560"\n    signing_key: /k\n'
+            '    allow: "192.0.2.0/28, 2001:db8::/64"\n',
+        )
+    )
+    assert cfg.daemon.mavlink.allow == "192.0.2.0/28, 2001:db8::/64"
+    assert load_config(_mav(tmp_path, '    address: "[::1]:14560"\n')).daemon.mavlink.allow == ""

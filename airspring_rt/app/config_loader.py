@@ -18,6 +18,7 @@ and what is allowed.
 from __future__ import annotations
 
 import dataclasses
+import ipaddress
 import types
 import typing
 from collections.abc import Mapping
@@ -280,17 +281,7 @@ def _cross_checks(cfg: StandConfig, origin: _Origin) -> None:
         raise origin.error("limits.exciter_travel", "must not exceed limits.stop_travel")
     if lim.relief.setpoint_gauge_pa >= lim.pressure_rating_gauge_pa:
         raise origin.error("limits.relief.setpoint", "must be below limits.pressure_rating")
-    host, _, port = cfg.daemon.mavlink.address.rpartition(":")
-    host = host.strip("[]")
-    if not (host.startswith("127.") or host in ("::1", "localhost")) or not port.isdigit():
-        raise origin.error(
-            "daemon.mavlink.address",
-            "must be a loopback host:port",
-            found=cfg.daemon.mavlink.address,
-            allowed="127.0.0.1:PORT or [::1]:PORT (remote operators use an SSH tunnel)",
-        )
-    if not 1 <= int(port) <= 65535:
-        raise origin.error("daemon.mavlink.address", "port out of range", found=port)
+    _check_mavlink_address(cfg, origin)
     if cfg.supply.valve.slip_jump > cfg.supply.valve.stiction:
         raise origin.error("supply.valve.slip_jump", "must not exceed supply.valve.stiction")
     if cfg.supply.pressure_low_gauge_pa >= cfg.supply.pressure_gauge_pa:
@@ -304,6 +295,61 @@ def _cross_checks(cfg: StandConfig, origin: _Origin) -> None:
         raise origin.error(
             "sim.initial_weight", "must lie inside vehicle.weight_min .. vehicle.weight_max"
         )
+
+
+def _check_mavlink_address(cfg: StandConfig, origin: _Origin) -> None:
+    """Loopback, or a stand-network address with signing required and an allow-list."""
+    m = cfg.daemon.mavlink
+    host, _, port = m.address.rpartition(":")
+    host = host.strip("[]")
+    if not host or not port.isdigit():
+        raise origin.error(
+            "daemon.mavlink.address", "must be host:port", found=m.address,
+            allowed="127.0.0.1:PORT, [::1]:PORT, or a stand-network address",
+        )  # fmt: skip
+    if not 1 <= int(port) <= 65535:
+        raise origin.error("daemon.mavlink.address", "port out of range", found=port)
+    try:
+        nets = parse_networks(m.allow)
+    except ValueError as exc:
+        raise origin.error("daemon.mavlink.allow", str(exc), found=m.allow) from None
+    if host == "localhost":
+        return
+    try:
+        ip = ipaddress.ip_address(host)
+    except ValueError:
+        raise origin.error(
+            "daemon.mavlink.address", "host must be an IP address (or localhost)", found=host
+        ) from None
+    if ip.is_loopback:
+        return
+    if m.signing_key is None:
+        raise origin.error(
+            "daemon.mavlink.address",
+            "a non-loopback address needs daemon.mavlink.signing_key (signed commands only)",
+            found=m.address,
+        )
+    if not nets:
+        raise origin.error(
+            "daemon.mavlink.allow",
+            "a non-loopback address needs an allow-list of peer networks",
+            found=m.allow, allowed="e.g. '10.20.0.0/24' (the control room's network)",
+        )  # fmt: skip
+    if any(n.prefixlen == 0 for n in nets):
+        raise origin.error("daemon.mavlink.allow", "must not allow every address", found=m.allow)
+
+
+def parse_networks(text: str) -> tuple[ipaddress.IPv4Network | ipaddress.IPv6Network, ...]:
+    """``"10.20.0.0/24, fd00::/64"`` -> networks; ValueError naming the bad item."""
+    out = []
+    for item in (t.strip() for t in text.split(",")):
+        if not item:
+            continue
+        try:
+            out.append(ipaddress.ip_network(item, strict=True))
+        except ValueError as exc:
+            raise ValueError(f"not a network in CIDR form: {item!r} ({exc})") from None
+    return tuple(out)
 
 
 def load_config(

@@ -42,7 +42,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from airspring_rt.app.config_loader import load_config
+from airspring_rt.app.config_loader import load_config, parse_networks
 from airspring_rt.app.lockstep import (
     _EVENT_SCHEMA,
     CYCLE_TOPIC,
@@ -222,9 +222,10 @@ class Daemon:
             params=table,
             telemetry_hz=m.telemetry_rate_hz,
             max_peers=MAX_PEERS,
+            allow_networks=parse_networks(m.allow),
         )
         self.params = table
-        self.log.info("mavlink", address=m.address, signing=key is not None)
+        self.log.info("mavlink", address=m.address, signing=key is not None, allow=m.allow)
         return comp
 
     def _build_recorder(self) -> RecorderThread:
