@@ -197,3 +197,14 @@ def test_simulator_requests_are_applied_by_the_loop_between_cycles(loop: Loop) -
         assert loop.port.rig.ecus.estop_ok is False  # type: ignore[attr-defined]
     finally:
         loop.port.close()
+
+
+def test_a_message_larger_than_a_slot_is_counted_and_blocks_nothing(loop: Loop) -> None:
+    to_io, _ = loop._test_rings  # type: ignore[attr-defined]
+    try:
+        loop.send("log", "info", "huge", {"text": "x" * 10_000})  # > the 8 KiB slot
+        assert loop.backlog_lost == 1 and not loop.backlog
+        _run(loop, 3, 10**9)
+        assert [m[0] for m in to_io.drain(10)] == ["r", "r", "r"]
+    finally:
+        loop.port.close()

@@ -88,7 +88,7 @@ EXIT_FAILED = 1
 EXIT_BAD_CONFIG = 2
 # loop -> I/O: ~4 s of reports at 250 Hz; I/O -> loop: commands and whole cycles (config swaps)
 REPORT_RING_SLOTS = 1024
-REPORT_SLOT_BYTES = 8192
+REPORT_SLOT_BYTES = 32 * 1024  # a report with every trip's detail at once fits
 COMMAND_RING_SLOTS = 64
 MAX_PEERS = 32  # ground stations and clients heard within 5 s that get telemetry
 COMMAND_SLOT_BYTES = 256 * 1024

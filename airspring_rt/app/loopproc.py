@@ -207,13 +207,16 @@ class Loop:
         ring = self.to_io
         bl = self.backlog
         while bl and ring.free() > 0:
-            if not ring.offer(bl[0]):
-                break  # too large for a slot: offer counted it; drop it
+            if not ring.offer(bl[0]):  # larger than a slot: it can never go; drop, count
+                self.backlog_lost += 1
             bl.popleft()
 
     def send(self, *msg: object, important: bool = True) -> None:
         data = pickle.dumps(msg, protocol=pickle.HIGHEST_PROTOCOL)
         self._flush_backlog()
+        if len(data) > self.to_io.slot_bytes - 4:
+            self.backlog_lost += 1  # never fits: counted, and it must not block what follows
+            return
         if self.backlog or not self.to_io.offer(data):
             if not important:
                 return  # counted by the ring (or behind a backlog: counted here)
