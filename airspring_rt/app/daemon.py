@@ -367,7 +367,8 @@ class Daemon:
     def _finish(self) -> None:
         proc = self._proc
         if proc.poll() is None:
-            self._send_to_loop("stop")
+            if not self._send_to_loop("stop"):  # the ring is full: the signal says the same
+                proc.send_signal(signal.SIGTERM)
             deadline = time.monotonic() + 5.0
             while proc.poll() is None and time.monotonic() < deadline:
                 self._drain_loop()
