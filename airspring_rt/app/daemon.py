@@ -305,6 +305,9 @@ class Daemon:
             if self._proc.poll() is not None:
                 self._drain_loop()
                 return self._started
+            if self.shared.stop.is_set():
+                self._fatal = (EXIT_OK, "stopped before the loop had started")
+                return False
             for inb in self.mav.poll():  # answer "starting" meanwhile; commands wait in the ring
                 self._inbound(inb)
             with contextlib.suppress(OSError, ValueError):
@@ -346,7 +349,12 @@ class Daemon:
         self._spawn_loop()
         if not self._wait_started():
             code, reason = self._fatal or (EXIT_FAILED, "the loop process ended at start")
-            self.log.error("start failed", reason=reason, loop_exit=self._proc.returncode)
+            if code == EXIT_OK:
+                self.log.info("stopped", reason=reason)
+            else:
+                self.log.error("start failed", reason=reason, loop_exit=self._proc.returncode)
+            if self._proc.poll() is None:
+                self._proc.send_signal(signal.SIGTERM)
             try:
                 self._proc.wait(timeout=5.0)
             except subprocess.TimeoutExpired:

@@ -365,6 +365,8 @@ def loop_main(spec: LoopSpec) -> None:
 
     def on_term(signum: int, frame: object) -> None:
         del signum, frame
+        if not running:  # still starting: nothing was commanded yet; the nodes hold safe
+            os._exit(0)
         for lp in running:
             lp.stop_requested = True
             lp.stop_reason = "SIGTERM"
