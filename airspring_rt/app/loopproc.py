@@ -377,7 +377,7 @@ def loop_main(spec: LoopSpec) -> None:
     rtc = cfg.daemon.realtime
     try:
         port = build_port(cfg)
-    except (AirspringError, OSError) as exc:
+    except Exception as exc:  # e.g. can.CanError: the bus would not open; said, exit non-zero
         code = 2 if isinstance(exc, AirspringError) else 1
         Ring.attach(spec.to_io).offer_obj(("fatal", code, f"{type(exc).__name__}: {exc}"))
         os._exit(code)
