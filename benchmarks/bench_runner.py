@@ -20,9 +20,10 @@ One run prints, for each scheduling row (SCHED_OTHER, then SCHED_FIFO 50 when it
   around the cycle in the loop thread are outside this window), missed periods, dropped reports.
 
 The C loop and the daemon run **one after the other** (C first, then the daemon, per row), not
-concurrently: this guest has 2 vCPUs and the daemon keeps three threads (loop, consumer,
-recorder) plus this process's MAVLink client busy; run together, each would add its own
-scheduling noise to the other's figures, and the C loop would stop being the machine's floor.
+concurrently: this guest has 2 vCPUs and the daemon keeps two processes (the loop process; the
+I/O process with its recorder thread) plus this process's MAVLink client busy; run together,
+each would add its own scheduling noise to the other's figures, and the C loop would stop
+being the machine's floor.
 The price is that they see different hypervisor stalls (FACTS.md: 5–35 ms, several a second),
 so the tails of one row are not paired sample for sample; read them as distributions.
 
