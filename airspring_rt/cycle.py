@@ -389,6 +389,24 @@ class ControlCycle:
             return self._failed(
                 now_ns, dt_ns, t0, f"io.read: {type(exc).__name__}: {exc}", commands
             )
+        try:
+            return self._stages(now_ns, dt_ns, dt_s, t0, m, commands, faults)
+        except Exception as exc:  # a stage must not raise either; if it does, fail safe
+            return self._failed(
+                now_ns, dt_ns, t0, f"cycle stage: {type(exc).__name__}: {exc}", commands
+            )
+
+    def _stages(
+        self,
+        now_ns: int,
+        dt_ns: int,
+        dt_s: float,
+        t0: int,
+        m: Measurements,
+        commands: Sequence[Command],
+        faults: tuple[str, ...],
+    ) -> CycleReport:
+        """Estimators → interlocks → supervisor → controller → shaping → write → report."""
         self._last_m = m
         self._limit_kg_s = self._flow_limit(m)
         sup = self._sup
@@ -635,7 +653,8 @@ class ControlCycle:
     def _failed(
         self, now_ns: int, dt_ns: int, t0: int, why: str, commands: Sequence[Command]
     ) -> CycleReport:
-        """A port raised: the measurement source is lost (``node_lost``, vent, on reset)."""
+        """A port or a stage raised: what the cycle knows is lost (tripped as ``node_lost``,
+        vent, on reset, with ``why`` naming the stage and the exception)."""
         sup = self._sup
         ev = self._bank.force("node_lost", now_ns, why)
         if sup.state is not State.FAULT:

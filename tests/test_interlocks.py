@@ -335,3 +335,27 @@ def test_port_exception_becomes_node_lost(sim_cfg: StandConfig) -> None:
     assert io.written[-1] == Outputs.safe()
     assert "cable cut" in r.safety_events[0].detail
     assert math.isnan(r.height_m)
+
+
+def test_stage_exception_fails_safe_and_the_loop_goes_on(sim_cfg: StandConfig) -> None:
+    """An exception inside a stage (estimators, bank, controller) must not unwind the runner:
+    once an estimator overflowed on a starved host and killed the daemon. Now it is a vented,
+    latched fault naming the stage, and the next cycles run."""
+    c, io = _cycle(sim_cfg)
+    period = sim_cfg.control.period_ns
+    c.run(0)
+    c.run(period, [Command(CommandKind.ARM)])
+    assert c.state is State.ARMED
+
+    def boom(*a: object, **k: object) -> object:
+        raise OverflowError("math range error")
+
+    real = c._est.update
+    c._est.update = boom  # type: ignore[method-assign]
+    r = c.run(2 * period)
+    assert r.state is State.FAULT and r.trips == ("node_lost",)
+    assert io.written[-1] == Outputs.safe()
+    assert "cycle stage: OverflowError" in r.safety_events[0].detail
+    c._est.update = real  # type: ignore[method-assign]
+    r = c.run(3 * period)
+    assert r.state is State.FAULT and io.written[-1] == Outputs.safe()

@@ -127,6 +127,25 @@ class Derived:
         return -1 if t0_ns < 0 else self.t_ns - t0_ns
 
 
+#: The largest ω·h one explicit filter step takes (its stability limit is 1 for the critically
+#: damped low-pass, 2 for the band-pass); a longer period is split into sub-steps.
+SVF_MAX_W_DT = 0.25
+#: Past this many sub-steps (≈ 8 / ω of history lost) a filter restarts at its input instead.
+SVF_MAX_SUBSTEPS = 32
+
+
+def _substeps(w: float, dt: float) -> int:
+    """Sub-steps for one explicit filter step of ``dt`` at ``w``: 1 in a normal cycle, more
+    after a stall, 0 when the gap is so long (or ``w·dt`` not finite) that the filter must
+    restart at its input."""
+    wdt = w * dt
+    if wdt <= SVF_MAX_W_DT:
+        return 1
+    if not wdt <= SVF_MAX_W_DT * SVF_MAX_SUBSTEPS:  # also NaN and infinity
+        return 0
+    return int(wdt / SVF_MAX_W_DT) + 1
+
+
 class _Svf:
     """Critically damped 2nd-order low-pass as a state-variable filter: y, ẏ, ÿ consistent."""
 
@@ -147,10 +166,18 @@ class _Svf:
         if math.isnan(self.y):
             self.reset(x)
             return x
-        # semi-implicit Euler (stable for w·dt < 1)
-        self.ydd = self.w2 * (x - self.y) - 2.0 * self.w * self.yd
-        self.yd += self.ydd * dt
-        self.y += self.yd * dt
+        # semi-implicit Euler (stable for w·dt < 1); a longer period (a stalled loop, a
+        # skipped cycle) is integrated in sub-steps, and one past any useful history restarts
+        # the filter at the input: unstable steps would grow until float overflow
+        n = _substeps(self.w, dt)
+        if n == 0:
+            self.reset(x)
+            return x
+        h = dt / n if n > 1 else dt
+        for _ in range(n):
+            self.ydd = self.w2 * (x - self.y) - 2.0 * self.w * self.yd
+            self.yd += self.ydd * h
+            self.y += self.yd * h
         return self.y
 
 
@@ -402,9 +429,14 @@ class Estimators:
         if math.isnan(bp.y):
             bp.reset(dh)
         zeta = BAND_ZETA
-        bp.ydd = bp.w2 * (dh - bp.y) - 2.0 * zeta * w * bp.yd
-        bp.yd += bp.ydd * dt
-        bp.y += bp.yd * dt
+        n = _substeps(w, dt)  # a stalled loop: sub-steps, or a restart (see _Svf.step)
+        if n == 0:
+            bp.reset(dh)
+        h = dt / n if n > 1 else dt
+        for _ in range(n):
+            bp.ydd = bp.w2 * (dh - bp.y) - 2.0 * zeta * w * bp.yd
+            bp.yd += bp.ydd * h
+            bp.y += bp.yd * h
         osc = 2.0 * zeta * bp.yd / w
         d.oscillation_m = osc
         amp = math.hypot(osc, 2.0 * zeta * bp.ydd / (w * w))
