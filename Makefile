@@ -4,24 +4,33 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 CONFIG ?= config/sim.yaml
+LIVE_PORT ?= 8765
 
 .PHONY: run rehearse test lint typecheck contracts pytest bench design install clean
 
 $(STAMP): pyproject.toml
+	@echo "make: creating $(VENV) and installing airspring-rt with its dependencies"
+	@echo "make: (about 1-2 minutes the first time; later runs skip this)"
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	@echo "make: installed into $(VENV)"
 	touch $(STAMP)
 
 ## The daemon on the simulated stand (embedded default: the plant and its CAN nodes on a
 ## virtual bus; no hardware, no root). Ctrl-C stops it with safe outputs. Operate it from a
 ## second terminal: .venv/bin/airspringctl status | arm | mode type1 | step "0.1 in" | ...
 run: $(STAMP)
-	$(BIN)/airspringd --config $(CONFIG)
+	@echo "make: starting airspringd --config $(CONFIG) (Ctrl-C stops it with safe outputs)"
+	@echo "make: in a second terminal: $(BIN)/airspringctl status"
+	@echo "make: live view for Foxglove on ws://127.0.0.1:$(LIVE_PORT) (docs/foxglove-layout.json)"
+	$(BIN)/airspringd --config $(CONFIG) --live-view $(LIVE_PORT)
 
 ## The example test sequence rehearsed in lockstep virtual time (summary, MCAP, plot).
 rehearse: $(STAMP)
-	-$(BIN)/airspringctl design $(CONFIG)
+	@$(BIN)/airspringctl --config $(CONFIG) design || echo "rehearse: a design check above \
+	says FAIL; the Langley nozzle fails bleed_nozzle_capacity on purpose (README, \
+	PAPER_NOTES 13). Continuing with the rehearsal."
 	$(BIN)/airspringctl scenario run tests/scenarios/example.yaml --out runs/example
 
 ## Lint, type-check, architecture contracts, tests.
@@ -41,7 +50,7 @@ pytest: $(STAMP)
 	$(BIN)/pytest -q
 
 design: $(STAMP)
-	$(BIN)/airspringctl design $(CONFIG)
+	$(BIN)/airspringctl --config $(CONFIG) design
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run_all.py

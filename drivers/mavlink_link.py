@@ -59,12 +59,15 @@ id     name                           params                                    
                                       p3: 1 set / 0 clear (embedded simulator only)
 31008  STAND_SIM_INPUT                p1: 0 estop / 1 personnel_zone, p2: 1 good    SIM_INPUT
                                       (released/clear) / 0 bad (simulator only)
+31009  STAND_STATUS                   none; read-only: the status as JSON in one   STATUS
+                                      chunked STATUSTEXT ("STATUS {...}", DEBUG) to
+                                      the asker, then ACCEPTED (signed or not)
 512    MAV_CMD_REQUEST_MESSAGE        p1: 0 HEARTBEAT, 1 SYS_STATUS, 148 AUTOPILOT_VERSION (link)
 520    MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES                                       (link)
 other  anything else                  → COMMAND_ACK UNSUPPORTED at once (e.g. MAVProxy's 410)
 ====== ============================== ============================================ ==========
 
-The stand's ids are the first seven of common.xml's user band (31000–31014, "user defined"
+The stand's ids are the first ten of common.xml's user band (31000–31014, "user defined"
 WAYPOINT_USER/SPATIAL_USER/USER commands), which neither ArduPilot nor PX4 use. Custom modes:
 0 standby, 1 type0, 2 type1, 3 sealed (:data:`CUSTOM_MODES`), also in the HEARTBEAT's
 ``custom_mode``. Parameters that are not finite or not one of the allowed values are refused
@@ -204,6 +207,7 @@ __all__ = [
     "MAV_CMD_STAND_SET_HEIGHT",
     "MAV_CMD_STAND_SIM_FAULT",
     "MAV_CMD_STAND_SIM_INPUT",
+    "MAV_CMD_STAND_STATUS",
     "MAV_CMD_STAND_STEP",
     "MAV_CMD_STAND_WEIGHT_RATE",
     "MODE_NUMBERS",
@@ -248,6 +252,10 @@ MAV_CMD_STAND_RECORD: Final = 31005
 MAV_CMD_STAND_WEIGHT_RATE: Final = 31006
 MAV_CMD_STAND_SIM_FAULT: Final = 31007
 MAV_CMD_STAND_SIM_INPUT: Final = 31008
+#: Read-only: the daemon answers with its status as JSON in one chunked STATUSTEXT (severity
+#: DEBUG, text ``STATUS {...}``, to the asking peer only) and then COMMAND_ACK ACCEPTED.
+MAV_CMD_STAND_STATUS: Final = 31009
+STATUS_PREFIX: Final = "STATUS "
 #: Fault names of the simulator, in the order of STAND_SIM_FAULT's p1 (sim_plant.faults.FAULTS;
 #: tests/test_mavlink_link.py checks that the two agree).
 SIM_FAULT_NAMES: Final = (
@@ -289,6 +297,7 @@ class InboundKind(enum.StrEnum):
     RECORD_STOP = "record_stop"
     SIM_FAULT = "sim_fault"
     SIM_INPUT = "sim_input"
+    STATUS = "status"
 
 
 _CYCLE_KINDS: Final = frozenset(
@@ -300,6 +309,7 @@ _CYCLE_KINDS: Final = frozenset(
         InboundKind.RECORD_STOP,
         InboundKind.SIM_FAULT,
         InboundKind.SIM_INPUT,
+        InboundKind.STATUS,
     )
 )
 
@@ -433,7 +443,9 @@ _OPTIONAL_VALUES: Final = frozenset({"miss_min", "gap_us", "late99_us", "exec99_
 assert all(len(n) <= 10 for n in NAMED_VALUES)
 
 _STATUSTEXT_LEN: Final = 50
-_MAX_TEXT_BYTES: Final = 200  # longer texts are cut (4 chunks)
+#: chunk_seq is a uint8: 256 chunks, the last shorter than 50 bytes. Only a text longer than
+#: that (12.8 kB) is cut; refusals and status are far shorter and arrive whole.
+_MAX_TEXT_BYTES: Final = 255 * _STATUSTEXT_LEN + _STATUSTEXT_LEN - 1
 _UINT16_MAX: Final = 65535
 _SIGNATURE_LEN: Final = 13  # link id (1) + timestamp (6) + signature (6)
 _NEW_STREAM_SLACK: Final = 6000 * 1000  # 60 s in 10 µs units, as pymavlink
@@ -470,7 +482,7 @@ def to_ascii(text: str) -> str:
 
 
 def _chunks(text: str) -> list[bytes]:
-    """ASCII pieces of ≤ 50 bytes, ≤ 200 bytes in all; a chunked text ends with a chunk
+    """ASCII pieces of ≤ 50 bytes, ≤ 256 chunks in all; a chunked text ends with a chunk
     shorter than 50 bytes (an empty one if need be), as the MAVLink spec asks."""
     data = to_ascii(text).encode("ascii")
     if len(data) > _MAX_TEXT_BYTES:
@@ -1161,6 +1173,12 @@ class MavlinkComponent:
             self._reply_ack(addr, src, cmd, mavlink.MAV_RESULT_ACCEPTED, "")
             self._sendto([self._autopilot_version()], [addr])
             return
+        if cmd == MAV_CMD_STAND_STATUS:  # read-only: answered whether signed or not
+            out.append(
+                Inbound(InboundKind.STATUS, 0.0, None, cmd, addr, src[0], src[1],
+                        self._key is not None, now, 0, tuple(params))
+            )  # fmt: skip
+            return
         mapper = _COMMANDS.get(cmd)
         if mapper is None:
             self._stats.unsupported += 1
@@ -1338,6 +1356,19 @@ class MavlinkComponent:
         if ok:  # the other peers learn the new value too (parameter protocol)
             others = [p for p in self._peers if p != addr]
             self._sendto([self._param_value(name)], others)
+
+    def reply_text(self, inbound: Inbound, text: str, severity: int = 7) -> None:
+        """Send ``text`` whole (chunked) to the asker of ``inbound`` only, not rate-limited,
+        then COMMAND_ACK ACCEPTED (the answer to a read-only request such as STAND_STATUS)."""
+        msgs = self._statustext_msgs(severity, text)
+        msgs.append(
+            self._mav.command_ack_encode(
+                inbound.command_id, mavlink.MAV_RESULT_ACCEPTED, 0, 0,
+                target_system=inbound.source_system, target_component=inbound.source_component,
+            )
+        )  # fmt: skip
+        self._stats.acks_sent += 1
+        self._sendto(msgs, [inbound.peer])
 
     def announce_param(self, name: str) -> None:
         """Broadcast a PARAM_VALUE after the daemon changed ``name`` itself."""
@@ -1704,7 +1735,8 @@ class MavlinkClient:
         elif t == "STATUSTEXT":
             text = self._assemble(m)
             if text is not None:
-                self.texts.append((int(m.severity), text))
+                if not text.startswith(STATUS_PREFIX):
+                    self.texts.append((int(m.severity), text))
                 m._assembled = text
 
     def _assemble(self, m: Any) -> str | None:
@@ -1905,6 +1937,39 @@ class MavlinkClient:
             "values": dict(self.values),
             "messages": [t for _, t in self.texts],
         }
+
+    def status_report(self, *, timeout_s: float | None = None) -> str:
+        """Ask for the daemon's full status (STAND_STATUS) and return its JSON text, whole."""
+        ts, tc = self._targets()
+        timeout = self.timeout_s if timeout_s is None else timeout_s
+        deadline = time.monotonic() + timeout
+        per_try = timeout / (self.retries + 1)
+        text: str | None = None
+        for attempt in range(self.retries + 1):
+            self._send(
+                self._mav.command_long_encode(ts, tc, MAV_CMD_STAND_STATUS, attempt, *[0.0] * 7)
+            )
+            try_deadline = min(deadline, time.monotonic() + per_try)
+            while True:
+                msgs = self._recv(try_deadline)
+                if msgs is None:
+                    break
+                for m in msgs:
+                    if not self._from_target(m):
+                        continue
+                    t = m.get_type()
+                    got = getattr(m, "_assembled", None) if t == "STATUSTEXT" else None
+                    if got is not None and got.startswith(STATUS_PREFIX):
+                        text = got[len(STATUS_PREFIX) :]
+                    elif t == "COMMAND_ACK" and m.command == MAV_CMD_STAND_STATUS:
+                        if m.result == mavlink.MAV_RESULT_UNSUPPORTED:
+                            raise MavlinkError(
+                                f"{self.host}:{self.port} does not answer STAND_STATUS "
+                                "(an older airspringd?)"
+                            )
+                        if text is not None:
+                            return text
+        raise MavlinkError(f"no status from {self.host}:{self.port} within {timeout:g} s")
 
     def _param_value_of(self, m: Any) -> float | int:
         v = float(m.param_value)

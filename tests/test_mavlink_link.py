@@ -296,6 +296,7 @@ def test_mode_table_is_one_to_one_and_kinds_match_the_cycle() -> None:
             InboundKind.RECORD_STOP,
             InboundKind.SIM_FAULT,
             InboundKind.SIM_INPUT,
+            InboundKind.STATUS,  # read-only, answered by the daemon's I/O side
         ):
             continue
         assert CommandKind(k.value).value == k.value
@@ -385,11 +386,30 @@ def test_long_reason_is_split_into_statustext_chunks() -> None:
         assert not accepted and reason == long.replace("±", "+/-")
 
 
-@pytest.mark.parametrize("n", [0, 1, 49, 50, 51, 100, 150, 199, 200, 500])
+@pytest.mark.parametrize("n", [0, 1, 49, 50, 51, 100, 150, 199, 200, 500, 12799, 20000])
 def test_statustext_chunking(n: int) -> None:
+    """Nothing is cut below chunk_seq's 256 chunks (12,799 bytes); beyond, cut with '...'."""
     chunks = _chunks("x" * n)
-    assert all(len(c) <= 50 for c in chunks) and len(b"".join(chunks)) == min(n, 200)
+    assert all(len(c) <= 50 for c in chunks) and len(b"".join(chunks)) == min(n, 12799)
     assert len(chunks) == 1 or len(chunks[-1]) < 50
+    assert len(chunks) <= 256
+
+
+def test_refusal_longer_than_200_characters_arrives_whole() -> None:
+    """The old 200-byte cap dropped the end of a three-reason arm refusal (issue: the
+    active-trips list was lost)."""
+    long = "; ".join(f"check_{i}: needs {181.2 + i:.1f} psig, found {i:.1f} psig" for i in range(9))
+    assert len(long) > 350
+
+    def refuse(i: Inbound) -> tuple[bool, str]:
+        return False, long
+
+    with (
+        Stand(_component(), refuse) as s,
+        MavlinkClient(LOOPBACK, s.port, timeout_s=1.5) as c,
+    ):
+        accepted, _, reason = c.arm()
+        assert not accepted and reason == long
 
 
 def test_unknown_command_is_unsupported_at_once(stand: Stand, client: MavlinkClient) -> None:
@@ -987,3 +1007,41 @@ def test_a_flooding_peer_is_rate_limited_before_parsing_and_others_are_answered(
             assert s2.comp.stats()["oversized"] == 1
         finally:
             big.close()
+
+
+def test_status_request_is_answered_whole_and_unsigned() -> None:
+    """STAND_STATUS (read-only) reaches the daemon even unsigned when signing is on, and a
+    reply of several kB arrives whole through chunked STATUSTEXT, to the asker only."""
+    import json as _json
+
+    from drivers.mavlink_link import MAV_CMD_STAND_STATUS, STATUS_PREFIX
+
+    big = {"checks": [f"check_{i}: needs {i:.1f} psig; p={i / 3:.4f}" for i in range(120)]}
+    text = STATUS_PREFIX + _json.dumps(big)
+    assert 4000 < len(text) < 12_000
+    comp = MavlinkComponent("127.0.0.1", 0, signing_key=bytes(range(32)))
+    try:
+        port = comp.address[1]
+        with MavlinkClient(LOOPBACK, port, timeout_s=3.0) as c:  # unsigned client
+            got: dict[str, object] = {}
+
+            def serve() -> None:
+                deadline = time.monotonic() + 3.0
+                while time.monotonic() < deadline and not got:
+                    for inb in comp.poll():
+                        if inb.kind is InboundKind.STATUS:
+                            assert inb.command_id == MAV_CMD_STAND_STATUS
+                            comp.reply_text(inb, text)
+                            got["ok"] = True
+                    comp.publish({"state": "disarmed"})
+                    time.sleep(0.005)
+
+            th = threading.Thread(target=serve)
+            th.start()
+            c.target_system, c.target_component = 1, 1
+            reply = c.status_report()
+            th.join()
+        assert _json.loads(reply) == big
+        assert all(t != reply for _, t in c.texts)  # not mistaken for an event text
+    finally:
+        comp.close()

@@ -196,7 +196,7 @@ def test_kill_9_loses_at_most_a_second_and_the_file_reads_everywhere(
     # airspringctl report reads the crashed file as it is
     r = _ctl("report", str(crashed), "--no-plot")
     assert r.returncode == 0, r.stderr
-    assert f"{len(cycles)} cycles over" in r.stdout and "exec_p99_ns" in r.stdout, r.stdout
+    assert f"{len(cycles)} cycles over" in r.stdout and "exec_p99_us" in r.stdout, r.stdout
 
     # airspringctl recover writes a complete, indexed copy
     fixed = tmp_path / "fixed.mcap"

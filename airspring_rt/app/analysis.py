@@ -120,8 +120,18 @@ def run_metrics(cols: dict[str, np.ndarray], design_height_m: float) -> dict[str
         "max_height_m": float(np.nanmax(cols["height_m"])),
         "exec_p50_ns": float(np.percentile(cols["exec_ns"], 50)),
         "exec_p99_ns": float(np.percentile(cols["exec_ns"], 99)),
-        "armed_time_s": float(armed.sum() * (cols["t_s"][1] - cols["t_s"][0]))
-        if len(armed) > 1
-        else 0.0,
+        "armed_time_s": armed_time_s(cols["t_s"], armed),
+        "recording_s": float(cols["t_s"][-1] - cols["t_s"][0]) if len(armed) > 1 else 0.0,
     }
     return out
+
+
+def armed_time_s(t_s: np.ndarray, armed: np.ndarray) -> float:
+    """Time spent armed: the sum of the intervals that start armed, each capped at twice the median
+    interval (a gap in the recording, a stall, is not counted as armed time). The old
+    count × first-interval overstated it (85.2 s for an 84.6 s recording)."""
+    if len(t_s) < 2:
+        return 0.0
+    dt = np.diff(t_s)
+    cap = float(np.median(dt))
+    return float(np.sum(np.minimum(dt, 2.0 * cap)[armed[:-1]]))

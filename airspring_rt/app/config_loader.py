@@ -282,6 +282,7 @@ def _cross_checks(cfg: StandConfig, origin: _Origin) -> None:
     if lim.relief.setpoint_gauge_pa >= lim.pressure_rating_gauge_pa:
         raise origin.error("limits.relief.setpoint", "must be below limits.pressure_rating")
     _check_mavlink_address(cfg, origin)
+    _check_realtime(cfg, origin)
     if cfg.supply.valve.slip_jump > cfg.supply.valve.stiction:
         raise origin.error("supply.valve.slip_jump", "must not exceed supply.valve.stiction")
     if cfg.supply.pressure_low_gauge_pa >= cfg.supply.pressure_gauge_pa:
@@ -350,6 +351,30 @@ def parse_networks(text: str) -> tuple[ipaddress.IPv4Network | ipaddress.IPv6Net
         except ValueError as exc:
             raise ValueError(f"not a network in CIDR form: {item!r} ({exc})") from None
     return tuple(out)
+
+
+REALTIME_FEATURES = ("gc_frozen", "sched_fifo", "mlockall", "affinity", "timer_slack")
+
+
+def _check_realtime(cfg: StandConfig, origin: _Origin) -> None:
+    """daemon.realtime.cpus and .require: what the daemon can use, refused here rather than
+    by a traceback at start-up."""
+    rt = cfg.daemon.realtime
+    cpus = rt.cpus.strip()
+    if cpus != "all":
+        parts = [c.strip() for c in cpus.split(",")]
+        if not parts or not all(c.isdigit() and int(c) < 4096 for c in parts):
+            raise origin.error(
+                "daemon.realtime.cpus", "not a CPU list", found=rt.cpus,
+                allowed="'all', or CPU numbers separated by commas, e.g. '1' or '2,3'",
+            )  # fmt: skip
+    req = [r.strip() for r in rt.require.split(",") if r.strip()]
+    bad = [r for r in req if r not in (*REALTIME_FEATURES, "none")]
+    if bad or not req or ("none" in req and len(req) > 1):
+        raise origin.error(
+            "daemon.realtime.require", "not a list of real-time features", found=rt.require,
+            allowed="'none', or a comma list of " + ", ".join(REALTIME_FEATURES),
+        )  # fmt: skip
 
 
 def load_config(

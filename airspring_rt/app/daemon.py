@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import errno
 import json
 import os
 import pickle
@@ -57,12 +58,14 @@ from airspring_rt.app.resolved import resolved_values, source_chain
 from airspring_rt.app.rt import RealtimeStatus
 from airspring_rt.app.sdnotify import SdNotifier
 from airspring_rt.app.shmring import Ring
+from airspring_rt.app.status import StatusDesk, build_status
 from airspring_rt.config import StandConfig
 from airspring_rt.cycle import CycleReport
 from airspring_rt.errors import AirspringError, ConfigError
 from drivers.mavlink_link import (
     SIM_FAULT_NAMES,
     SIM_INPUT_NAMES,
+    STATUS_PREFIX,
     Inbound,
     InboundKind,
     MavlinkComponent,
@@ -137,6 +140,8 @@ class Shared:
     stop: threading.Event = dataclasses.field(default_factory=threading.Event)
     reload: threading.Event = dataclasses.field(default_factory=threading.Event)
     last_state: str = "disarmed"
+    # status: the consumer asks, the loop takes a snapshot between two cycles
+    snapshot: dict[str, Any] | None = None
 
 
 ReportSubscriber = Callable[[CycleReport, int], None]
@@ -154,6 +159,7 @@ class Daemon:
         record_dir: Path | None,
         log: Any,
         duration_s: float | None = None,
+        live_port: int | None = None,
     ) -> None:
         self.cfg = cfg
         self.config_path = config_path
@@ -187,6 +193,8 @@ class Daemon:
         self.health = LoopHealth(cfg.control.period_ns)
         self._health_view: dict[str, object] = {}
         self._health_at_ns = 0
+        self.desk = StatusDesk()
+        self.live = self._build_live_view(live_port) if live_port is not None else None
 
     def subscribe(self, fn: ReportSubscriber) -> None:
         """``fn(report, late_ns)`` for every cycle report the I/O process receives, in order
@@ -212,21 +220,48 @@ class Daemon:
             for name, (_, lo, hi, typ) in _PARAMS.items()
         ]
         table = ParamTable(specs)
-        comp = MavlinkComponent(
-            host.strip("[]"),
-            int(port),
-            system_id=m.system_id,
-            component_id=m.component_id,
-            signing_key=key,
-            signing_state=state,
-            params=table,
-            telemetry_hz=m.telemetry_rate_hz,
-            max_peers=MAX_PEERS,
-            allow_networks=parse_networks(m.allow),
-        )
+        try:
+            comp = MavlinkComponent(
+                host.strip("[]"),
+                int(port),
+                system_id=m.system_id,
+                component_id=m.component_id,
+                signing_key=key,
+                signing_state=state,
+                params=table,
+                telemetry_hz=m.telemetry_rate_hz,
+                max_peers=MAX_PEERS,
+                allow_networks=parse_networks(m.allow),
+            )
+        except OSError as exc:
+            why = exc.strerror or str(exc)
+            if exc.errno == errno.EADDRINUSE:
+                why = "address already in use (another airspringd on this port?)"
+            raise ConfigError(
+                str(self.config_path), "daemon.mavlink.address", why, found=m.address,
+                allowed="a free UDP port on this host's address",
+            ) from exc  # fmt: skip
         self.params = table
         self.log.info("mavlink", address=m.address, signing=key is not None, allow=m.allow)
         return comp
+
+    def _build_live_view(self, port: int) -> Any:
+        """The Foxglove live view (airspring_rt.app.liveview); a port that cannot be bound
+        is logged and the daemon runs without it."""
+        from airspring_rt.app.liveview import LiveView, LiveViewError
+
+        topics = {
+            CYCLE_TOPIC: ("airspring.CycleReport", _report_schema()),
+            EVENTS_TOPIC: ("airspring.Event", _EVENT_SCHEMA),
+            LOG_TOPIC: (FOXGLOVE_LOG_SCHEMA_NAME, FOXGLOVE_LOG_SCHEMA),
+        }
+        try:
+            live = LiveView(port, topics)
+        except (LiveViewError, ImportError) as exc:
+            self.log.warning("live view off", reason=str(exc))
+            return None
+        self.log.info("live view", address=f"ws://{live.host}:{live.port}")
+        return live
 
     def _build_recorder(self) -> RecorderThread:
         assert self.record_dir is not None
@@ -339,6 +374,8 @@ class Daemon:
                 self._loop_pid = msg[3]
                 self.log.info("io", **msg[2])
                 self.log.info("realtime", loop_pid=msg[3], **self.rt.as_dict())
+            elif tag == "snap":
+                self.shared.snapshot = msg[1]
             elif tag == "stopped":
                 self._stopped = msg[1]
             elif tag == "fatal":
@@ -402,11 +439,21 @@ class Daemon:
                 errors=rst.errors, files=rst.files_opened, rotations=rst.rotations,
             )  # fmt: skip
         self.mav.close()
+        if self.live is not None:
+            self.live.close()
 
     # -- the consumer (the I/O process's main thread) ----------------------------------------
 
     def _log_event(self, t_ns: int, kind: str, name: str, detail: str, level: str = "info") -> None:
         getattr(self.log, level)(kind, name=name, detail=detail)
+        self.desk.note_event(t_ns, time.time_ns(), kind, name, detail)
+        if self.live is not None:
+            ev = {"t_ns": t_ns, "t_s": t_ns * 1e-9, "kind": kind, "name": name, "detail": detail}
+            self.live.publish(EVENTS_TOPIC, ev)
+            lvl = LogLevel.WARNING if level == "warning" else LogLevel.INFO
+            self.live.publish(
+                LOG_TOPIC, log_message(time.time_ns(), lvl, f"{kind} {name}: {detail}")
+            )
         if self.recorder is not None and self.recording:
             ev = {"t_ns": t_ns, "t_s": t_ns * 1e-9, "kind": kind, "name": name, "detail": detail}
             wall = self._wall(t_ns)
@@ -443,6 +490,8 @@ class Daemon:
             )  # fmt: skip
         if self.recorder is not None and self.recording:
             self.recorder.offer(CYCLE_TOPIC, self._wall(r.t_ns), report_to_dict(r))
+        if self.live is not None and self.live.cycle_due(r.t_ns):
+            self.live.publish(CYCLE_TOPIC, report_to_dict(r))
         for fn in self.subscribers:
             fn(r, late_ns)
 
@@ -513,6 +562,7 @@ class Daemon:
                 self.mav.publish(self._telemetry(self._last), time.monotonic_ns())
             for inb in self.mav.poll():
                 self._inbound(inb)
+            self._answer_status(self._last)
             for name, value in self.params.drain_changes():
                 self._param_change(name, value)
             if sh.reload.is_set():
@@ -572,7 +622,64 @@ class Daemon:
             return
         self._pending_sim[self._seq] = inb
 
+    def _answer_status(self, last: CycleReport | None) -> None:
+        snap = self.shared.snapshot
+        due = self.desk.due(snap["t_ns"] if snap else -1, time.monotonic_ns())
+        if not due:
+            return
+        try:
+            text = self._status_text(last, snap)
+        except Exception as exc:  # status must never take the I/O side down
+            self.log.warning("status failed", reason=f"{type(exc).__name__}: {exc}")
+            text = STATUS_PREFIX + json.dumps({"error": f"{type(exc).__name__}: {exc}"})
+        for inb in due:
+            self.mav.reply_text(inb, text)
+
+    def _status_text(self, last: CycleReport | None, snap: dict[str, Any] | None) -> str:
+        runner = (snap or {}).get("runner") or {}
+        h = self.health.summary()
+        loop = {
+            "period_ms": self.cfg.control.period_ns * 1e-6,
+            "cycles": runner.get("cycles", 0),
+            "missed_periods": runner.get("missed_periods", 0),
+            "overruns": runner.get("overruns", 0),
+            "lateness": runner.get("lateness", {}),
+            "execution": runner.get("execution", {}),
+            "last_minute": {
+                "missed_periods": h.missed_periods,
+                "worst_gap_ms": h.worst_gap_ns * 1e-6,
+                "late_p99_us": h.late_p99_ns * 1e-3,
+                "exec_p99_us": h.exec_p99_ns * 1e-3,
+            },
+            "dropped_reports": self.shared.dropped_reports,
+            "report_age_ms": None if last is None else (time.monotonic_ns() - last.t_ns) * 1e-6,
+            "realtime": self.rt.as_dict(),
+            "write_failures": (snap or {}).get("write_failures"),
+            "loop_pid": self._loop_pid,
+        }
+        sim = (snap or {}).get("sim")
+        status = build_status(
+            None if last is None else report_view(last),
+            snap,
+            stand_id=self.cfg.stand_id,
+            config_source=str(self.config_path.resolve()),
+            trip_events=self.desk.trip_events,
+            messages=self.desk.messages,
+            loop=loop,
+            sim_faults=None if sim is None else sim["faults"],
+            sim_inputs=None if sim is None else sim["inputs"],
+            recording=self.recording if self.recorder is not None else None,
+            display_units=self.cfg.display_units,
+            design_window_m=self.cfg.limits.exciter_travel_m,
+            design_height_m=self.cfg.spring.design_height_m,
+        )
+        return STATUS_PREFIX + json.dumps(status, separators=(",", ":"), default=str)
+
     def _inbound(self, inb: Inbound) -> None:
+        if inb.kind is InboundKind.STATUS:
+            self.desk.ask(inb, time.monotonic_ns())
+            self._send_to_loop("snapshot")
+            return
         if inb.kind in (InboundKind.SIM_FAULT, InboundKind.SIM_INPUT):
             self._sim_request(inb)
             return
@@ -668,15 +775,26 @@ def r_t(report: CycleReport | None) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="airspringd", description="airspring-rt controller daemon")
-    p.add_argument("--config", default="config/sim.yaml", help="stand config (YAML)")
+    p.add_argument(
+        "--config", default=None,
+        help="stand config (YAML); default $AIRSPRING_CONFIG, else the repo's config/sim.yaml",
+    )  # fmt: skip
     p.add_argument("--record-dir", default=None, help="override daemon.record.directory")
     p.add_argument("--no-record", action="store_true", help="do not record MCAP")
     p.add_argument("--duration", type=float, default=None, help="stop after S seconds (tests)")
+    p.add_argument(
+        "--live-view", type=int, nargs="?", const=8765, default=None, metavar="PORT",
+        help="Foxglove WebSocket live view on 127.0.0.1:PORT (default 8765; $AIRSPRING_LIVE_VIEW)",
+    )  # fmt: skip
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.config is None:
+        from airspring_rt.app.cli import CONFIG_ENV, default_config
+
+        args.config = os.environ.get(CONFIG_ENV, "").strip() or str(default_config())
     try:
         cfg = load_config(args.config)
     except ConfigError as exc:
@@ -689,10 +807,15 @@ def main(argv: list[str] | None = None) -> int:
             args.record_dir or os.environ.get("AIRSPRING_RECORD_DIR") or cfg.daemon.record.directory
         )
     try:
+        live = args.live_view
+        env_live = os.environ.get("AIRSPRING_LIVE_VIEW", "").strip()
+        if live is None and env_live:
+            live = int(env_live) if env_live.isdigit() else 8765
         daemon = Daemon(cfg, Path(args.config), record_dir=record_dir, log=log,
-                        duration_s=args.duration)  # fmt: skip
+                        duration_s=args.duration, live_port=live)  # fmt: skip
     except AirspringError as exc:
         log.error("start failed", reason=str(exc))
+        print(f"airspringd: {exc}", file=sys.stderr)  # noqa: T201 - the one line an operator reads
         return EXIT_BAD_CONFIG
     except OSError as exc:
         log.error("start failed", reason=f"{type(exc).__name__}: {exc}")

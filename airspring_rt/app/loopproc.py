@@ -97,6 +97,10 @@ class LoopPort:
         del kind, name, value, flag
         return False, "no simulator here: this is the real stand"
 
+    def sim_state(self) -> dict[str, object] | None:
+        """The embedded simulator's injected faults and inputs (status); None on a stand."""
+        return None
+
     def close(self) -> None:
         self.io.close()
 
@@ -141,6 +145,13 @@ class SimPort(LoopPort):
         else:
             return False, f"no simulator input {name!r}"
         return True, f"{name} {'good' if flag else 'bad'}"
+
+    def sim_state(self) -> dict[str, object] | None:
+        rig = self.rig
+        return {
+            "faults": dict(rig.stand.faults.active),
+            "inputs": {"estop_ok": rig.ecus.estop_ok, "zone_clear": rig.ecus.zone_clear},
+        }
 
     def close(self) -> None:
         self.rig.close()
@@ -200,6 +211,7 @@ class Loop:
         self.runner = RealtimeRunner(spec.cfg.control.period_ns, self._step)
         self._last_state = ""
         self._next_ping = 0
+        self.snapshot_wanted = False  # status: a snapshot on request only, never every cycle
 
     # -- messages to the I/O process (never waiting) ---------------------------------------
 
@@ -239,6 +251,8 @@ class Loop:
                 _, seq, kind, name, value, flag = msg
                 ok, detail = self.port.request(kind, name, value, flag)
                 self.send("sim", seq, ok, detail, kind)
+            elif tag == "snapshot":
+                self.snapshot_wanted = True
             elif tag == "stop":
                 self.stop_requested = True
                 self.stop_reason = "stop requested"
@@ -268,11 +282,33 @@ class Loop:
         important = bool(r.results or r.events or r.state.value != self._last_state)
         self._last_state = r.state.value
         self.send("r", r, self.runner.last_late_ns, st.missed_periods, important=important)
+        if self.snapshot_wanted:
+            self.snapshot_wanted = False
+            self.send("snap", self._snapshot(now_ns, st))
         wd = self.spec.watchdog_interval_ns
         if wd is not None and now_ns >= self._next_ping:
             self.notifier.watchdog()  # from a completed cycle
             self._next_ping = now_ns + wd // 3
         return r.exec_ns
+
+    def _snapshot(self, now_ns: int, st: Any) -> dict[str, Any]:
+        """What only the loop knows, for ``airspringctl status``: the supervisor's and the
+        bank's view (:func:`airspring_rt.app.status.safe_loop_snapshot`), the runner's counts,
+        the cycle's write failures and the embedded simulator's faults and inputs."""
+        from airspring_rt.app.status import safe_loop_snapshot
+
+        snap = safe_loop_snapshot(self.cycle, now_ns)
+        snap["runner"] = {
+            "cycles": st.cycles,
+            "missed_periods": st.missed_periods,
+            "overruns": st.overruns,
+            "lateness": st.lateness.summary(),
+            "execution": st.execution.summary(),
+            "backlog_lost": self.backlog_lost,
+        }
+        snap["write_failures"] = self.cycle.write_failures
+        snap["sim"] = self.port.sim_state()
+        return snap
 
     def _exchange(self, outputs: Outputs, now: int) -> Measurements:
         """One read/write outside the cycle (boot, shutdown), stepping the embedded simulator."""

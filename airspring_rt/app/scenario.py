@@ -28,6 +28,25 @@ Timeline actions (``at`` is the time from the start)::
 ``weight_ramp`` changes the plant's weight at ``rate`` toward ``to``; with ``inform: true``
 (default) the test sequence also tells the controller the rate (feed-forward) from the start
 to the end of the ramp, as a drain programme would.
+
+Expectations (``expect:``), validated at load and checked after ``airspringctl scenario run``
+(exit 1 naming each one that failed; the safety suite checks the same keys and more)::
+
+    final_state: disarmed          # disarmed | armed | fault
+    no_trips: true                 # no interlock tripped
+    trip: estop                    # this trip (or the first of a list) happened ...
+    action: vent                   # ... its row's action
+    stimulus: "2 s"                # ... no earlier than this and
+    within: "0.05 s"               # ... at most this long after it
+    latched_until: "8 s"           # ... and the stand was not armed from the trip to here
+    trips_only: [estop, node_lost] # no other trip
+    trips_include: [estop]         # at least these
+    refused: [arm]                 # these actions were refused at least once
+    true_height_max: "0.3 in"      # plant truth, relative to H
+    true_height_min: "-0.3 in"
+    pressure_max: "100 psig"       # plant truth
+    final_pressure_max: "20 psig"
+    max_height_error: "0.01 in"    # |measured − command| while armed
 """
 
 from __future__ import annotations
@@ -230,6 +249,7 @@ def load_scenario(path: str | Path) -> Scenario:
     expect = d.get("expect") or {}
     if not isinstance(expect, dict):
         raise doc.error("expect", "must be a mapping", found=expect)
+    validate_expect(doc, expect, duration)
     return Scenario(
         file=str(p),
         cfg=cfg,
@@ -241,3 +261,156 @@ def load_scenario(path: str | Path) -> Scenario:
         description=str(d.get("description", "")),
         expect=expect,
     )
+
+
+# expect key -> kind: "state", "bool", "names" (interlock rows), "actions", "length",
+# "pressure", "time", "trip", "action"
+EXPECT_KEYS: dict[str, str] = {
+    "final_state": "state", "no_trips": "bool", "trip": "trip", "action": "action",
+    "stimulus": "time", "within": "time", "latched_until": "time", "trips_only": "names",
+    "trips_include": "names", "refused": "actions", "true_height_max": "length",
+    "true_height_min": "length", "pressure_max": "pressure", "final_pressure_max": "pressure",
+    "max_height_error": "length",
+}  # fmt: skip
+_STATES = ("disarmed", "armed", "fault")
+_UNIT = {"length": "m", "pressure": "Pa", "time": "s"}
+
+
+def _row_names() -> tuple[str, ...]:
+    from airspring_rt.safety.table import NAMES
+
+    return tuple(NAMES)
+
+
+def validate_expect(doc: Located, expect: dict[str, Any], duration_s: float) -> None:
+    """Refuse an ``expect:`` the run could not check: unknown keys, wrong types, unknown
+    interlock or action names, quantities without units, ``within`` without ``stimulus``."""
+    from airspring_rt.safety.actions import Action
+
+    rows = _row_names()
+    for key, raw in expect.items():
+        path = f"expect.{key}"
+        kind = EXPECT_KEYS.get(str(key))
+        if kind is None:
+            raise doc.error(path, "unknown expectation", found=key,
+                            allowed=", ".join(EXPECT_KEYS))  # fmt: skip
+        if kind == "state" and raw not in _STATES:
+            raise doc.error(path, "not a state", found=raw, allowed=" | ".join(_STATES))
+        elif kind == "bool" and not isinstance(raw, bool):
+            raise doc.error(path, "must be true or false", found=raw)
+        elif kind in ("names", "trip"):
+            names = [raw] if kind == "trip" and isinstance(raw, str) else raw
+            if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+                raise doc.error(path, "must be a list of interlock names", found=raw)
+            bad = [n for n in names if n not in rows]
+            if bad:
+                raise doc.error(path, "unknown interlock", found=", ".join(bad),
+                                allowed=", ".join(rows))  # fmt: skip
+        elif kind == "actions":
+            if not isinstance(raw, list) or not all(r in _ACTIONS for r in raw):
+                raise doc.error(path, "must be a list of timeline actions", found=raw,
+                                allowed=", ".join(_ACTIONS))  # fmt: skip
+        elif kind == "action":
+            labels = [a.label for a in Action if a is not Action.NONE]
+            if raw not in labels:
+                raise doc.error(path, "not an action", found=raw, allowed=" | ".join(labels))
+        elif kind in _UNIT:
+            v = _q(doc, path, raw, _UNIT[kind])
+            if kind == "time" and not 0.0 <= v <= duration_s:
+                raise doc.error(path, "outside the scenario's duration", found=raw)
+    for dep in ("stimulus", "within", "action", "latched_until"):
+        if dep in expect and "trip" not in expect:
+            raise doc.error(f"expect.{dep}", "needs expect.trip (which trip it is about)")
+    if ("within" in expect) != ("stimulus" in expect):
+        raise doc.error("expect.within", "stimulus and within go together")
+
+
+def check_expectations(expect: dict[str, Any], result: Any, summary: dict[str, Any]) -> list[str]:
+    """Each failed expectation of a finished run, in plain words (empty: all met)."""
+    import numpy as np
+
+    from airspring_rt.config import IN_M, PSI_PA
+    from airspring_rt.safety.params import SafetyParams
+    from airspring_rt.safety.table import build_table
+
+    if not expect:
+        return []
+    scn = result.scenario
+    cfg = scn.cfg
+    fails: list[str] = []
+    trips = [e for e in result.events if e["kind"] == "trip"]
+    names = [e["name"] for e in trips]
+    cols = result.columns
+    h0 = cfg.spring.design_height_m
+
+    def q(key: str) -> float:
+        kind = EXPECT_KEYS[key]
+        gauge = "gauge" if kind == "pressure" else None
+        return parse_quantity(expect[key], _UNIT[kind], pressure_kind=gauge)
+
+    if "final_state" in expect and result.final["state"] != expect["final_state"]:
+        fails.append(f"final_state: wanted {expect['final_state']}, ended {result.final['state']}")
+    if expect.get("no_trips") and names:
+        fails.append(f"no_trips: tripped {', '.join(dict.fromkeys(names))}")
+    if "trips_only" in expect:
+        extra = sorted(set(names) - set(expect["trips_only"]))
+        if extra:
+            fails.append(f"trips_only: also tripped {', '.join(extra)}")
+    for n in expect.get("trips_include", ()):
+        if n not in names:
+            fails.append(
+                f"trips_include: {n} never tripped (tripped: {', '.join(names) or 'none'})"
+            )
+    for do in expect.get("refused", ()):
+        if not any(c["do"] == do and not c["accepted"] for c in result.commands):
+            fails.append(f"refused: no {do} was refused")
+    th = (cols["true_height_m"] - h0) if "true_height_m" in cols else None
+    tp = cols.get("true_pressure_gauge_pa")
+    limits = (  # key, series, reduce, sense (+1: at most, -1: at least), unit label, scale
+        ("true_height_max", th, np.nanmax, 1, "in", IN_M),
+        ("true_height_min", th, np.nanmin, -1, "in", IN_M),
+        ("pressure_max", tp, np.nanmax, 1, "psig", PSI_PA),
+        ("final_pressure_max", tp, lambda a: a[-1], 1, "psig", PSI_PA),
+    )
+    for key, series, reduce, sense, label, scale in limits:
+        if key not in expect or series is None:
+            continue
+        got = float(reduce(series))
+        if sense * (got - q(key)) > 1e-12:
+            fails.append(f"{key}: reached {got / scale:+.4f} {label}, limit {expect[key]}")
+    if "max_height_error" in expect:
+        got = summary.get("metrics", {}).get("max_abs_height_error_m")
+        if got is None or got > q("max_height_error"):
+            shown = "never armed" if got is None else f"{got / IN_M:.5f} in"
+            fails.append(f"max_height_error: {shown}, limit {expect['max_height_error']}")
+    want = expect.get("trip")
+    if want is not None:
+        wanted = [want] if isinstance(want, str) else list(want)
+        first = next((e for e in trips if e["name"] in wanted), None)
+        if first is None:
+            fails.append(
+                f"trip: {' or '.join(wanted)} never tripped (tripped: {', '.join(names) or 'none'})"
+            )
+        else:
+            t_trip = float(first["t_s"])
+            if "action" in expect:
+                table = {il.name: il for il in build_table(SafetyParams.from_config(cfg))}
+                got_action = table[wanted[0]].action.label
+                if got_action != expect["action"]:
+                    fails.append(
+                        f"action: {wanted[0]}'s action is {got_action}, not {expect['action']}"
+                    )
+            if "stimulus" in expect:
+                dt = t_trip - q("stimulus")
+                within = q("within")
+                if not 0.0 <= dt <= within + 1e-9:
+                    fails.append(
+                        f"within: {first['name']} tripped {dt * 1e3:.1f} ms after the "
+                        f"stimulus, allowed 0 .. {within * 1e3:.1f} ms"
+                    )
+            if "latched_until" in expect:
+                t = cols["t_s"]
+                sel = (t >= t_trip + 1e-3) & (t < q("latched_until"))
+                if sel.any() and float(np.max(cols["armed"][sel])) > 0.5:
+                    fails.append(f"latched_until: armed again before {expect['latched_until']}")
+    return fails

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from pathlib import Path
 from typing import Any
 
+from airspring_rt.app.display import Display, choose
 from airspring_rt.app.lockstep import RunResult, run_scenario
 from airspring_rt.app.report import analyse, plot_run
-from airspring_rt.app.scenario import load_scenario
+from airspring_rt.app.scenario import check_expectations, load_scenario
 
 
 def json_safe(obj: Any) -> Any:
@@ -44,6 +46,8 @@ def summary_of(result: RunResult) -> dict[str, Any]:
         "realtime_factor": sim_s / result.wall_s if result.wall_s > 0 else None,
         "metrics": analysed["metrics"],
         "steps": analysed["steps"],
+        "steps_skipped": analysed["steps_skipped"],
+        "trips": analysed["trips"],
         "free_decay": analysed["free_decay"],
         "events": [
             {"t_s": e["t_s"], "kind": e["kind"], "name": e["name"], "detail": e["detail"]}
@@ -54,36 +58,64 @@ def summary_of(result: RunResult) -> dict[str, Any]:
     }
 
 
-def run_scenario_command(file: Path, out: Path, *, quiet: bool = False) -> int:
-    scn = load_scenario(file)  # refuses a malformed scenario before anything runs
+def run_scenario_command(
+    file: Path, out: Path, *, quiet: bool = False, units: str | None = None
+) -> int:
+    """Run, write summary.json / run.mcap / plot.png, print the summary; then check the
+    scenario's ``expect:`` (exit 1 naming each failed expectation)."""
+    scn = load_scenario(file)  # refuses a malformed scenario (and its expect:) before it runs
     out.mkdir(parents=True, exist_ok=True)
     result = run_scenario(scn, out)
     summary = summary_of(result)
+    failures = check_expectations(scn.expect, result, summary)
+    summary["expect"] = {"checked": len(scn.expect), "failed": failures}
     (out / "summary.json").write_text(
         json.dumps(json_safe(summary), indent=2, allow_nan=False, default=str)
     )
+    cfg = scn.cfg
+    d = Display(choose(cfg.display_units, units))
     cols = dict(result.columns)
     plot_run(
-        cols, out / "plot.png", f"{file.name}: {scn.description}", scn.cfg.spring.design_height_m
-    )
+        cols, out / "plot.png", f"{file.name}: {scn.description}", cfg.spring.design_height_m,
+        events=result.events, exciter_window_m=cfg.limits.exciter_travel_m,
+        stop_travel_m=cfg.limits.stop_travel_m, display=d,
+    )  # fmt: skip
     if quiet:
         print(out / "summary.json")
-        return 0
+    else:
+        _print_summary(file, scn, result, summary, d)
+        print(f"  wrote {out / 'summary.json'}, {out / 'run.mcap'}, {out / 'plot.png'}")
+    for f in failures:
+        print(f"{file}: expectation failed: {f}", file=sys.stderr)
+    if scn.expect and not failures and not quiet:
+        print(f"  expectations: all {len(scn.expect)} met")
+    return 1 if failures else 0
+
+
+def _print_summary(file: Path, scn: Any, result: RunResult, summary: dict[str, Any],
+                   d: Display) -> None:  # fmt: skip
     m = summary["metrics"]
-    in_m = 0.0254
+    ln, sm = d.unit("length"), d.unit("small_length")
     print(f"{file}: {scn.duration_s:g} s simulated in {result.wall_s:.2f} s "
           f"({summary['realtime_factor']:.0f}x real time), io {scn.io}")  # fmt: skip
-    print(f"  max |height error| {m['max_abs_height_error_m'] / in_m:.5f} in, final error "
-          f"{m['final_height_error_m'] / in_m:+.5f} in, max pressure "
-          f"{m['max_pressure_gauge_pa'] / 6894.757:.1f} psig")  # fmt: skip
+    print(f"  max |height error| {sm.text(m['max_abs_height_error_m'] or math.nan)}, final error "
+          f"{sm.text(m['final_height_error_m'], sign=True)}, max pressure "
+          f"{d.text('pressure', m['max_pressure_gauge_pa'])}, armed "
+          f"{m['armed_time_s']:.2f} s")  # fmt: skip
     for s in summary["steps"]:
+        true = ""
+        if "overshoot_true_percent" in s:
+            true = f" (plant truth {s['overshoot_true_percent']:.2f} %)"
         print(
-            f"  step {s['size_m'] / in_m:+.3f} in at {s['t_step_s']:.2f} s: overshoot "
-            f"{s['overshoot_percent']:.1f} %, settling 5 % {s['settling_5pct_s']:.2f} s"
+            f"  step {ln.text(s['size_m'], sign=True)} at {s['t_step_s']:.2f} s: overshoot "
+            f"{s['overshoot_percent']:.2f} %{true}, settling 5 % {s['settling_5pct_s']:.2f} s"
         )
+    for s in summary.get("steps_skipped", []):
+        print(f"  step {ln.text(s['size_m'], sign=True)} at {s['t_step_s']:.2f} s: not analysed"
+              f" ({s['why']})")  # fmt: skip
+    for t in summary.get("trips", []):
+        print(f"  {t['kind']} at {t['t_s']:.3f} s: {t['name']}: {t['detail']}")
     refused = [c for c in result.commands if not c["accepted"]]
     for c in refused:
         print(f"  refused at {c['t_s']:.3f} s: {c['do']}: {c['reason']}")
     print(f"  final: {summary['final']}")
-    print(f"  wrote {out / 'summary.json'}, {out / 'run.mcap'}, {out / 'plot.png'}")
-    return 0

@@ -66,7 +66,7 @@ def parse_quantity(
     try:
         qty: Any = ureg.Quantity(s)
     except Exception as exc:  # pint raises many kinds; all mean "cannot read this"
-        raise QuantityError(f"cannot read as a quantity ({type(exc).__name__}: {exc})") from exc
+        raise QuantityError(f"cannot read {s!r} as a number with a unit") from exc
     target = ureg.Unit(si_unit) if si_unit else ureg.dimensionless
     if weight and qty.dimensionality != target.dimensionality:
         as_weight = qty * ureg.Quantity(STANDARD_GRAVITY_M_S2, "m/s^2")
@@ -74,13 +74,37 @@ def parse_quantity(
             qty = as_weight
     if qty.dimensionality != target.dimensionality:
         raise QuantityError(
-            f"wrong dimension {qty.dimensionality} "
-            f"(want {target.dimensionality}, e.g. {si_unit or 'a number'})"
+            f"wrong dimension: that is {dimension_words(qty.dimensionality)}, this wants "
+            f"{dimension_words(target.dimensionality)} (e.g. {si_unit or 'a number'})"
         )
     value = float(qty.to(target).magnitude)
     if not math.isfinite(value):
         raise QuantityError("not a finite number")
     return value
+
+
+_DIMENSION_WORDS = {
+    "[length]": "a length",
+    "[mass] / [length] / [time] ** 2": "a pressure",
+    "[mass] * [length] / [time] ** 2": "a force",
+    "[mass] * [length] / [time] ** 3": "a force per time (weight rate)",
+    "[time]": "a time",
+    "1 / [time]": "a frequency or a rate per second",
+    "[length] / [time]": "a speed",
+    "[length] ** 2 / [time]": "an area per time (a leak coefficient)",
+    "[length] ** 2": "an area",
+    "[length] ** 3": "a volume",
+    "[mass]": "a mass",
+    "[mass] / [time]": "a mass flow",
+    "[temperature]": "a temperature",
+    "dimensionless": "a plain number",
+}
+
+
+def dimension_words(dim: Any) -> str:
+    """pint's '[mass] / [length] / [time] ** 2' in plain words: 'a pressure'."""
+    text = str(dim)
+    return _DIMENSION_WORDS.get(text, f"a quantity of dimension {text}")
 
 
 def format_si(value: float, si_unit: str, display_unit: str, digits: int = 4) -> str:
