@@ -587,6 +587,16 @@ class SimConfig:
         "max_step", "s", "1 us", "10 ms", "largest integration sub-step of the plant"
     )
     seed: int = count("seed", 0, 2**31 - 1, "noise generator seed")
+    #: ``sim.true_plant`` (overrides in the config's own dotted keys, e.g.
+    #: ``spring.effective_area: "600 in^2"``): the simulated stand's *true* constants, built by
+    #: the loader into a whole config. The controller keeps this config's values, so a
+    #: rehearsal starts from a wrong config, as a real commissioning does. None: the plant is
+    #: the config.
+    true_plant: StandConfig | None = field(default=None, metadata={"internal": True})
+    #: The overrides ``true_plant`` was built from, (dotted key, value as written), for reports.
+    true_plant_overrides: tuple[tuple[str, str], ...] = field(
+        default=(), metadata={"internal": True}
+    )
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -82,7 +82,9 @@ class SimulatedStand:
     ) -> None:
         sim = cfg.sim
         self.cfg = cfg
-        self.params = params or pm.plant_params_from_config(cfg)
+        # the true plant, when the config names one (``sim.true_plant``), else the config
+        true_cfg = sim.true_plant if sim is not None and sim.true_plant is not None else cfg
+        self.params = params or pm.plant_params_from_config(true_cfg)
         w = (
             weight_n
             if weight_n is not None

@@ -196,6 +196,7 @@ def _offline_parsers(sub: Any, common: Any) -> None:
 SUBCOMMANDS: list[tuple[str, str]] = [
     ("airspring_rt.app.cli", "_offline_parsers"),
     ("airspring_rt.app.ctl_ops", "add_parsers"),
+    ("airspring_rt.app.commission_cli", "add_parsers"),
 ]
 
 

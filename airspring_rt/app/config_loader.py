@@ -9,7 +9,10 @@ Rules (each has a test in ``tests/test_config_loader.py``):
   range (wrong dimension / out of range -> error naming the range);
 * ``base: other.yaml`` (relative to the file) loads another file first and overlays this one
   on it, key by key; errors still name the file and line the offending value came from;
-* ``overrides`` (dotted YAML key paths -> values, from a scenario's ``set:``) are applied last.
+* ``overrides`` (dotted YAML key paths -> values, from a scenario's ``set:``) are applied last;
+* ``sim.true_plant`` (dotted keys of the plant's own sections -> values) builds the simulated
+  stand's true constants as a second, whole config (``cfg.sim.true_plant``): the controller
+  keeps the file's values. Only plant keys (:data:`TRUE_PLANT_SECTIONS`) may be overridden.
 
 Errors are :class:`~airspring_rt.errors.ConfigError` and name file, line, key, what was found
 and what is allowed.
@@ -33,6 +36,9 @@ from airspring_rt.errors import ConfigError
 T = TypeVar("T")
 
 _MAX_BASE_DEPTH = 4
+
+#: Key prefixes ``sim.true_plant`` may override: what the plant is, not how it is run.
+TRUE_PLANT_SECTIONS = ("spring.", "bleed.", "supply.valve.", "air.temperature")
 _PROJECT_CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
 
 
@@ -392,7 +398,58 @@ def load_config(
     data = _read_with_bases(p, origin)
     if overrides:
         apply_overrides(data, overrides, origin, overrides_file, overrides_lines, overrides_prefix)
+    true_raw = _pop_true_plant(data, origin)
     cfg = build(StandConfig, data, "", origin)
     cfg = dataclasses.replace(cfg, source=str(p))
     _cross_checks(cfg, origin)
+    if true_raw:
+        cfg = _with_true_plant(cfg, data, true_raw, origin, str(p))
     return cfg
+
+
+def _pop_true_plant(data: dict[str, Any], origin: _Origin) -> dict[str, Any]:
+    sim = data.get("sim")
+    if not isinstance(sim, dict) or "true_plant" not in sim:
+        return {}
+    raw = sim.pop("true_plant")
+    if raw is None:
+        return {}
+    if not isinstance(raw, Mapping):
+        raise origin.error(
+            "sim.true_plant", "must be a mapping of dotted keys to values", found=raw
+        )
+    for key in raw:
+        k = str(key)
+        if not any(k == pre.rstrip(".") or k.startswith(pre) for pre in TRUE_PLANT_SECTIONS):
+            raise origin.error(
+                f"sim.true_plant.{k}",
+                "not a plant key",
+                found=k,
+                allowed="keys under " + ", ".join(TRUE_PLANT_SECTIONS),
+            )
+    return dict(raw)
+
+
+def _with_true_plant(
+    cfg: StandConfig, data: dict[str, Any], raw: Mapping[str, Any], origin: _Origin, file: str
+) -> StandConfig:
+    """Build the true plant: the merged file data with ``raw`` applied, validated by the same
+    schema; an error names ``sim.true_plant.<key>``."""
+    true_data = _deep_copy(data)
+    true_origin = _Origin(file, dict(origin.where))
+    apply_overrides(true_data, raw, true_origin, *origin.of("sim.true_plant")[:1])
+    for key in raw:
+        true_origin.where[str(key)] = origin.of(f"sim.true_plant.{key}")
+    try:
+        true_cfg = build(StandConfig, true_data, "", true_origin)
+        _cross_checks(true_cfg, true_origin)
+    except ConfigError as exc:
+        prefixed = exc.key if exc.key.startswith("sim.") else f"sim.true_plant.{exc.key}"
+        raise ConfigError(
+            exc.file, prefixed, exc.problem, found=exc.found, allowed=exc.allowed, line=exc.line
+        ) from exc
+    true_cfg = dataclasses.replace(true_cfg, source=f"{file} (sim.true_plant)")
+    assert cfg.sim is not None
+    written = tuple((str(k), str(v)) for k, v in raw.items())
+    sim = dataclasses.replace(cfg.sim, true_plant=true_cfg, true_plant_overrides=written)
+    return dataclasses.replace(cfg, sim=sim)

@@ -1,0 +1,24 @@
+"""Commissioning programmes: the paper's TESTS run on the cycle's reports (pure; see
+:mod:`airspring_rt.programmes.base`) and the fits that turn their records into calibrated
+constants (:mod:`airspring_rt.programmes.fits`)."""
+
+from airspring_rt.programmes.base import Programme, Trace
+from airspring_rt.programmes.stand_tests import (
+    AreaSlope,
+    BleedNozzle,
+    EffectiveArea,
+    SealedBounce,
+    StepResponse,
+    ValveGain,
+)
+
+__all__ = [
+    "AreaSlope",
+    "BleedNozzle",
+    "EffectiveArea",
+    "Programme",
+    "SealedBounce",
+    "StepResponse",
+    "Trace",
+    "ValveGain",
+]

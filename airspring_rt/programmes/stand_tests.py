@@ -1,0 +1,321 @@
+"""The paper's TESTS section as programmes (Dixon & Pearson 1966, figures 7-10).
+
+Each records what its fit needs (:mod:`airspring_rt.programmes.fits`); none fits anything
+itself, so a programme is cheap enough to run inside the loop's process.
+
+* :class:`EffectiveArea` (figure 7): spring pressure at h = H under type 1 height control at
+  each vehicle weight the operator loads and enters; p_g = W/A_H + offset.
+* :class:`AreaSlope` (figure 8): spring pressure over a height sweep about H at one weight,
+  inside the exciter window; W/p_g = A_H − l Δh.
+* :class:`SealedBounce` (figure 9): a small set-point move, and the spring sealed (valve and
+  bleed closed: mode ``sealed``) as the vehicle passes H at speed; the free decay about H gives
+  the damped frequency, the decay rate and so λ_W, against eq. (9).
+* :class:`BleedNozzle`: from a stated height above H, the supply shut (mode ``standby``: valve
+  closed, isolation closed, bleed open) while the vehicle sinks through H to a stated height
+  below; the air mass from p and h (isentropic) against ∫p dt gives K_N.
+* :class:`ValveGain`: the steady balancing opening at H (the paper's w_c = K_N p̄/g, appendix B)
+  gives the valve's capacity relative to K_N; small set-point steps give the positioner's lag
+  from the commanded and measured stem positions.
+* :class:`StepResponse` (figure 10): a 0.1 in step of the set-point in type 0 or type 1.
+
+Open-loop valve openings are not used: every test runs under the stand's own controller
+or with the spring sealed or venting, so no programme can command more air than the loop
+could, and each ends back in the mode it started from.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from airspring_rt.commands import Mode
+from airspring_rt.config import IN_M, LB_N, StandConfig
+from airspring_rt.programmes.base import Programme, Script
+
+__all__ = [
+    "AreaSlope",
+    "BleedNozzle",
+    "EffectiveArea",
+    "SealedBounce",
+    "StepResponse",
+    "ValveGain",
+]
+
+
+#: The area test's heights about H (figure 8), inside the ±0.25 in exciter window.
+SWEEP_M = (-0.2 * IN_M, -0.1 * IN_M, 0.0, 0.1 * IN_M, 0.2 * IN_M)
+
+
+class EffectiveArea(Programme):
+    """Figure 7: p_g at h = H against the weights ``weights_n`` (each asked of the operator)."""
+
+    name = "effective_area"
+    title = "Effective area A_H (figure 7)"
+
+    def __init__(
+        self,
+        cfg: StandConfig,
+        weights_n: Sequence[float],
+        settle_s: float = 8.0,
+        average_s: float = 4.0,
+    ) -> None:
+        super().__init__(cfg)
+        self.weights_n = tuple(float(w) for w in weights_n)
+        self.settle_s = settle_s
+        self.average_s = average_s
+
+    def check_inputs(self) -> list[str]:
+        v = self.cfg.vehicle
+        why = []
+        if len(self.weights_n) < 3:
+            why.append("at least 3 weights are needed for a fit with an uncertainty")
+        for w in self.weights_n:
+            if not v.weight_min_n <= w <= v.weight_max_n:
+                why.append(
+                    f"weight {w / LB_N:.0f} lb outside {v.weight_min_n / LB_N:.0f}.."
+                    f"{v.weight_max_n / LB_N:.0f} lb"
+                )
+        return why
+
+    def script(self) -> Script:
+        yield self.set_mode(Mode.TYPE1) + self.set_height(0.0)
+        n = len(self.weights_n)
+        for i, w_plan in enumerate(self.weights_n):
+            self.phase = f"weight {i + 1}/{n}: load {w_plan / LB_N:.0f} lb"
+            w = yield from self.ask(
+                f"load the vehicle to {w_plan / LB_N:.0f} lb and enter the weight"
+            )
+            self.phase = f"weight {i + 1}/{n}: settling at {w / LB_N:.0f} lb"
+            yield from self.wait(self.settle_s)
+            self.phase = f"weight {i + 1}/{n}: recording"
+            yield from self.record("point", self.average_s, weight_n=w)
+            self.progress = (i + 1) / n
+
+
+class AreaSlope(Programme):
+    """Figure 8: p_g at heights H + ``heights_m`` at one weight (asked once)."""
+
+    name = "area_slope"
+    title = "Area constant l (figure 8)"
+
+    def __init__(
+        self,
+        cfg: StandConfig,
+        heights_m: Sequence[float] = SWEEP_M,
+        weight_n: float | None = None,
+        settle_s: float = 6.0,
+        average_s: float = 3.0,
+    ) -> None:
+        super().__init__(cfg)
+        self.heights_m = tuple(float(h) for h in heights_m)
+        self.weight_n = weight_n
+        self.settle_s = settle_s
+        self.average_s = average_s
+
+    def check_inputs(self) -> list[str]:
+        window = self.cfg.limits.exciter_travel_m
+        why = []
+        if len(self.heights_m) < 3:
+            why.append("at least 3 heights are needed for a fit with an uncertainty")
+        for h in self.heights_m:
+            if abs(h) > window:
+                why.append(f"height {h / IN_M:+.3f} in outside the exciter window")
+        return why
+
+    def script(self) -> Script:
+        yield self.set_mode(Mode.TYPE1)
+        w = self.weight_n
+        if w is None:
+            w = yield from self.ask("enter the vehicle weight")
+        n = len(self.heights_m)
+        for i, dh in enumerate(self.heights_m):
+            self.phase = f"height {i + 1}/{n}: {dh / IN_M:+.3f} in"
+            yield self.set_height(dh)
+            yield from self.wait(self.settle_s)
+            yield from self.record("point", self.average_s, weight_n=w, set_dh_m=dh)
+            self.progress = (i + 1) / n
+
+
+class SealedBounce(Programme):
+    """Figure 9: free decay on the sealed spring, released at H with the speed of a small
+    set-point move of ``amplitude_m`` each side of H."""
+
+    name = "sealed_bounce"
+    title = "Sealed-spring bounce (figure 9)"
+
+    def __init__(
+        self,
+        cfg: StandConfig,
+        weight_n: float | None = None,
+        amplitude_m: float = 0.06 * IN_M,
+        settle_s: float = 6.0,
+        decay_s: float = 20.0,
+    ) -> None:
+        super().__init__(cfg)
+        self.weight_n = weight_n
+        self.amplitude_m = amplitude_m
+        self.settle_s = settle_s
+        self.decay_s = decay_s
+
+    def check_inputs(self) -> list[str]:
+        if not 0.0 < self.amplitude_m <= 0.5 * self.cfg.limits.exciter_travel_m:
+            return ["the bounce amplitude must lie inside half the exciter window"]
+        return []
+
+    def script(self) -> Script:
+        yield self.set_mode(Mode.TYPE1)
+        w = self.weight_n
+        if w is None:
+            w = yield from self.ask("enter the vehicle weight")
+        h_design = self.cfg.spring.design_height_m
+        self.phase = "moving below H"
+        yield self.set_height(-self.amplitude_m)
+        yield from self.wait(self.settle_s)
+        self.progress = 0.2
+        self.phase = "rising through H"
+        yield self.set_height(self.amplitude_m)
+        yield from self.until(lambda r: r.height_m >= h_design, 5.0, "the vehicle to reach H")
+        self.phase = "sealed: free decay"
+        yield self.set_mode(Mode.SEALED)
+        yield from self.record("decay", self.decay_s, weight_n=w)
+        self.progress = 0.9
+        self.phase = "back under control"
+        yield self.set_mode(self._orig_mode if self._orig_mode is not Mode.SEALED else Mode.TYPE1)
+        yield from self.wait(1.0)
+        yield self.set_height(0.0)
+        yield from self.wait(3.0)
+
+
+class BleedNozzle(Programme):
+    """K_N: supply shut, bleed open, from H + ``from_m`` (after a steady hold of ``settle_s``)
+    until the vehicle has sunk to H − ``to_m`` (never further: the travel interlock sits
+    beyond).
+
+    The decay measures K_N·T_0/V (eq. (4)): the fit takes T_0 as the configured air
+    temperature, so the decay must start from thermal equilibrium with the supply, i.e. after
+    a steady hold. A move just before it is not: rising 0.2 in warms the gas by ≈0.4 % (the
+    simulated stand: 299.8 → 301.0 K), which relaxes only on the τ_N (≈60 s) scale and
+    would bias K_N by as much. Hence the default start at H (``from_m`` = 0) and, on a real
+    stand, a hold of a few τ_N at H before this programme."""
+
+    name = "bleed_nozzle"
+    title = "Bleed nozzle K_N (supply closed, bleed open)"
+
+    def __init__(
+        self,
+        cfg: StandConfig,
+        from_m: float = 0.0,
+        to_m: float = 0.22 * IN_M,
+        settle_s: float = 8.0,
+        timeout_s: float = 30.0,
+    ) -> None:
+        super().__init__(cfg)
+        self.from_m = from_m
+        self.to_m = to_m
+        self.settle_s = settle_s
+        self.timeout_s = timeout_s
+
+    def check_inputs(self) -> list[str]:
+        window = self.cfg.limits.exciter_travel_m
+        if not (0.0 <= self.from_m <= window and 0.0 < self.to_m <= window):
+            return ["the start and end heights must lie inside the exciter window"]
+        return []
+
+    def script(self) -> Script:
+        yield self.set_mode(Mode.TYPE1)
+        self.phase = f"rising to {self.from_m / IN_M:+.3f} in"
+        yield self.set_height(self.from_m)
+        yield from self.wait(self.settle_s)
+        self.progress = 0.3
+        self.phase = "supply closed, bleed open: sinking"
+        h_end = self.cfg.spring.design_height_m - self.to_m
+        yield self.set_mode(Mode.STANDBY)
+        self.start_recording("decay", from_m=self.from_m, to_m=self.to_m)
+        yield from self.until(lambda r: r.height_m <= h_end, self.timeout_s, "the vehicle to sink")
+        self.stop_recording()
+        self.progress = 0.8
+        self.phase = "back under control"
+        yield self.set_mode(self._orig_mode)
+        yield from self.wait(0.5)
+        yield self.set_height(0.0)
+        yield from self.wait(5.0)
+
+
+class ValveGain(Programme):
+    """The balancing opening at H (``average_s``), then ± ``step_m`` set-point steps whose
+    stem traces give the positioner's lag."""
+
+    name = "valve_gain"
+    title = "Valve gain and positioner lag"
+
+    def __init__(
+        self,
+        cfg: StandConfig,
+        step_m: float = 0.05 * IN_M,
+        settle_s: float = 6.0,
+        average_s: float = 5.0,
+        step_s: float = 3.0,
+    ) -> None:
+        super().__init__(cfg)
+        self.step_m = step_m
+        self.settle_s = settle_s
+        self.average_s = average_s
+        self.step_s = step_s
+
+    def script(self) -> Script:
+        yield self.set_mode(Mode.TYPE1) + self.set_height(0.0)
+        self.phase = "settling at H"
+        yield from self.wait(self.settle_s)
+        self.phase = "balancing opening"
+        yield from self.record("balance", self.average_s)
+        self.progress = 0.5
+        self.phase = "steps"
+        yield self.set_height(self.step_m)
+        yield from self.record("step", self.step_s, size_m=self.step_m)
+        yield self.set_height(0.0)
+        yield from self.record("step", self.step_s, size_m=-self.step_m)
+
+
+class StepResponse(Programme):
+    """Figure 10: a ``size_m`` step of the set-point in ``mode`` (type 0 or type 1)."""
+
+    name = "step"
+    title = "Step response (figure 10)"
+
+    def __init__(
+        self,
+        cfg: StandConfig,
+        mode: Mode = Mode.TYPE0,
+        size_m: float = 0.1 * IN_M,
+        settle_s: float = 5.0,
+        record_s: float = 10.0,
+        pre_s: float = 1.0,
+    ) -> None:
+        super().__init__(cfg)
+        self.mode = mode
+        self.size_m = size_m
+        self.settle_s = settle_s
+        self.record_s = record_s
+        self.pre_s = pre_s
+        self.name = f"step_{mode.value}"
+
+    def check_inputs(self) -> list[str]:
+        if self.mode not in (Mode.TYPE0, Mode.TYPE1):
+            return ["a step test runs in type0 or type1"]
+        if not 0.0 < abs(self.size_m) <= 0.5 * self.cfg.limits.exciter_travel_m:
+            return ["the step must lie inside half the exciter window"]
+        return []
+
+    def script(self) -> Script:
+        yield self.set_mode(self.mode) + self.set_height(0.0)
+        self.phase = "settling"
+        yield from self.wait(self.settle_s)
+        tr = self.start_recording("step", size_m=self.size_m)
+        yield from self.wait(self.pre_s)
+        tr.meta["t_step_s"] = self.t_s + self.cfg.control.period_ns * 1e-9  # applied next cycle
+        self.phase = "step"
+        yield self.set_height(self.size_m)
+        yield from self.wait(self.record_s)
+        self.stop_recording()
+        self.progress = 0.9
+        yield self.set_height(0.0)
+        yield from self.wait(3.0)
