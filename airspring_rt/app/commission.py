@@ -59,7 +59,9 @@ _PROGRAMME_SCHEMA = {
 }
 
 #: Rate at which the rehearsal's operator changes the vehicle's weight (a crane load).
-OPERATOR_WEIGHT_RATE_N_S = 4000.0 * LB_N
+#: (the force balance calls a spring force changing faster than 4 × the design drain rate,
+#: 2,680 lb/s, implausible: ``safety.weight_rate_implausible_factor``)
+OPERATOR_WEIGHT_RATE_N_S = 1800.0 * LB_N
 
 
 @dataclass
@@ -434,17 +436,17 @@ def rehearsal_programmes(cfg: StandConfig, weights_n: tuple[float, ...]) -> list
     """The commissioning sequence at the commissioning weight, the area test (which loads
     weights) last; the step before calibration comes from the first session."""
     return [
-        BleedNozzle(cfg),  # first: it needs the gas in equilibrium (its docstring)
-        AreaSlope(cfg),
-        SealedBounce(cfg),
-        ValveGain(cfg),
+        BleedNozzle(cfg, settle_s=2.0),  # first: it needs the gas in equilibrium (docstring)
+        AreaSlope(cfg, settle_s=4.0, average_s=2.0),
+        SealedBounce(cfg, settle_s=4.0, decay_s=12.0),
+        ValveGain(cfg, settle_s=3.0, average_s=4.0, step_s=2.0),
         StepResponse(cfg, mode=Mode.TYPE0),
         StepResponse(cfg, mode=Mode.TYPE1),
-        EffectiveArea(cfg, weights_n, settle_s=6.0, average_s=3.0),
+        EffectiveArea(cfg, weights_n, settle_s=5.0, average_s=3.0),
     ]
 
 
-DEFAULT_WEIGHTS_LB = (41_500.0, 50_000.0, 60_000.0, 70_000.0)
+DEFAULT_WEIGHTS_LB = (41_500.0, 50_000.0, 58_000.0, 66_000.0)
 DEFAULT_WEIGHTS_N = tuple(lb * LB_N for lb in DEFAULT_WEIGHTS_LB)
 
 

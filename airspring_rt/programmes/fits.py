@@ -285,15 +285,27 @@ def fit_bounce(
 # -- bleed nozzle ---------------------------------------------------------------------------------
 
 
-def fit_nozzle(trace: Trace, cfg: StandConfig, t_s: float, skip_s: float = 0.2) -> Identified:
+#: 95 % uncertainty of the spring air's temperature at the start of the nozzle decay (the
+#: stand's thermometer, or the configured value's own): K_N·T_0 is what the decay measures.
+TEMPERATURE_U95_K = 0.5
+
+
+def fit_nozzle(
+    trace: Trace,
+    cfg: StandConfig,
+    t_s: float,
+    skip_s: float = 0.2,
+    temperature_u95_k: float = TEMPERATURE_U95_K,
+) -> Identified:
     """K_N from the decay with the supply shut and the bleed open.
 
     Isentropic gas (eq. (4) with no inflow): the air mass is M = p V/(R T) with
     T = T_0 (p/p_0)^((γ−1)/γ), so M(t) = p^(1/γ) p_0^((γ−1)/γ) V(h)/(R T_0), and the nozzle
     takes dM/dt = −K_N p ψ(p_atm/p)/g (eq. (8); ψ = 1 while choked). A straight line of M
     against ∫ p ψ dt / g has slope −K_N. T_0 is the configured air temperature (the stand's
-    thermometer) at the start of the decay; the adiabatic cooling while the spring vents is the
-    p^((γ−1)/γ) correction, not neglected. V(h) = V_H + A_W (h − H) with the *configured* V_H:
+    thermometer) at the start of the decay, with ``temperature_u95_k`` its 95 % uncertainty
+    (the decay measures K_N·T_0: it cannot tell the two apart); the adiabatic cooling while the
+    spring vents is the p^((γ−1)/γ) correction, not neglected. V(h) = V_H + A_W (h − H) with the *configured* V_H:
     the result is K_N referred to the configured V_H (module docstring)."""
     s, a = cfg.spring, cfg.air
     t = np.asarray(trace.cols["t_s"], float)
@@ -317,11 +329,13 @@ def fit_nozzle(trace: Trace, cfg: StandConfig, t_s: float, skip_s: float = 0.2) 
     rho = float(np.corrcoef(r[:-1], r[1:])[0, 1]) if len(r) > 3 else 0.0
     rho = min(max(rho, 0.0), 0.99)
     inflate = math.sqrt((1.0 + rho) / (1.0 - rho))
-    u = t95(f.dof) * f.se_slope * inflate
+    u_fit = t95(f.dof) * f.se_slope * inflate
+    # the decay measures K_N T_0 (eq. (4)): T_0's uncertainty is K_N's, relatively
+    u = math.hypot(u_fit, -f.slope * temperature_u95_k / a.temperature_k)
     tau_n = ph.tau_N_s(cfg) * cfg.bleed.nozzle_coefficient_m2_s / -f.slope
     extra = {"t_s": t.tolist(), "mass_kg": mass.tolist(), "flow_integral": x.tolist(),
              "fit_kg": (f.intercept + f.slope * x).tolist(), "tau_N_s": tau_n,
-             "residual_rho": rho, "start_dh_m": float(h[0] - s.design_height_m),
+             "residual_rho": rho, "u95_fit": u_fit, "start_dh_m": float(h[0] - s.design_height_m),
              "end_dh_m": float(h[-1] - s.design_height_m)}  # fmt: skip
     return Identified("bleed.nozzle_coefficient", -f.slope, u, "m^2/s", "bleed_nozzle", t_s,
                       "−slope of the air mass against ∫pψ dt/g (isentropic, T_0 configured); "

@@ -286,8 +286,8 @@ class StepResponse(Programme):
         cfg: StandConfig,
         mode: Mode = Mode.TYPE0,
         size_m: float = 0.1 * IN_M,
-        settle_s: float = 5.0,
-        record_s: float = 10.0,
+        settle_s: float = 3.0,
+        record_s: float = 8.0,
         pre_s: float = 1.0,
     ) -> None:
         super().__init__(cfg)
