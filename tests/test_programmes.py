@@ -15,8 +15,7 @@ from airspring_rt.app.config_loader import load_config
 from airspring_rt.commands import CommandKind, Mode
 from airspring_rt.config import IN_M, LB_N, StandConfig
 from airspring_rt.errors import ConfigError
-from airspring_rt.programmes import BleedNozzle, Programme, SealedBounce, StepResponse
-from airspring_rt.programmes import fits
+from airspring_rt.programmes import BleedNozzle, Programme, SealedBounce, StepResponse, fits
 from airspring_rt.programmes.base import Script, Trace
 from airspring_rt.supervisor import State
 from sim_plant.stand import SimulatedStand

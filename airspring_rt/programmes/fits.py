@@ -305,8 +305,8 @@ def fit_nozzle(
     against ∫ p ψ dt / g has slope −K_N. T_0 is the configured air temperature (the stand's
     thermometer) at the start of the decay, with ``temperature_u95_k`` its 95 % uncertainty
     (the decay measures K_N·T_0: it cannot tell the two apart); the adiabatic cooling while the
-    spring vents is the p^((γ−1)/γ) correction, not neglected. V(h) = V_H + A_W (h − H) with the *configured* V_H:
-    the result is K_N referred to the configured V_H (module docstring)."""
+    spring vents is the p^((γ−1)/γ) correction, not neglected. V(h) = V_H + A_W (h − H) with
+    the *configured* V_H: the result is K_N referred to the configured V_H (module docstring)."""
     s, a = cfg.spring, cfg.air
     t = np.asarray(trace.cols["t_s"], float)
     keep = t >= t[0] + skip_s
