@@ -145,9 +145,11 @@ class Harness:
         self.run_for(0.2)
         self.send(CommandKind.MODE, mode=mode)
         self.send(CommandKind.ARM)
+        n = len(self.log)
         r = self.run_for(settle_s)
         if r.state is not State.ARMED:
-            raise RuntimeError(f"arming failed: {self.log[-3:]}")
+            why = "; ".join(row["detail"] for row in self.log[n:]) or r.state.value
+            raise RuntimeError(f"arming failed: {why}")
         return r
 
     def load_weight(self, target_n: float) -> None:
@@ -384,6 +386,7 @@ class StepCheck:
     label: str
     type0: fits.StepResult | None
     type1: fits.StepResult | None
+    refused: str = ""  # why the steps could not run (arming refused)
 
     def meets(self) -> dict[str, bool]:
         z = self.type0.damping_ratio if self.type0 else math.nan
@@ -396,7 +399,10 @@ def step_check(cfg: StandConfig, weight_n: float, label: str, recorder: McapReco
     """The figure-10 steps (type 0 then type 1) at ``weight_n`` with ``cfg``'s controller on its
     simulated stand."""
     h = Harness(cfg, weight_n, recorder=recorder)
-    h.arm(Mode.TYPE1)
+    try:
+        h.arm(Mode.TYPE1)
+    except RuntimeError as exc:  # e.g. a design check fails on the calibrated constants
+        return StepCheck(label, None, None, str(exc))
     res: dict[str, fits.StepResult | None] = {}
     for mode in (Mode.TYPE0, Mode.TYPE1):
         p = StepResponse(cfg, mode=mode)
@@ -437,7 +443,7 @@ def rehearsal_programmes(cfg: StandConfig, weights_n: tuple[float, ...]) -> list
     weights) last; the step before calibration comes from the first session."""
     return [
         BleedNozzle(cfg, settle_s=2.0),  # first: it needs the gas in equilibrium (docstring)
-        AreaSlope(cfg, settle_s=4.0, average_s=2.0),
+        AreaSlope(cfg, settle_s=5.0, average_s=2.0),
         SealedBounce(cfg, settle_s=4.0, decay_s=12.0),
         ValveGain(cfg, settle_s=3.0, average_s=4.0, step_s=2.0),
         StepResponse(cfg, mode=Mode.TYPE0),
@@ -734,9 +740,21 @@ def report_markdown(reh: Rehearsal, figures: list[str]) -> str:
             lines.append(f"| {label} | {t_old[gk] * scale:.4g} | {t_new[gk] * scale:.4g} |")
         lines += ["", "The overlay keeps `control.gains: auto`, so loading it applies these."]
         lines += ["", "## Design checks on the calibrated config", ""]
+        blockers = []
         for chk in design_checks(reh.calibrated):
             verdict = "PASS" if chk.ok else ("FAIL" if chk.blocking else "FAIL (advisory)")
             lines.append(f"- {verdict} `{chk.name}`: {chk.detail}")
+            if chk.blocking and not chk.ok:
+                blockers.append(chk.name)
+        if blockers:
+            lines += [
+                "",
+                "**The calibrated stand fails blocking design checks ("
+                + ", ".join(blockers)
+                + "): with the overlay the stand refuses to arm until the config is changed "
+                "(e.g. `vehicle.weight_max` derated, or the relief raised). The commissioning "
+                "does not change limits for you.**",
+            ]
     checks = [c for c in (reh.before, reh.after) if c is not None]
     if checks:
         lines += [
@@ -755,7 +773,8 @@ def report_markdown(reh: Rehearsal, figures: list[str]) -> str:
                 f"{t1.overshoot_fraction:.2%} | {t1.settling_5pct_s:.2f} s | "
                 f"{'yes' if m['type0_damping_0.6_0.8'] else 'NO'} | "
                 f"{'yes' if m['type1_overshoot_below_2pct'] else 'NO'} |"
-                if t0 is not None and t1 is not None else f"| {c.label} | aborted |||||"
+                if t0 is not None and t1 is not None
+                else f"| {c.label} | not run: {c.refused or 'aborted'} |||||"
             )  # fmt: skip
     if figures:
         lines += ["", "## Figures", ""] + [f"![{f}]({f})" for f in figures]

@@ -108,6 +108,16 @@ def linfit(x: np.ndarray, y: np.ndarray) -> LinFit:
     )
 
 
+def _lag1(r: np.ndarray) -> float:
+    """Lag-1 autocorrelation of fit residuals, clipped to 0 .. 0.99: with it, a fit's
+    standard errors are widened by √((1+ρ)/(1−ρ)) (an AR(1) residual has that many fewer
+    independent samples)."""
+    if len(r) < 4 or float(np.std(r)) == 0.0:
+        return 0.0
+    rho = float(np.corrcoef(r[:-1], r[1:])[0, 1])
+    return min(max(rho, 0.0), 0.99) if math.isfinite(rho) else 0.0
+
+
 def _points(traces: Sequence[Trace], tag: str = "point") -> list[Trace]:
     return [t for t in traces if t.tag == tag and len(t) > 0]
 
@@ -253,7 +263,9 @@ def fit_bounce(
     x0 = np.array([lin[0], 0.01, w0, lin[1], lin[2]])
     x, cov, s2, dof = _gauss_newton(lambda x: model(x) - y, x0)
     c, sig, w_d, a, b = (float(v) for v in x)
-    tq = t95(dof)
+    res = y - model(x)
+    rho = _lag1(res)
+    tq = t95(dof) * math.sqrt((1.0 + rho) / (1.0 - rho))  # fewer independent samples
     w_n = math.hypot(w_d, sig)
     # d w_n = (w_d dw_d + σ dσ)/w_n
     g = np.array([0.0, sig / w_n, w_d / w_n, 0.0, 0.0])
@@ -269,7 +281,7 @@ def fit_bounce(
         "weight_n": weight, "center_m": c, "amplitude_m": math.hypot(a, b),
         "damped_frequency_hz": w_d / two_pi, "decay_rate_1_s": sig, "rms_residual_m": math.sqrt(s2),
         "t_s": t.tolist(), "height_m": y.tolist(), "fit_m": model(x).tolist(), "amp0_m": amp0,
-        "mean_pressure_gauge_pa": trace.mean("pressure_gauge_pa"),
+        "mean_pressure_gauge_pa": trace.mean("pressure_gauge_pa"), "residual_rho": rho,
     }  # fmt: skip
     return (
         Identified("natural_frequency", w_n / two_pi, u_wn / two_pi, "Hz", "sealed_bounce", t_s,
@@ -325,9 +337,7 @@ def fit_nozzle(
     f = linfit(x, mass)
     # residual autocorrelation (the boxcar ADC, the bounce the switch-over starts): the
     # effective number of independent samples is reduced by the lag-1 correlation
-    r = f.residuals
-    rho = float(np.corrcoef(r[:-1], r[1:])[0, 1]) if len(r) > 3 else 0.0
-    rho = min(max(rho, 0.0), 0.99)
+    rho = _lag1(f.residuals)
     inflate = math.sqrt((1.0 + rho) / (1.0 - rho))
     u_fit = t95(f.dof) * f.se_slope * inflate
     # the decay measures K_N T_0 (eq. (4)): T_0's uncertainty is K_N's, relatively
