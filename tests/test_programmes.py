@@ -147,6 +147,10 @@ def test_operator_input_and_abort(armed: Harness) -> None:
         p.feed(armed.run_for(0.004))
     assert p.prompt is not None and "weight" in p.prompt
     assert p.provide(math.nan) == "the value must be finite"
+    assert "outside the stand's" in p.provide(-1.0)  # the worst single values
+    assert "outside the stand's" in p.provide(0.0)
+    assert "outside the stand's" in p.provide(1e9)
+    assert p.prompt is not None  # still asking
     assert p.provide(W) == ""
     p.abort("operator abort")
     out = p.feed(armed.last)
@@ -314,3 +318,29 @@ def test_perturbation_spread_is_checked(cfg: StandConfig) -> None:
     with pytest.raises(ValueError, match="spread"):
         perturbed_overrides(cfg, seed=1, spread=1.5)
     assert perturbed_overrides(cfg, 1, spread=0.0)["spring.area_slope"] == "40.3 in"
+
+
+def test_a_failing_fit_is_named_not_fatal(cfg: StandConfig) -> None:
+    """A bounce record without oscillation and a nozzle record too short: the rehearsal's
+    identification leaves them out and names why, the other fits stand."""
+    from airspring_rt.app.commission import identify
+
+    class _Done:
+        status = "done"
+        end_t_s = 1.0
+
+        def __init__(self, traces: list[Trace]) -> None:
+            self.traces = traces
+
+    t = np.arange(0.0, 2.0, 0.004)
+    flat = _trace("decay", t, height_m=np.full(t.size, 0.18415),
+                  pressure_gauge_pa=np.full(t.size, 5e5))  # fmt: skip
+    flat.meta["weight_n"] = W
+    short = _trace("decay", t[:10], height_m=np.full(10, 0.18415),
+                   pressure_gauge_pa=np.full(10, 5e5))  # fmt: skip
+    fails: dict[str, str] = {}
+    out = identify(cfg, {"sealed_bounce": _Done([flat]), "bleed_nozzle": _Done([short])},
+                   fails)  # type: ignore[dict-item]  # fmt: skip
+    assert out == {}
+    assert "fewer than 3 cycles" in fails["sealed_bounce"]
+    assert "too short" in fails["bleed_nozzle"]

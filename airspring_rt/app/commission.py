@@ -19,6 +19,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from airspring_rt import physics as ph
 from airspring_rt.app.lockstep import (
     _EVENT_SCHEMA,
@@ -264,42 +266,95 @@ def config_value(cfg: StandConfig, key: str) -> float:
     return attr[key]
 
 
-def identify(cfg: StandConfig, programmes: dict[str, Programme]) -> dict[str, fits.Identified]:
+def identify(
+    cfg: StandConfig,
+    programmes: dict[str, Programme],
+    failures: dict[str, str] | None = None,
+) -> dict[str, fits.Identified]:
     """Every fit the completed programmes allow (an aborted or missing programme's fit, and
-    the fits that need it, are left out)."""
+    the fits that need it, are left out). A fit that fails (too little data, no oscillation,
+    a non-finite result) is left out too and named in ``failures``."""
     out: dict[str, fits.Identified] = {}
-
-    def done(name: str) -> Programme | None:
-        p = programmes.get(name)
-        return p if p is not None and p.status == "done" else None
-
-    offset, u_offset = 0.0, 0.0
-    if (p := done("effective_area")) is not None:
-        area, off = fits.fit_effective_area(p.traces, p.end_t_s)
-        out[area.key] = area
-        out[off.key] = off
-        offset, u_offset = off.value, off.u95
-    if (p := done("area_slope")) is not None:
-        sl = fits.fit_area_slope(p.traces, cfg, offset, u_offset, p.end_t_s)
-        out[sl.key] = sl
-    if (p := done("sealed_bounce")) is not None:
-        decay = next(t for t in p.traces if t.tag == "decay")
-        fn, zeta, lam, detail = fits.fit_bounce(decay, cfg, p.end_t_s)
-        out[fn.key] = dataclasses.replace(fn, extra=detail)
-        out[zeta.key] = zeta
-        out[lam.key] = lam
-    if (p := done("bleed_nozzle")) is not None:
-        decay = next(t for t in p.traces if t.tag == "decay")
-        kn = fits.fit_nozzle(decay, cfg, p.end_t_s)
-        out[kn.key] = kn
-    if (p := done("valve_gain")) is not None:
-        if "bleed.nozzle_coefficient" in out:
-            bal = next(t for t in p.traces if t.tag == "balance")
-            cap = fits.fit_valve_capacity(bal, cfg, out["bleed.nozzle_coefficient"], p.end_t_s)
-            out[cap.key] = cap
-        lag = fits.fit_lag(p.traces, cfg, p.end_t_s)
-        out[lag.key] = lag
+    fails = failures if failures is not None else {}
+    for name, fit in _FITS:
+        try:
+            for it in fit(cfg, programmes, out):
+                if not (math.isfinite(it.value) and math.isfinite(it.u95) and it.u95 >= 0):
+                    raise ValueError(f"{it.key}: non-finite result {it.value} ± {it.u95}")
+                out[it.key] = it
+        except (
+            ValueError,
+            KeyError,
+            ZeroDivisionError,
+            StopIteration,
+            np.linalg.LinAlgError,
+        ) as exc:
+            fails[name] = f"{type(exc).__name__}: {exc}"
     return out
+
+
+def _done(programmes: dict[str, Programme], name: str) -> Programme | None:
+    p = programmes.get(name)
+    return p if p is not None and p.status == "done" else None
+
+
+def _fit_area(cfg: StandConfig, progs: dict[str, Programme], got: dict[str, fits.Identified]
+              ) -> list[fits.Identified]:  # fmt: skip
+    p = _done(progs, "effective_area")
+    return list(fits.fit_effective_area(p.traces, p.end_t_s)) if p is not None else []
+
+
+def _fit_slope(cfg: StandConfig, progs: dict[str, Programme], got: dict[str, fits.Identified]
+               ) -> list[fits.Identified]:  # fmt: skip
+    p = _done(progs, "area_slope")
+    if p is None:
+        return []
+    off = got.get("pressure_offset")
+    o, u = (off.value, off.u95) if off is not None else (0.0, 0.0)
+    return [fits.fit_area_slope(p.traces, cfg, o, u, p.end_t_s)]
+
+
+def _fit_bounce(cfg: StandConfig, progs: dict[str, Programme], got: dict[str, fits.Identified]
+                ) -> list[fits.Identified]:  # fmt: skip
+    p = _done(progs, "sealed_bounce")
+    if p is None:
+        return []
+    decay = next(t for t in p.traces if t.tag == "decay")
+    fn, zeta, lam, detail = fits.fit_bounce(decay, cfg, p.end_t_s)
+    return [dataclasses.replace(fn, extra=detail), zeta, lam]
+
+
+def _fit_nozzle(cfg: StandConfig, progs: dict[str, Programme], got: dict[str, fits.Identified]
+                ) -> list[fits.Identified]:  # fmt: skip
+    p = _done(progs, "bleed_nozzle")
+    if p is None:
+        return []
+    return [fits.fit_nozzle(next(t for t in p.traces if t.tag == "decay"), cfg, p.end_t_s)]
+
+
+def _fit_valve(cfg: StandConfig, progs: dict[str, Programme], got: dict[str, fits.Identified]
+               ) -> list[fits.Identified]:  # fmt: skip
+    p = _done(progs, "valve_gain")
+    if p is None or "bleed.nozzle_coefficient" not in got:
+        return []
+    bal = next(t for t in p.traces if t.tag == "balance")
+    return [fits.fit_valve_capacity(bal, cfg, got["bleed.nozzle_coefficient"], p.end_t_s)]
+
+
+def _fit_lag(cfg: StandConfig, progs: dict[str, Programme], got: dict[str, fits.Identified]
+             ) -> list[fits.Identified]:  # fmt: skip
+    p = _done(progs, "valve_gain")
+    return [fits.fit_lag(p.traces, cfg, p.end_t_s)] if p is not None else []
+
+
+_FITS = (
+    ("effective_area", _fit_area),
+    ("area_slope", _fit_slope),
+    ("sealed_bounce", _fit_bounce),
+    ("bleed_nozzle", _fit_nozzle),
+    ("valve_gain", _fit_valve),
+    ("valve_lag", _fit_lag),
+)
 
 
 def truth_values(
@@ -426,6 +481,7 @@ class Rehearsal:
     after: StepCheck | None
     log: list[dict[str, Any]]
     wall_s: float
+    fit_failures: dict[str, str] = field(default_factory=dict)
 
     def scores(self) -> dict[str, dict[str, float]]:
         out = {}
@@ -501,7 +557,8 @@ def rehearse(
     finally:
         if rec is not None:
             rec.close()
-    ident = identify(cfg, programmes)
+    fit_failures: dict[str, str] = {}
+    ident = identify(cfg, programmes, fit_failures)
     fn = ident.get("natural_frequency")
     center = fn.extra["center_m"] - cfg.spring.design_height_m if fn is not None else None
     truth = truth_values(cfg, true_cfg, weight_n, center)
@@ -522,12 +579,16 @@ def rehearse(
             overlay_text(base_name, cfg, ident, "lockstep rehearsal", stamp), encoding="utf-8"
         )
         from airspring_rt.app.config_loader import load_config
+        from airspring_rt.errors import ConfigError
 
-        calibrated = load_config(overlay_path)
-        if check_steps:
+        try:
+            calibrated = load_config(overlay_path)
+        except ConfigError as exc:  # an identified value outside the schema's range
+            fit_failures["overlay"] = str(exc)
+        if calibrated is not None and check_steps:
             after = step_check(calibrated, weight_n, "overlay")
     return Rehearsal(cfg, true_cfg, weight_n, programmes, ident, truth, overlay_path, calibrated,
-                     before, after, log, time.perf_counter() - wall0)  # fmt: skip
+                     before, after, log, time.perf_counter() - wall0, fit_failures)  # fmt: skip
 
 
 # -- report -------------------------------------------------------------------------------------
@@ -681,6 +742,9 @@ def report_markdown(reh: Rehearsal, figures: list[str]) -> str:
             + "; ".join(f"{p.name}: {p.reason}" for p in aborted)
             + ". The data taken before the abort are in the MCAP; no fit uses them.",
         ]
+    if reh.fit_failures:
+        lines += ["", "**Fits that failed (their constants keep the config's value):** "
+                  + "; ".join(f"{k}: {v}" for k, v in reh.fit_failures.items())]  # fmt: skip
     lines += ["", "## Identified constants", "",
               "| constant | config | measured | U95 | moved | truth (sim) | error | test |",
               "|---|---|---|---|---|---|---|---|"]  # fmt: skip

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from airspring_rt.commands import Command, CommandKind, Mode
-from airspring_rt.config import IN_M, StandConfig
+from airspring_rt.config import IN_M, LB_N, StandConfig
 from airspring_rt.cycle import CycleReport
 from airspring_rt.supervisor import State
 
@@ -179,7 +179,20 @@ class Programme:
             return "nothing was asked"
         if not math.isfinite(value):
             return "the value must be finite"
+        why = self.check_answer(value)
+        if why:
+            return why
         self._input = value
+        return ""
+
+    def check_answer(self, value: float) -> str:
+        """'' if ``value`` answers :attr:`prompt`; the programmes ask for weights (override)."""
+        v = self.cfg.vehicle
+        if not v.weight_min_n <= value <= v.weight_max_n:
+            return (
+                f"weight {value / LB_N:.0f} lb outside the stand's "
+                f"{v.weight_min_n / LB_N:.0f}..{v.weight_max_n / LB_N:.0f} lb"
+            )
         return ""
 
     def abort(self, reason: str) -> None:
