@@ -344,3 +344,25 @@ def test_a_failing_fit_is_named_not_fatal(cfg: StandConfig) -> None:
     assert out == {}
     assert "fewer than 3 cycles" in fails["sealed_bounce"]
     assert "too short" in fails["bleed_nozzle"]
+
+
+def test_runner_runs_one_programme_at_a_time(armed: Harness) -> None:
+    from airspring_rt.programmes import ProgrammeRunner
+
+    runner = ProgrammeRunner()
+    assert runner.status() == {"programme": None, "status": "idle"}
+    assert runner.abort() == "no programme is running"
+    assert armed.last is not None
+    a = StepResponse(armed.cfg, mode=Mode.TYPE1, settle_s=0.5, record_s=1.0)
+    assert runner.start(a, armed.last) == ""
+    b = StepResponse(armed.cfg, mode=Mode.TYPE0)
+    assert "is running" in runner.start(b, armed.last)
+    cmds = []
+    while runner.active is not None:
+        r = armed.cycle_once(cmds)
+        cmds = runner.on_report(r)
+    assert a.status == "done" and runner.status()["status"] == "done"
+    assert runner.history == [a]
+    refused = StepResponse(armed.cfg, size_m=1.0)
+    assert "refused" in runner.start(refused, armed.last)
+    assert runner.status()["status"] == "refused"

@@ -36,6 +36,7 @@ from airspring_rt.config import IN_M, LB_KG, LB_N, StandConfig
 from airspring_rt.cycle import ControlCycle, CycleReport
 from airspring_rt.programmes import fits
 from airspring_rt.programmes.base import Programme
+from airspring_rt.programmes.runner import ProgrammeRunner
 from airspring_rt.programmes.stand_tests import (
     AreaSlope,
     BleedNozzle,
@@ -170,7 +171,8 @@ class Harness:
     ) -> Programme:
         """Start ``prog`` on the last report, feed it every report until it ends."""
         assert self.last is not None
-        why = prog.start(self.last)
+        runner = ProgrammeRunner()
+        why = runner.start(prog, self.last)
         if why:
             self.note(prog.name, "refused", why)
             return prog
@@ -180,7 +182,7 @@ class Harness:
         phase = ""
         while not prog.finished:
             r = self.cycle_once(cmds)
-            cmds = prog.feed(r)
+            cmds = runner.on_report(r)
             if prog.phase != phase:
                 phase = prog.phase
                 self.note(prog.name, "phase", phase)
@@ -190,7 +192,7 @@ class Harness:
                     self.note(prog.name, "input", f"{prog.prompt}: {value:.6g}")
                     prog.provide(value)
             if self.t_ns > t_end:
-                prog.abort(f"rehearsal limit {max_s:g} s")
+                runner.abort(f"rehearsal limit {max_s:g} s")
         if cmds:
             self.cycle_once(cmds)
         self.note(prog.name, prog.status, prog.reason or "completed")

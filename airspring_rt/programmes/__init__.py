@@ -3,6 +3,7 @@
 constants (:mod:`airspring_rt.programmes.fits`)."""
 
 from airspring_rt.programmes.base import Programme, Trace
+from airspring_rt.programmes.runner import ProgrammeRunner
 from airspring_rt.programmes.stand_tests import (
     AreaSlope,
     BleedNozzle,
@@ -17,6 +18,7 @@ __all__ = [
     "BleedNozzle",
     "EffectiveArea",
     "Programme",
+    "ProgrammeRunner",
     "SealedBounce",
     "StepResponse",
     "Trace",
