@@ -240,15 +240,15 @@ class Written:
 
 
 WRITTEN: dict[str, Written] = {
-    "spring.effective_area": Written("spring.effective_area", IN_M**2, "in^2", "{:.2f}"),
-    "spring.area_slope": Written("spring.area_slope", IN_M, "in", "{:.2f}"),
+    "spring.effective_area": Written("spring.effective_area", IN_M**2, "in^2", "{:.3f}"),
+    "spring.area_slope": Written("spring.area_slope", IN_M, "in", "{:.3f}"),
     "spring.sidewall_damping": Written(
-        "spring.sidewall_damping", LB_N / IN_M, "lbf*s/in", "{:.3f}"
+        "spring.sidewall_damping", LB_N / IN_M, "lbf*s/in", "{:.4f}"
     ),
-    "bleed.nozzle_coefficient": Written("bleed.nozzle_coefficient", IN_M**2, "in^2/s", "{:.4e}"),
-    "supply.valve.flow_capacity": Written("supply.valve.flow_capacity", LB_KG, "lb/s", "{:.4f}"),
+    "bleed.nozzle_coefficient": Written("bleed.nozzle_coefficient", IN_M**2, "in^2/s", "{:.5e}"),
+    "supply.valve.flow_capacity": Written("supply.valve.flow_capacity", LB_KG, "lb/s", "{:.6f}"),
     "supply.valve.actuator_time_constant": Written(
-        "supply.valve.actuator_time_constant", 1e-3, "ms", "{:.1f}"
+        "supply.valve.actuator_time_constant", 1e-3, "ms", "{:.3f}"
     ),
 }
 
