@@ -193,3 +193,8 @@ def test_cli_refuses_bad_arguments(tmp_path: Path) -> None:
                  "--spread", "1.5"]) == 2  # fmt: skip
     with pytest.raises(SystemExit):
         main(["commission", "rehearse"])  # --out is required
+    for w in ("nan", "-1", "1e9", "0"):  # the worst single values
+        assert main(["commission", "rehearse", "--out", str(tmp_path), "--weight", w]) == 2
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    assert main(["commission", "rehearse", "--out", str(blocker / "sub")]) == 2

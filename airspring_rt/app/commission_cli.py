@@ -15,6 +15,7 @@ Exit status: 0 every programme completed and the calibrated step meets the desig
 from __future__ import annotations
 
 import argparse
+import math
 import os
 from pathlib import Path
 from typing import Any
@@ -58,7 +59,11 @@ def rehearse_command(args: argparse.Namespace) -> int:
 
     config = Path(args.config)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        print(f"airspringctl commission: --out {out}: {exc.strerror or exc}")
+        return EXIT_BAD_INPUT
     overrides = None
     if args.perturb is not None:
         if not 0.0 <= args.spread < 1.0:
@@ -70,7 +75,16 @@ def rehearse_command(args: argparse.Namespace) -> int:
     if cfg.sim is None:
         print(f"airspringctl commission: {config}: a rehearsal needs a sim section")
         return EXIT_BAD_INPUT
-    reh = rehearse(cfg, out, weight_n=args.weight * LB_N)
+    v = cfg.vehicle
+    weight_n = args.weight * LB_N
+    if not (math.isfinite(weight_n) and v.weight_min_n <= weight_n <= v.weight_max_n):
+        print(
+            f"airspringctl commission: --weight {args.weight:g} lb outside the stand's "
+            f"vehicle.weight_min .. weight_max ({v.weight_min_n / LB_N:.0f} .. "
+            f"{v.weight_max_n / LB_N:.0f} lb)"
+        )
+        return EXIT_BAD_INPUT
+    reh = rehearse(cfg, out, weight_n=weight_n)
     report = write_outputs(reh, out)
     print(report.read_text(encoding="utf-8") if not args.quiet else str(report))
     failed = [p.name for p in reh.programmes.values() if p.status != "done"]
