@@ -366,3 +366,31 @@ def test_runner_runs_one_programme_at_a_time(armed: Harness) -> None:
     refused = StepResponse(armed.cfg, size_m=1.0)
     assert "refused" in runner.start(refused, armed.last)
     assert runner.status()["status"] == "refused"
+
+
+def test_effective_area_from_a_drain_on_a_stand_that_is_not_its_config() -> None:
+    """Figure 7 by the drain method: 300 lb/s for 15 s from 41,500 lb on seed 4's true plant
+    (A_H 625.4 in² where the config says 552): A_H within its U95 and 3 % of the truth."""
+    from airspring_rt.app.commission import drain_operator
+    from airspring_rt.programmes import EffectiveAreaDrain
+
+    base = load_config(SIM)
+    c = load_config(SIM, {"sim.true_plant": perturbed_overrides(base, 4)})
+    assert c.sim is not None and c.sim.true_plant is not None
+    h = Harness(c, W)
+    h.arm(Mode.TYPE1, settle_s=2.0)
+    p = EffectiveAreaDrain(c, rate_n_s=-300 * LB_N, duration_s=15.0)
+    h.run_programme(p, drain_operator)
+    assert p.status == "done", p.reason
+    a = fits.fit_effective_area_drain(p.traces[0], c, p.end_t_s)
+    truth = c.sim.true_plant.spring.effective_area_m2
+    assert abs(a.value - truth) <= a.u95, (a.value, truth, a.u95)
+    assert abs(a.value / truth - 1.0) <= 0.03
+    assert a.rel_u95 <= 0.03
+    # a weight entered wrongly at the end is caught by the rate check
+    bad = dataclasses.replace(p.traces[0], meta={**p.traces[0].meta, "weight_end_n": W})
+    with pytest.raises(ValueError, match="drain rate"):
+        fits.fit_effective_area_drain(bad, c, p.end_t_s)
+    assert "negative" in EffectiveAreaDrain(c, rate_n_s=600 * LB_N, duration_s=5.0).start(
+        h.run_for(0.004)
+    )

@@ -216,6 +216,20 @@ def weight_operator(harness: Harness, prog: Programme) -> float | None:
     return float(st.state.weight_n)
 
 
+def drain_operator(harness: Harness, prog: Programme) -> float | None:
+    """The rehearsal's operator for the drain method: starts the drain at the programme's rate
+    when asked (entering the weight at its start), stops it when asked."""
+    st = harness.stand
+    prompt = prog.prompt or ""
+    if prompt.startswith("start the drain"):
+        st.set_weight_ramp(getattr(prog, "rate_n_s", 0.0), harness.cfg.vehicle.weight_min_n)
+        return float(st.state.weight_n)
+    if prompt.startswith("stop the drain"):
+        st.set_weight_ramp(0.0, None)
+        return float(st.state.weight_n)
+    return weight_operator(harness, prog)
+
+
 def true_config(cfg: StandConfig) -> StandConfig:
     return cfg.sim.true_plant if cfg.sim is not None and cfg.sim.true_plant is not None else cfg
 

@@ -39,6 +39,7 @@ __all__ = [
     "fit_area_slope",
     "fit_bounce",
     "fit_effective_area",
+    "fit_effective_area_drain",
     "fit_lag",
     "fit_nozzle",
     "fit_step",
@@ -145,6 +146,38 @@ def fit_effective_area(traces: Sequence[Trace], t_s: float) -> tuple[Identified,
         Identified("pressure_offset", f.intercept, t * f.se_intercept, "Pa", "effective_area",
                    t_s, "intercept of p_g against W (sensor offset)"),
     )  # fmt: skip
+
+
+def fit_effective_area_drain(trace: Trace, cfg: StandConfig, t_s: float) -> Identified:
+    """A_H from a drain: p_g (corrected to h = H by A(h)/A_H = 1 − l Δh/A_H, with the
+    configured l and A_H: a first-order correction of ≈1e-4) against W(t) = W_0 + Ẇ (t − t_0);
+    the rate is checked against the weights entered at both ends."""
+    s = cfg.spring
+    t = np.asarray(trace.cols["t_s"], float)
+    p = np.asarray(trace.cols["pressure_gauge_pa"], float)
+    dh = np.asarray(trace.cols["height_m"], float) - s.design_height_m
+    if len(t) < 50:
+        raise ValueError("the drain record is too short")
+    m = trace.meta
+    w = m["weight_n"] + m["rate_n_s"] * (t - m["t0_s"])
+    p_h = p * (1.0 - s.area_slope_m * dh / s.effective_area_m2)
+    f = linfit(w, p_h)
+    rho = _lag1(f.residuals)
+    area = 1.0 / f.slope
+    u = t95(f.dof) * f.se_slope * math.sqrt((1.0 + rho) / (1.0 - rho)) / f.slope**2
+    note = "1/slope of p_g against the drained weight (figure 7)"
+    if "weight_end_n" in m and "t_end_s" in m and m["t_end_s"] > m["t0_s"]:
+        entered = (m["weight_end_n"] - m["weight_n"]) / (m["t_end_s"] - m["t0_s"])
+        if abs(entered / m["rate_n_s"] - 1.0) > 0.02:
+            raise ValueError(
+                f"the weights entered give a drain rate {entered:.1f} N/s, not the stated "
+                f"{m['rate_n_s']:.1f} N/s"
+            )
+    extra = {"weights_n": w[:: max(1, len(w) // 200)].tolist(),
+             "pressures_pa": p_h[:: max(1, len(w) // 200)].tolist(), "residual_rho": rho,
+             "offset_pa": f.intercept}  # fmt: skip
+    return Identified("spring.effective_area", area, u, "m^2", "effective_area_drain", t_s,
+                      note, extra)  # fmt: skip
 
 
 # -- figure 8: l --------------------------------------------------------------------------------

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from airspring_rt.commands import Mode
+from airspring_rt.commands import CommandKind, Mode
 from airspring_rt.config import IN_M, LB_N, StandConfig
 from airspring_rt.programmes.base import Programme, Script
 
@@ -35,6 +35,7 @@ __all__ = [
     "AreaSlope",
     "BleedNozzle",
     "EffectiveArea",
+    "EffectiveAreaDrain",
     "SealedBounce",
     "StepResponse",
     "ValveGain",
@@ -89,6 +90,57 @@ class EffectiveArea(Programme):
             self.phase = f"weight {i + 1}/{n}: recording"
             yield from self.record("point", self.average_s, weight_n=w)
             self.progress = (i + 1) / n
+
+
+class EffectiveAreaDrain(Programme):
+    """Figure 7 from a drain whose rate is known: the operator starts a drain of ``rate_n_s``
+    (negative) and enters the weight at its start; the programme announces the rate (the
+    feed-forward holds h at H) and records ``duration_s`` of p_g against
+    W(t) = W_0 + rate·(t − t_0); then asks the operator to stop it and enter the weight."""
+
+    name = "effective_area_drain"
+    title = "Effective area A_H from a drain (figure 7)"
+
+    def __init__(
+        self, cfg: StandConfig, rate_n_s: float, duration_s: float, settle_s: float = 3.0
+    ) -> None:
+        super().__init__(cfg)
+        self.rate_n_s = rate_n_s
+        self.duration_s = duration_s
+        self.settle_s = settle_s
+
+    def check_inputs(self) -> list[str]:
+        cap = self.cfg.safety.max_weight_rate_factor * self.cfg.vehicle.max_drain_rate_n_s
+        why = []
+        if not (self.rate_n_s < 0.0 and abs(self.rate_n_s) <= cap):
+            why.append(f"the drain rate must be negative and within {cap / LB_N:.0f} lb/s")
+        if not 2.0 <= self.duration_s <= 600.0:
+            why.append("the drain must last 2 .. 600 s")
+        return why
+
+    def script(self) -> Script:
+        yield self.set_mode(Mode.TYPE1) + self.set_height(0.0)
+        yield from self.wait(self.settle_s)
+        rate_lb = -self.rate_n_s / LB_N
+        self.phase = "waiting for the drain"
+        w0 = yield from self.ask(
+            f"start the drain at {rate_lb:.0f} lb/s and enter the weight at its start"
+        )
+        t0 = self.t_s
+        v = self.cfg.vehicle
+        if w0 + self.rate_n_s * self.duration_s < v.weight_min_n:
+            self._pending_abort = "the drain would take the vehicle below vehicle.weight_min"
+        yield [self.command(CommandKind.WEIGHT_RATE, self.rate_n_s)]
+        self.phase = "drain: recording"
+        yield from self.record(
+            "drain", self.duration_s, weight_n=w0, rate_n_s=self.rate_n_s, t0_s=t0
+        )
+        yield [self.command(CommandKind.WEIGHT_RATE, 0.0)]
+        self.phase = "stop the drain"
+        w1 = yield from self.ask("stop the drain and enter the weight")
+        self.traces[-1].meta["weight_end_n"] = w1
+        self.traces[-1].meta["t_end_s"] = self.t_s
+        self.progress = 1.0
 
 
 class AreaSlope(Programme):
