@@ -23,7 +23,9 @@ daemon:
     rotate_interval: "1 hour"
     flush_interval: "0.5 s"
   realtime:
-    priority: 0                     # no SCHED_FIFO for the embedded default (no root needed)
+    priority: 50                    # SCHED_FIFO for the loop process where permitted (root or
+                                    # CAP_SYS_NICE); elsewhere it runs at normal priority and
+                                    # says so (require: none), so no root is needed
     cpus: all
     lock_memory: false
     require: none
