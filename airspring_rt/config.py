@@ -504,6 +504,140 @@ class SafetyConfig:
     )  # fmt: skip
 
 
+# ------------------------------------------------------------------------ CANopen node table
+
+CANOPEN_ANALOG_INPUTS: dict[str, str] = {
+    "height_v": "V",
+    "pot_supply_v": "V",
+    "spring_pressure_gauge_pa": "Pa",
+    "supply_pressure_gauge_pa": "Pa",
+    "valve_position": "",
+}
+"""Analogue measurements a CANopen node table may carry, with the SI unit of their scaling."""
+CANOPEN_DIGITAL_INPUTS: tuple[str, ...] = (
+    "bleed_closed", "supply_isolation_open", "estop_ok", "zone_clear", "relief_open",
+    "pressure_switch_high", "exciter_on", "valve_stuck", "valve_no_supply", "valve_overtemp",
+)  # fmt: skip
+"""Discrete measurements (one bit of an input object each). The ``valve_*`` ones are the
+positioner's alarm contacts; they are optional (an EMCY code may report the same fault)."""
+CANOPEN_OPTIONAL_INPUTS: frozenset[str] = frozenset(
+    {"valve_stuck", "valve_no_supply", "valve_overtemp"}
+)
+CANOPEN_ANALOG_OUTPUTS: dict[str, str] = {"valve_opening": ""}
+CANOPEN_DIGITAL_OUTPUTS: tuple[str, ...] = (
+    "valve_enable", "bleed_energised", "exciter_enable", "beacon", "supply_isolation_open",
+)  # fmt: skip
+CANOPEN_EMCY_FAULTS: tuple[str, ...] = (
+    "height_sensor", "spring_pressure_sensor", "supply_pressure_sensor", "pot_supply", "adc",
+    "valve_stuck", "valve_no_supply", "valve_overtemp", "outputs_at_error_value", "node",
+)  # fmt: skip
+"""What an EMCY code of a node may mean to the controller (``can.canopen.nodes.*.emcy``)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class CanopenSignalConfig:
+    """One signal of a node: the object (``"0x6402:1"``) that carries it and, for a discrete
+    signal, its bit; for an analogue one, the linear scaling from two raw points to two values
+    with units. Outputs give the value the device takes on a communication error."""
+
+    name: str = field(default="", metadata={"internal": True})
+    object: str = plain("object", "index:sub-index of the object, e.g. '0x6402:1'")
+    bit: int = count(
+        "bit", -1, 63, "bit of the object (discrete signals); -1: the whole object", -1
+    )
+    invert: bool = plain("invert", "discrete: the signal is true when the bit is 0", False)
+    raw_min: int = count(
+        "raw_min", -(2**31), 2**32 - 1, "analogue: raw value of the first point", 0
+    )
+    raw_max: int = count(
+        "raw_max", -(2**31), 2**32 - 1, "analogue: raw value of the second point", 0
+    )
+    min: str | None = plain("min", "analogue: value (with its unit) at raw_min", None)
+    max: str | None = plain("max", "analogue: value (with its unit) at raw_max", None)
+    error_value: str | None = plain(
+        "error_value", "outputs: the value the device applies on a communication error", None
+    )
+    # Filled by the loader (SI units): value = value_min + (raw - raw_min) * scale.
+    value_min: float = field(default=0.0, metadata={"internal": True})
+    value_max: float = field(default=0.0, metadata={"internal": True})
+    error_value_si: float = field(default=0.0, metadata={"internal": True})
+    index: int = field(default=0, metadata={"internal": True})
+    subindex: int = field(default=0, metadata={"internal": True})
+
+    @property
+    def analog(self) -> bool:
+        return self.bit < 0
+
+
+@dataclass(frozen=True, kw_only=True)
+class CanopenEmcyConfig:
+    """An EMCY error code (the table's key, ``"0xFF01"``) and what it means."""
+
+    name: str = field(default="", metadata={"internal": True})
+    fault: str = plain("fault", "one of the CANOPEN_EMCY_FAULTS names")
+    code: int = field(default=0, metadata={"internal": True})
+
+
+@dataclass(frozen=True, kw_only=True)
+class CanopenNodeConfig:
+    """One CANopen device of the stand (the table's key is its name, free text)."""
+
+    name: str = field(default="", metadata={"internal": True})
+    node_id: int = count("node_id", 1, 127, "CANopen node id")
+    eds: str = plain("eds", "the device's EDS file, relative to the file naming it", path=True)
+    heartbeat_period_s: float = q(
+        "heartbeat_period", "s", "10 ms", "10 s", "producer heartbeat time written to 0x1017",
+        default=0.1,
+    )  # fmt: skip
+    heartbeat_timeout_s: float = q(
+        "heartbeat_timeout", "s", "10 ms", "30 s", "the controller's consumer time of this node",
+        default=0.3,
+    )  # fmt: skip
+    pdo_timeout_s: float = q(
+        "pdo_timeout", "s", "1 ms", "10 s", "a TPDO older than this is stale", default=0.02
+    )
+    rpdo_deadline_s: float = q(
+        "rpdo_deadline", "s", "0 s", "10 s",
+        "the device's RPDO deadline (0x1400+n:5): no command for this long is a communication "
+        "error; 0: none",
+        default=0.02,
+    )  # fmt: skip
+    inputs: tuple[CanopenSignalConfig, ...] = field(
+        default=(), metadata={"key": "inputs", "table": CanopenSignalConfig, "doc": "measurements"}
+    )
+    outputs: tuple[CanopenSignalConfig, ...] = field(
+        default=(), metadata={"key": "outputs", "table": CanopenSignalConfig, "doc": "commands"}
+    )
+    emcy: tuple[CanopenEmcyConfig, ...] = field(
+        default=(), metadata={"key": "emcy", "table": CanopenEmcyConfig, "doc": "EMCY codes"}
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class CanopenConfig:
+    """The CANopen side of ``can.protocol: canopen``: the controller is NMT master, SYNC
+    producer (one SYNC per control period) and heartbeat producer; ``nodes`` is the table the
+    I/O port is built from."""
+
+    controller_node_id: int = count("controller_node_id", 1, 127, "our own node id", 1)
+    heartbeat_period_s: float = q(
+        "heartbeat_period", "s", "10 ms", "10 s", "the controller's own heartbeat", default=0.1
+    )
+    consumer_time_s: float = q(
+        "consumer_time", "s", "10 ms", "30 s",
+        "0x1016 on each device: no controller heartbeat for this long is a communication error",
+        default=0.3,
+    )  # fmt: skip
+    communication_error: Literal["pre_operational", "no_change", "stopped"] = plain(
+        "communication_error", "0x1029:1, the NMT state a device enters on a communication error",
+        "pre_operational",
+    )  # fmt: skip
+    sdo_timeout_s: float = q("sdo_timeout", "s", "1 ms", "10 s", "one SDO transfer", default=0.1)
+    nodes: tuple[CanopenNodeConfig, ...] = field(
+        default=(), metadata={"key": "nodes", "table": CanopenNodeConfig, "doc": "the devices"}
+    )
+
+
 @dataclass(frozen=True, kw_only=True)
 class CanConfig:
     """CAN bus of the real stand; python-can interface names."""
@@ -514,6 +648,10 @@ class CanConfig:
     dbc: str = plain(
         "dbc", "frame map, relative to the folder of the file naming it", "airspring.dbc", path=True
     )
+    protocol: Literal["dbc", "canopen"] = plain(
+        "protocol", "dbc: the project's frame map; canopen: catalogue CiA 401/404 modules", "dbc"
+    )
+    canopen: CanopenConfig | None = section("canopen", "the node table (protocol: canopen)", None)
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -165,6 +165,7 @@ class ControlCycle:
     _entry_damping: bool = field(init=False, default=False)  # entered control while bouncing
     write_failures: int = field(init=False, default=0)
     _limit_kg_s: float = field(init=False, default=0.0)  # the valve's full-open flow now
+    _io_blockers: Callable[[], tuple[str, ...]] | None = field(init=False, default=None)
 
     def __post_init__(self) -> None:
         self.params = ctl.ControllerParams.from_config(self.cfg)
@@ -176,6 +177,9 @@ class ControlCycle:
         self._est = Estimators(self.safety)
         self._bank = InterlockBank(self.safety)
         self._design = design_blockers(self.cfg) + tuple(self.extra_blockers)
+        # An I/O port that knows more than Measurements can carry (a CANopen device whose
+        # configuration differs from the stand config) names it here: IoPort.prearm_failures.
+        self._io_blockers = getattr(self.io, "prearm_failures", None)
         self._last_out = _IDLE
 
     # -- views --------------------------------------------------------------------------
@@ -246,7 +250,8 @@ class ControlCycle:
         return mode in _CONTROLLING_MODES
 
     def _prearm(self, m: Measurements) -> tuple[str, ...]:
-        return self._bank.prearm_failures(m, self._est.d) + self._design
+        io = self._io_blockers() if self._io_blockers is not None else ()
+        return self._bank.prearm_failures(m, self._est.d) + self._design + io
 
     def _clear_commands(self) -> None:
         """Trip, disarm, reset: what commands left behind goes."""

@@ -114,7 +114,12 @@ _SAFE = Outputs()
 
 class IoPort(Protocol):
     """What the cycle reads from and writes to. Implementations must not raise: a failing
-    source reports itself through ``Measurements`` validity, ages and ``nodes_ok``."""
+    source reports itself through ``Measurements`` validity, ages and ``nodes_ok``.
+
+    A port may also offer ``prearm_failures() -> tuple[str, ...]``: what refuses arming that
+    ``Measurements`` cannot say, each named (the CANopen port: a device whose configuration
+    differs from the stand config, with object and both values). The cycle adds them to its
+    pre-arm checks."""
 
     def read(self, now_ns: int) -> Measurements: ...
 

@@ -133,9 +133,11 @@ __all__ = [
     "ECHO_MEMORY",
     "RECV_FAILURE_STREAK",
     "BusFaults",
+    "BusHealth",
     "CanIo",
     "CanIoError",
     "FaultableBus",
+    "clamp_opening",
     "open_bus",
 ]
 
@@ -192,6 +194,112 @@ def open_bus(
     if can_cfg.interface == "socketcan":
         kwargs["bitrate"] = can_cfg.bitrate_bps
     return can.Bus(**kwargs)
+
+
+def clamp_opening(x: float) -> float:
+    """A valve opening command clamped into 0..1; NaN is 0 (closed). Both CAN drivers use it."""
+    if not 0.0 <= x <= 1.0:
+        return 1.0 if x > 1.0 else 0.0  # NaN fails both comparisons: 0
+    return x
+
+
+class BusHealth:
+    """The bus error state and the reconnection policy of a CAN driver (see "Bus failure and
+    reconnection" in the module doc): the bus is failed while the last write had a failed send,
+    ``recv`` raised on :data:`RECV_FAILURE_STREAK` consecutive reads, python-can reports
+    ``BusState.ERROR`` or (SocketCAN) a bus-off error frame arrived and no "restarted" one
+    since; while failed, a ``bus_factory`` replaces the bus every ``backoff_ns``.
+
+    Used by :class:`drivers.canopen_io.CanopenIo`; :class:`CanIo` keeps the same rules inline
+    on its hot path."""
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        *,
+        bus_factory: Callable[[], can.BusABC] | None = None,
+        backoff_ns: int = DEFAULT_RECONNECT_BACKOFF_NS,
+        socketcan_error_frames: bool | None = None,
+        own_echo: bool | None = None,
+    ) -> None:
+        if backoff_ns < 1:
+            raise ValueError("reconnect_backoff_ns must be positive")
+        self.bus = bus
+        self._factory = bus_factory
+        self._backoff_ns = backoff_ns
+        self._socketcan_cfg = socketcan_error_frames
+        self._echo_cfg = own_echo
+        self.socketcan_error_frames = (
+            _is_socketcan(bus) if socketcan_error_frames is None else socketcan_error_frames
+        )
+        self.own_echo = _echoes_own_frames(bus) if own_echo is None else own_echo
+        self.ok = True
+        self.tx_failed = False
+        self._rx_fail_streak = 0
+        self._errframe_bus_off = False
+        self._next_reconnect_ns = 0
+        self.error_frames = 0
+        self.recv_failures = 0
+        self.bus_failures = 0
+        self.reconnects = 0
+        self.reconnect_failures = 0
+
+    def error_frame(self, msg: can.Message) -> None:
+        self.error_frames += 1
+        if self.socketcan_error_frames:
+            if msg.arbitration_id & _CAN_ERR_BUSOFF:
+                self._errframe_bus_off = True
+            elif msg.arbitration_id & _CAN_ERR_RESTARTED:
+                self._errframe_bus_off = False
+
+    def after_read(self, rx_raised: bool, now_ns: int) -> None:
+        if rx_raised:
+            self.recv_failures += 1
+        self._rx_fail_streak = self._rx_fail_streak + 1 if rx_raised else 0
+        self._update(now_ns)
+
+    def after_write(self, ok: bool, now_ns: int) -> None:
+        self.tx_failed = not ok
+        self._update(now_ns)
+
+    def _update(self, now_ns: int) -> None:
+        try:
+            state_error = self.bus.state is BusState.ERROR
+        except Exception:
+            state_error = False
+        ok = not (
+            self.tx_failed
+            or state_error
+            or self._errframe_bus_off
+            or self._rx_fail_streak >= RECV_FAILURE_STREAK
+        )
+        if self.ok and not ok:
+            self.bus_failures += 1
+            self._next_reconnect_ns = now_ns + self._backoff_ns
+        self.ok = ok
+
+    def maybe_reconnect(self, now_ns: int) -> bool:
+        """While failed: replace the bus when a back-off has passed. True if it was replaced."""
+        factory = self._factory
+        if self.ok or factory is None or now_ns < self._next_reconnect_ns:
+            return False
+        self._next_reconnect_ns = now_ns + self._backoff_ns
+        with contextlib.suppress(Exception):  # the old bus is gone either way
+            self.bus.shutdown()
+        try:
+            bus = factory()
+        except Exception:
+            self.reconnect_failures += 1
+            return False
+        self.bus = bus
+        if self._socketcan_cfg is None:
+            self.socketcan_error_frames = _is_socketcan(bus)
+        if self._echo_cfg is None:
+            self.own_echo = _echoes_own_frames(bus)
+        self.reconnects += 1
+        self._rx_fail_streak = 0
+        self._errframe_bus_off = False
+        return True
 
 
 # --------------------------------------------------------------------------- fault injection
@@ -594,9 +702,7 @@ class CanIo:
         """Send the two command frames and, when due, the heartbeat. Never raises."""
         if not self._bus_ok:
             self._maybe_reconnect(now_ns)
-        x = outputs.valve_opening
-        if not 0.0 <= x <= 1.0:
-            x = 1.0 if x > 1.0 else 0.0  # NaN fails both comparisons: 0
+        x = clamp_opening(outputs.valve_opening)
         ok = self._send_frame(
             self._valve_cmd_id,
             "Valve_Command",

@@ -3,7 +3,9 @@
 For two-process rigs (a stand computer against a simulator computer, or two processes in a
 network namespace over python-can's ``udp_multicast``): builds a
 :class:`~sim_plant.stand.SimulatedStand` from the configuration, puts
-:class:`~sim_plant.ecus.SimulatedEcus` on the chosen interface and runs them in real time until
+:class:`~sim_plant.ecus.SimulatedEcus` (``--protocol dbc``) or the CiA 401 devices of the node
+table, :class:`~sim_plant.canopen_nodes.SimulatedCanopenNodes` (``--protocol canopen``), on the
+chosen interface and runs them in real time until
 SIGTERM/SIGINT (or ``--duration``), then shuts the bus down and exits 0.
 
 The bus is opened with ``can.Bus(..., ignore_config=True)`` so no ``~/.canrc`` or environment
@@ -34,6 +36,7 @@ from airspring_rt.app.config_loader import load_config
 from airspring_rt.app.units import QuantityError, parse_quantity
 from airspring_rt.errors import AirspringError
 from drivers.can_codec import FrameCodec
+from sim_plant.canopen_nodes import SimulatedCanopenNodes
 from sim_plant.ecus import SimulatedEcus
 from sim_plant.stand import SimulatedStand
 
@@ -58,6 +61,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dbc", type=Path, default=None, help="frame map (airspring.dbc by the config)")
     p.add_argument("--interface", choices=_INTERFACES, default=None, help="default: can.interface")
     p.add_argument("--channel", default=None, help="default: can.channel of the config")
+    p.add_argument(
+        "--protocol",
+        choices=("dbc", "canopen"),
+        default=None,
+        help="dbc: the project's nodes; canopen: CiA 401 devices of can.canopen "
+        "(default: can.protocol of the config)",
+    )
     p.add_argument("--weight", default=None, help='vehicle weight with unit, e.g. "41500 lb"')
     p.add_argument("--start", choices=("at_height", "on_stops"), default=None)
     p.add_argument("--seed", type=int, default=None, help="default: sim.seed of the config")
@@ -82,6 +92,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         weight_n = (
             parse_quantity(args.weight, "N", weight=True) if args.weight is not None else None
         )
+        protocol: str = args.protocol or cfg.can.protocol
+        if protocol == "canopen" and cfg.can.canopen is None:
+            raise AirspringError(f"{config_path}: can.canopen: missing (--protocol canopen)")
         codec = FrameCodec.from_dbc(args.dbc or _find_dbc(config_path))
     except (AirspringError, QuantityError, OSError) as exc:
         _log.error("%s", exc)
@@ -108,7 +121,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         for sig in (signal.SIGTERM, signal.SIGINT):
             previous[sig] = signal.signal(sig, on_signal)
 
-    ecus = SimulatedEcus(stand, bus, codec, period_ns=cfg.control.period_ns, seed=seed)
+    ecus: SimulatedEcus | SimulatedCanopenNodes
+    if protocol == "canopen":
+        ecus = SimulatedCanopenNodes(stand, bus, cfg, period_ns=cfg.control.period_ns)
+    else:
+        ecus = SimulatedEcus(stand, bus, codec, period_ns=cfg.control.period_ns, seed=seed)
     end_ns: int | None = None
 
     def on_period(now_ns: int) -> None:
@@ -135,6 +152,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     wall_s = (time.monotonic_ns() - t0) / 1e9
     status = {
         "config": str(config_path),
+        "protocol": protocol,
         "interface": interface,
         "channel": channel,
         "period_ns": cfg.control.period_ns,
@@ -143,9 +161,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         "counters": ecus.counters(),
         "truth": {k: v for k, v in stand.truth().items() if isinstance(v, int | float | bool)},
     }
+    if isinstance(ecus, SimulatedCanopenNodes):
+        status["outputs"] = ecus.output_values()
     _log.info(
-        "stopped after %.2f s: %d periods, %d skipped, ADC frames %d",
-        wall_s, ecus.realtime.periods, ecus.realtime.skipped_periods, ecus.adc.counters.sent,
+        "stopped after %.2f s: %d periods, %d skipped",
+        wall_s, ecus.realtime.periods, ecus.realtime.skipped_periods,
     )  # fmt: skip
     if args.status_file is not None:
         try:

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import pytest
@@ -21,3 +22,9 @@ def langley() -> StandConfig:
 @pytest.fixture(scope="session")
 def sim_cfg() -> StandConfig:
     return load_config(ROOT / "config" / "sim.yaml")
+
+
+@functools.cache
+def canopen_cfg() -> StandConfig:
+    """``config/sim-canopen.yaml``: the simulated stand behind catalogue CANopen modules."""
+    return load_config(ROOT / "config" / "sim-canopen.yaml")

@@ -26,7 +26,9 @@ from airspring_rt.io import (
 from sim_plant.stand import DirectIo, SimulatedStand
 from tests.conftest import IN_M, PSI_PA
 
-PORTS = ["direct", "can", "can-inprocess"]
+PORTS = ["direct", "can", "can-inprocess", "canopen"]
+"""``canopen``: the same stand through catalogue CiA 401 modules (``config/sim-canopen.yaml``:
+the driver built from the node table, the simulated devices from the EDS files)."""
 
 HOLD = Outputs(valve_opening=0.0, valve_enable=True, bleed_energised=False)
 
@@ -87,6 +89,10 @@ def _can(cfg: StandConfig, transport: str = "virtual") -> Harness:
 def _make(kind: str, cfg: StandConfig) -> Harness:
     if kind == "direct":
         return _direct(cfg)
+    if kind == "canopen":
+        from tests.conftest import canopen_cfg
+
+        return _can(canopen_cfg(), "inprocess")
     return _can(cfg, "inprocess" if kind == "can-inprocess" else "virtual")
 
 

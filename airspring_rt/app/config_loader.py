@@ -13,6 +13,10 @@ Rules (each has a test in ``tests/test_config_loader.py``):
 * ``sim.true_plant`` (dotted keys of the plant's own sections -> values) builds the simulated
   stand's true constants as a second, whole config (``cfg.sim.true_plant``): the controller
   keeps the file's values. Only plant keys (:data:`TRUE_PLANT_SECTIONS`) may be overridden.
+* a *named table* (a field whose metadata has ``table``: ``can.canopen.nodes``, each node's
+  ``inputs``/``outputs``/``emcy``) is a mapping of free-text names to sections, each built by
+  these same rules; the CANopen node table is then checked as a whole
+  (:mod:`airspring_rt.app.canopen_table`).
 
 Errors are :class:`~airspring_rt.errors.ConfigError` and name file, line, key, what was found
 and what is allowed.
@@ -207,6 +211,11 @@ def build(cls: type[T], data: Any, path: str, origin: _Origin) -> T:
             # a default file name (not written in any file) is the project's own config/ file
             kwargs[f.name] = str((_PROJECT_CONFIG_DIR / str(f.default)).resolve())
             continue
+        table = f.metadata.get("table")
+        if table is not None:
+            if key in data:
+                kwargs[f.name] = _build_table(table, data[key], sub, origin)
+            continue
         kind, extra = _field_kind(hints[f.name])
         if key not in data:
             if f.default is not dataclasses.MISSING:
@@ -272,6 +281,36 @@ def build(cls: type[T], data: Any, path: str, origin: _Origin) -> T:
                 )
             kwargs[f.name] = value
     return cls(**kwargs)
+
+
+def _build_table(cls: type[Any], data: Any, path: str, origin: _Origin) -> tuple[Any, ...]:
+    """A named table: a mapping of names (free text) to sections of ``cls``; each entry keeps
+    its name. An empty or null table is an empty tuple."""
+    if data is None:
+        return ()
+    if not isinstance(data, Mapping):
+        raise origin.error(path, "must be a mapping of names to entries", found=data)
+    out = []
+    for name, entry in data.items():
+        if not isinstance(name, str | int) or isinstance(name, bool) or str(name) == "":
+            raise origin.error(path, "entry names must be text", found=name)
+        if isinstance(entry, Mapping):  # words and numbers alike for the free-text keys
+            texts = {
+                f.metadata["key"]
+                for f in dataclasses.fields(cls)
+                if not f.metadata.get("internal") and f.type in ("str | None",)
+            }
+            entry_data = {
+                k: ("true" if v is True else "false" if v is False else str(v))
+                if k in texts and isinstance(v, int | float)
+                else v
+                for k, v in entry.items()
+            }
+        else:
+            entry_data = entry
+        item = build(cls, entry_data, f"{path}.{name}", origin)
+        out.append(dataclasses.replace(item, name=str(name)))
+    return tuple(out)
 
 
 def _cross_checks(cfg: StandConfig, origin: _Origin) -> None:
@@ -404,6 +443,10 @@ def load_config(
     _cross_checks(cfg, origin)
     if true_raw:
         cfg = _with_true_plant(cfg, data, true_raw, origin, str(p))
+    if cfg.can.protocol == "canopen" or cfg.can.canopen is not None:
+        from airspring_rt.app.canopen_table import check_canopen
+
+        cfg = check_canopen(cfg, origin)
     return cfg
 
 

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from airspring_rt.app.scenario import Action, Scenario
-from airspring_rt.app.simrig import SimCanRig, build_sim_can
+from airspring_rt.app.simrig import SimCanopenRig, SimCanRig, build_sim_can
 from airspring_rt.cycle import Command, CommandKind, ControlCycle, CycleReport, Mode, State
 from airspring_rt.io import IoPort
 from drivers.recorder import McapRecorder, schema_for_fields
@@ -121,7 +121,7 @@ class LockstepRunner:
         self.scn = scenario
         cfg = scenario.cfg
         self.stand = SimulatedStand(cfg, scenario.weight_n, scenario.start)  # type: ignore[arg-type]
-        self.rig: SimCanRig | None = None
+        self.rig: SimCanRig | SimCanopenRig | None = None
         if make_io is not None:
             self.io: IoPort = make_io(self.stand)
         elif scenario.io == "can":

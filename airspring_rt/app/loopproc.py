@@ -168,7 +168,17 @@ def build_port(cfg: StandConfig) -> LoopPort:
 
         rig = build_sim_can(cfg, SimulatedStand(cfg), seed=cfg.sim.seed)
         port: LoopPort = SimPort(rig)
-        port.description = {"path": "simulated stand on CAN", "channel": rig.channel}
+        port.description = {
+            "path": f"simulated stand on CAN ({cfg.can.protocol})", "channel": rig.channel,
+        }  # fmt: skip
+        return port
+    if cfg.can.protocol == "canopen":
+        from drivers.canopen_io import CanopenIo
+
+        port = LoopPort(CanopenIo(open_bus(cfg.can), cfg, bus_factory=lambda: open_bus(cfg.can)))
+        port.description = {
+            "path": "CANopen", "interface": cfg.can.interface, "channel": cfg.can.channel,
+        }  # fmt: skip
         return port
     codec = load_codec(cfg)
     io = CanIo(open_bus(cfg.can), codec, cfg, bus_factory=lambda: open_bus(cfg.can))

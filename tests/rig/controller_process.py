@@ -2,7 +2,8 @@
 control cycle and CAN driver in real time against a simulator in another process.
 
 Usage: python controller_process.py CONFIG INTERFACE CHANNEL DURATION_S OUT_JSON
-It arms in type 1 after the nodes report, holds height for the duration, disarms, and
+The config's ``can.protocol`` picks the driver (DBC or CANopen). It arms in type 1 after the
+nodes report, holds height for the duration, disarms, and
 writes what it saw (node health, height statistics, frame counters) to OUT_JSON.
 """
 
@@ -21,6 +22,7 @@ from airspring_rt.app.rt import RealtimeRunner  # noqa: E402
 from airspring_rt.app.simrig import load_codec  # noqa: E402
 from airspring_rt.cycle import Command, CommandKind, ControlCycle, Mode  # noqa: E402
 from drivers.can_io import CanIo, open_bus  # noqa: E402
+from drivers.canopen_io import CanopenIo  # noqa: E402
 
 
 def main() -> int:
@@ -29,7 +31,11 @@ def main() -> int:
     import dataclasses
 
     can_cfg = dataclasses.replace(cfg.can, interface=interface, channel=channel)
-    io = CanIo(open_bus(can_cfg), load_codec(cfg), cfg, bus_factory=lambda: open_bus(can_cfg))
+    io: CanIo | CanopenIo
+    if cfg.can.protocol == "canopen":
+        io = CanopenIo(open_bus(can_cfg), cfg, bus_factory=lambda: open_bus(can_cfg))
+    else:
+        io = CanIo(open_bus(can_cfg), load_codec(cfg), cfg, bus_factory=lambda: open_bus(can_cfg))
     cycle = ControlCycle(cfg, io, time.perf_counter_ns)
     t_start = time.monotonic_ns()
     end = t_start + int(float(duration_s) * 1e9)
@@ -52,6 +58,8 @@ def main() -> int:
             cmds.append(Command(CommandKind.DISARM))
         r = cycle.run(now, cmds)
         io.set_status(r.state.value, r.mode.value)
+        if r.state.value == "armed" and not (states and states[-1] == "armed"):
+            print("armed", flush=True)  # a test waiting for it (to kill this process) reads it
         heights.append(r.height_m)
         states.append(r.state.value)
         results.extend([[c.command.kind.value, c.accepted, c.reason] for c in r.results])

@@ -1,0 +1,37 @@
+# The CANopen stand (langley-canopen.yaml) with the simulated plant and simulated CiA 401
+# modules (sim_plant/canopen_nodes.py, built from the same EDS files) in place of hardware, on
+# python-can's in-process `virtual` bus. Everything else as sim.yaml.
+base: langley-canopen.yaml
+stand_id: langley-canopen-sim
+
+can:
+  interface: virtual
+  channel: airspring-sim
+
+daemon:
+  mavlink:
+    address: "127.0.0.1:14560"
+    system_id: 1
+    component_id: 1
+    # Unsigned for the embedded default. To require signed commands, write 32 random bytes to a
+    # file readable only by you (head -c 32 /dev/urandom > ~/.airspring.key; chmod 600 it) and
+    # name it here; airspringctl reads the same key from this config.
+    signing_key: null
+    telemetry_rate: "10 Hz"
+  record:
+    directory: ./runs
+    rotate_size: "256 MiB"
+    rotate_interval: "1 hour"
+    flush_interval: "0.5 s"
+  realtime:
+    priority: 0                     # no SCHED_FIFO for the embedded default (no root needed)
+    cpus: all
+    lock_memory: false
+    require: none
+  log_level: info
+
+sim:
+  initial_weight: "41500 lb"        # the figure-10 test weight
+  start: at_height                  # at_height | on_stops
+  max_step: "1 ms"                  # largest plant integration sub-step (see sim_plant.model)
+  seed: 1
