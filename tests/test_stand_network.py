@@ -27,10 +27,20 @@ BIN = Path(sys.executable).parent
 STAND, GCS, OTHER_GCS = "10.99.0.1", "10.99.0.2", "10.99.1.2"  # OTHER_GCS: not allowed
 PORT = 14560
 
-pytestmark = pytest.mark.skipif(
-    os.geteuid() != 0 or shutil.which("ip") is None,
-    reason="needs root and iproute2 to create network namespaces",
-)
+#: The project's network rule is loopback only (multicast only inside a test-made namespace).
+#: This test gives veth ends non-loopback addresses, even though they exist only inside its own
+#: two namespaces, so it runs only when asked: ``AIRSPRING_STAND_NETWORK_TEST=1 pytest …``.
+pytestmark = [
+    pytest.mark.skipif(
+        os.geteuid() != 0 or shutil.which("ip") is None,
+        reason="needs root and iproute2 to create network namespaces",
+    ),
+    pytest.mark.skipif(
+        os.environ.get("AIRSPRING_STAND_NETWORK_TEST") != "1",
+        reason="non-loopback addresses (inside test-made namespaces): "
+        "set AIRSPRING_STAND_NETWORK_TEST=1 to run",
+    ),
+]
 
 
 def _ip(*args: str) -> subprocess.CompletedProcess[str]:
