@@ -59,6 +59,14 @@ def test_lift_from_the_stops_reaches_height_without_touching_a_stop(
     # height reached and held
     assert abs(float(np.mean(dh[t > t[-1] - 3.0]))) < 0.002 * IN_M
     assert r.final["state"] == "armed"
+    # the figures (pytest -s; benchmarks/bench_liftoff.py prints the same table)
+    outside = np.flatnonzero(np.abs(dh) > 0.01 * IN_M)
+    t_height = float(t[outside[-1] + 1]) - 1.0 if outside[-1] + 1 < t.size else float("nan")
+    print(
+        f"\nlift {weight_lb} lb {mode} {io}: lift-off {float(t[off[0]]) - 1.0:.2f} s after arming, "
+        f"within 0.01 in {t_height:.2f} s, overshoot {dh.max() / IN_M:+.4f} in, "
+        f"peak up {r.columns['true_velocity_m_s'].max() * 1e3:.1f} mm/s"
+    )
 
 
 def _entry(pulse_lbf: float, switch: bool) -> RunResult:
