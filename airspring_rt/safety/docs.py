@@ -107,3 +107,62 @@ def apply_blocks(text: str, blocks: dict[str, str]) -> str:
             raise ValueError(f"docs/SAFETY.md has no generated block {name!r}")
         text = text[: i + len(begin)] + "\n" + body + "\n" + text[j:]
     return text
+
+
+# -- the measured detection table (benchmarks/bench_detection.py writes it) -----------------
+
+DETECTION_BEGIN = "<!-- BEGIN MEASURED: detection (benchmarks/bench_detection.py --write) -->"
+DETECTION_END = "<!-- END MEASURED: detection -->"
+DETECTION_COLUMNS: tuple[str, ...] = (
+    "interlock", "injected fault (case)", "from", "trip, direct", "trip, can", "bound",
+    "false trips / normal time", "false-alarm rate (95 % upper)",
+)  # fmt: skip
+
+#: The rows that detect a lying or failing part (the measured table must cover each).
+DETECTING: tuple[str, ...] = (
+    "height_sensor", "pressure_sensor", "gas_balance", "force_balance", "node_lost",
+    "bus_integrity", "valve_feedback", "valve_fault", "bleed_feedback", "isolation_feedback",
+    "leak", "weight_change", "exciter_window", "pressure_switch", "personnel_zone",
+)  # fmt: skip
+
+
+def _row(cells: tuple[str, ...] | list[str]) -> str:
+    return "| " + " | ".join(_esc(c) for c in cells) + " |"
+
+
+def detection_table(rows: list[tuple[str, ...]]) -> str:
+    """The measured table: one row per case, cells in :data:`DETECTION_COLUMNS` order."""
+    n = len(DETECTION_COLUMNS)
+    out = [_row(DETECTION_COLUMNS), "|" + "---|" * n]
+    for r in rows:
+        if len(r) != n:
+            raise ValueError(f"a detection row has {n} cells, not {len(r)}: {r!r}")
+        out.append(_row(r))
+    return "\n".join(out)
+
+
+def parse_detection_block(text: str) -> tuple[list[str], list[list[str]], str]:
+    """(header cells, row cells, the text after the table) of SAFETY.md's measured block."""
+    i = text.find(DETECTION_BEGIN)
+    j = text.find(DETECTION_END)
+    if i < 0 or j < i:
+        raise ValueError("docs/SAFETY.md has no measured detection block")
+    body = text[i + len(DETECTION_BEGIN) : j].strip("\n").splitlines()
+    table = [ln for ln in body if ln.startswith("|")]
+    rest = "\n".join(ln for ln in body if not ln.startswith("|")).strip()
+    if len(table) < 2:
+        raise ValueError("the measured detection block holds no table")
+
+    def cells(line: str) -> list[str]:
+        parts = line.strip().strip("|").replace("\\|", "\x00").split("|")
+        return [c.strip().replace("\x00", "|") for c in parts]
+
+    return cells(table[0]), [cells(ln) for ln in table[2:]], rest
+
+
+def replace_detection_block(text: str, body: str) -> str:
+    i = text.find(DETECTION_BEGIN)
+    j = text.find(DETECTION_END)
+    if i < 0 or j < i:
+        raise ValueError("docs/SAFETY.md has no measured detection block")
+    return text[: i + len(DETECTION_BEGIN)] + "\n" + body + "\n" + text[j:]
