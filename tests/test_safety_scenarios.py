@@ -14,6 +14,7 @@ outside the list), ``trips_include``, ``refused`` (commands that must have been 
 from __future__ import annotations
 
 import dataclasses
+import itertools
 from typing import Any
 
 import numpy as np
@@ -159,13 +160,42 @@ def test_every_stop_contact_is_slow_in_every_state() -> None:
     prevent (the bleed is the only outflow; docs/SAFETY.md)."""
     physics = {"bleed_capacity_drain.yaml", "travel_limit.yaml"}
     fast = {}
-    for name in SCENARIOS:
-        io = "can" if name in CAN_ONLY else "direct"
-        _, inv = _run(name, io)
+    for name, io in ((c.values[0], c.values[1]) for c in _cases()):
+        _, inv = _run(str(name), str(io))
         worst = max((v for _, v, _ in inv.contacts), default=0.0)
         if worst > 0.020 and name not in physics:
-            fast[name] = round(worst * 1e3, 1)
+            fast[f"{name}-{io}"] = round(worst * 1e3, 1)
     assert fast == {}, fast
+
+
+#: What a scenario's spring may reach beyond the static pressure its heaviest weight needs on
+#: the upper stop (issue 15: "no pressure above what the weight needs plus a stated margin"):
+#: the larger of 10 psi and 10 % of it — a vehicle pressed onto a stop by a stuck-open valve
+#: until the isolation valve closes, or a bounce's dynamic part.
+PRESSURE_MARGIN_PA = 10.0 * 6894.757
+PRESSURE_MARGIN_FRACTION = 0.10
+
+
+def test_no_scenario_pumps_the_spring_beyond_what_its_weight_needs() -> None:
+    """Every scenario, both paths: the true spring pressure stays within what the heaviest
+    weight of the run needs on the upper stop plus the stated margin — except where the weight
+    itself goes beyond the stand's range (the relief valves bound it: its own test)."""
+    physics = {"overpressure.yaml"}
+    over = {}
+    for name, io in ((str(c.values[0]), str(c.values[1])) for c in _cases()):
+        if name in physics:
+            continue
+        r, _ = _run(name, io)
+        cfg = r.scenario.cfg
+        prm = SafetyParams.from_config(cfg)
+        w = float(r.columns["weight_n"].max())
+        stop = cfg.limits.stop_travel_m
+        need = max(prm.pressure_for_weight_pa(w, stop), prm.pressure_for_weight_pa(w, -stop))
+        allowed = need + max(PRESSURE_MARGIN_PA, PRESSURE_MARGIN_FRACTION * need)
+        peak = float(r.columns["true_pressure_gauge_pa"].max())
+        if peak > allowed:
+            over[f"{name}-{io}"] = (round(peak / 6894.757, 1), round(need / 6894.757, 1))
+    assert over == {}, over
 
 
 def test_estop_latch_and_reset_semantics() -> None:
@@ -237,6 +267,9 @@ def test_exciter_window_withdraws_and_needs_a_new_request() -> None:
     assert _cmd(r, "exciter_request", 14.0)["accepted"] is True
     assert _at(r, "exciter_enabled", 15.0) == 1.0
     assert _at(r, "armed", 15.0) == 1.0  # control never stopped
+    # issue 10 case 8: no chatter at the threshold (one trip edge, one clear edge)
+    assert len(_events(r, "trip", "exciter_window")) == 1
+    assert len(_events(r, "clear", "exciter_window")) == 1
 
 
 @pytest.mark.parametrize("name", ["resonant_exciter_8k.yaml", "resonant_exciter_41k.yaml",
@@ -286,6 +319,25 @@ def test_forged_valve_commands_in_fault_are_named_and_the_stand_stays_vented() -
     )
 
 
+@pytest.mark.parametrize("io", IO_PATHS)
+def test_bleed_capacity_warns_on_the_cooling_drain_before_the_valve_shuts(io: str) -> None:
+    """Issue 10 case 7: with the observer's (cooling) gas temperature the predictive branch
+    withdraws the exciter while the vehicle is inside the window and before the supply valve
+    has shut for good (the isothermal prediction called the drain followable)."""
+    r, _ = _run("bleed_capacity_adiabatic.yaml", io)
+    t_trip = _first(r, "trip", "bleed_capacity")
+    dh = (r.columns["true_height_m"] - r.scenario.cfg.spring.design_height_m) / IN_M
+    assert abs(_at(r, "true_height_m", t_trip) - r.scenario.cfg.spring.design_height_m) < (
+        0.25 * IN_M
+    )
+    t = r.columns["t_s"]
+    sel = t >= 5.0
+    shut = np.flatnonzero(sel & (r.columns["valve_command"] <= 0.0))
+    t_shut = float(t[shut[0]]) if shut.size else float("inf")
+    assert t_trip < t_shut, (t_trip, t_shut)
+    assert np.abs(dh[t <= t_trip]).max() < 0.25
+
+
 def test_supply_low_during_a_drain_keeps_controlling_then_seals() -> None:
     """Issue 15 case 3: the hold's situation is a drain: control continues (exciter off)
     until the drain ends, then the spring is sealed."""
@@ -313,9 +365,15 @@ def test_leak_and_uninformed_weight_changes_are_named_not_blamed() -> None:
 
 def test_frozen_height_on_the_stops_is_refused_or_tripped_before_lift() -> None:
     """Issue 10 case 1: nothing lifts the vehicle with a frozen reading."""
-    for name in ("frozen_height_on_stops_8k.yaml", "frozen_height_on_stops_8k_type0.yaml",
-                 "frozen_height_on_stops_41k.yaml"):  # fmt: skip
-        r, inv = _run(name)
+    for name, io in itertools.product(
+        ("frozen_height_on_stops_8k.yaml", "frozen_height_on_stops_8k_type0.yaml",
+         "frozen_height_on_stops_41k.yaml", "frozen_height_on_stops_41k_type0.yaml"), IO_PATHS
+    ):  # fmt: skip
+        r, inv = _run(name, io)
+        # refused at arming (the reading was already stuck for 0.5 s) or tripped before
+        arm = _cmd(r, "arm", 1.0)
+        assert not arm["accepted"] or _first(r, "trip", "height_sensor") <= 1.0 + 0.1, name
+        assert r.columns["valve_command"].max() == 0.0 or arm["accepted"], name
         dh = (r.columns["true_height_m"] - r.scenario.cfg.spring.design_height_m) / IN_M
         assert dh.max() < -0.45, name  # still on (or at) the lower stop
         assert inv.contacts == [] or max(v for _, v, _ in inv.contacts) < 0.02
