@@ -155,15 +155,14 @@ def test_safety_scenario(name: str, io: str) -> None:
 
 def test_every_stop_contact_is_slow_in_every_state() -> None:
     """Beyond the invariant (armed): after a trip too, the vehicle reaches its stops at a
-    bounded speed in every scenario, except the two where the physics decides: the paper's
-    undersized nozzle lets a drain push the vehicle into the upper stop, which no output can
-    prevent (the bleed is the only outflow; docs/SAFETY.md)."""
-    physics = {"bleed_capacity_drain.yaml", "travel_limit.yaml"}
+    bounded speed in every scenario, through both paths. The drains the paper's undersized
+    nozzle cannot follow still push the vehicle onto the upper stop after travel_limit (no
+    output can prevent it; docs/SAFETY.md), but slowly: 1.2–2.7 mm/s measured."""
     fast = {}
     for name, io in ((c.values[0], c.values[1]) for c in _cases()):
         _, inv = _run(str(name), str(io))
         worst = max((v for _, v, _ in inv.contacts), default=0.0)
-        if worst > 0.020 and name not in physics:
+        if worst > 0.020:
             fast[f"{name}-{io}"] = round(worst * 1e3, 1)
     assert fast == {}, fast
 
