@@ -52,6 +52,7 @@ from typing import Literal
 from airspring_rt import physics as ph
 from airspring_rt.config import StandConfig
 from airspring_rt.errors import DesignError
+from airspring_rt.fastinit import fast_frozen_init
 
 ControlMode = Literal["type0", "type1"]
 
@@ -222,6 +223,7 @@ class ControllerParams:
         )
 
 
+@fast_frozen_init
 @dataclass(frozen=True, slots=True)
 class ControllerState:
     mode: ControlMode
@@ -243,6 +245,7 @@ class ControllerState:
         return self.lift_phase != LIFT_NONE
 
 
+@fast_frozen_init
 @dataclass(frozen=True, slots=True)
 class ControlInput:
     height_v: float  # potentiometer voltage G_f h (+ offset)
@@ -255,6 +258,7 @@ class ControlInput:
     oscillation_v: float = 0.0  # the bounce alone, G_f (h − centre), drift removed
 
 
+@fast_frozen_init
 @dataclass(frozen=True, slots=True)
 class ControlOutput:
     flow_command_kg_s: float  # clamped to 0 .. flow_limit

@@ -29,6 +29,7 @@ from typing import NamedTuple, cast
 from airspring_rt import control as ctl
 from airspring_rt.commands import Command, CommandBounds, CommandKind, CommandResult, Mode
 from airspring_rt.config import IN_M, LB_N, StandConfig
+from airspring_rt.fastinit import fast_frozen_init
 from airspring_rt.io import IoPort, Measurements, Outputs
 from airspring_rt.safety.actions import (
     BASE_REACTION,
@@ -79,6 +80,7 @@ class SafetyEvent(NamedTuple):
     detail: str
 
 
+@fast_frozen_init
 @dataclass(frozen=True, slots=True)
 class CycleReport:
     """Everything one cycle measured, decided and commanded. Plain values only."""

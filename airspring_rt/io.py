@@ -21,6 +21,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Final, Protocol
 
+from airspring_rt.fastinit import fast_frozen_init
+
 AGE_NEVER_NS: Final = 1 << 62
 """The age of a source never received (≈146 years: older than any timeout)."""
 
@@ -37,6 +39,7 @@ VALVE_FAULT_NAMES: Final = {
 }
 
 
+@fast_frozen_init
 @dataclass(frozen=True, slots=True)
 class Measurements:
     """One cycle's readings. Ages are how old the newest sample of each source is. Counters
@@ -89,6 +92,7 @@ class Measurements:
         )  # fmt: skip
 
 
+@fast_frozen_init
 @dataclass(frozen=True, slots=True)
 class Outputs:
     """One cycle's commands. All-zero/False is the safe, de-energised state."""

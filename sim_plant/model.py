@@ -121,6 +121,7 @@ from typing import Literal
 import numpy as np
 
 from airspring_rt.config import StandConfig
+from airspring_rt.fastinit import fast_frozen_init
 from airspring_rt.valve import ValveModel
 
 StartMode = Literal["at_height", "on_stops"]
@@ -303,6 +304,7 @@ def plant_params_from_config(cfg: StandConfig, max_step_s: float | None = None) 
     )
 
 
+@fast_frozen_init
 @dataclass(frozen=True, slots=True)
 class PlantState:
     """The plant's state. ``pressure_abs_pa`` and ``air_mass_kg`` are both kept: with the
@@ -321,6 +323,7 @@ class PlantState:
     supply_pressure_gauge_pa: float
 
 
+@fast_frozen_init
 @dataclass(frozen=True, slots=True)
 class PlantInputs:
     """What acts on the plant during one step (held constant over it).
