@@ -51,20 +51,18 @@ class InProcessBus(can.BusABC):
         its clock reads: the same result (a frame that passes the filters, or None)."""
         if timeout != 0.0:
             return super().recv(timeout)
-        try:
-            msg = self._queue.popleft()
-        except IndexError:
+        queue = self._queue
+        if not queue:  # (tested, not caught: an empty poll every cycle, an exception each)
             return None
+        msg = queue.popleft()  # this end's only consumer: not empty between test and pop
         if msg and self._matches_filters(msg):  # (BusABC.recv's test: an empty frame is falsy)
             _LOG.log(self.RECV_LOGGING_LEVEL, "Received: %s", msg)
             return msg
         return None
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        try:
-            return self._queue.popleft(), False
-        except IndexError:
-            return None, False
+        queue = self._queue
+        return (queue.popleft() if queue else None), False
 
     def shutdown(self) -> None:
         if self._open:
