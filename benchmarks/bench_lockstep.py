@@ -329,6 +329,9 @@ def main() -> int:
     ap.add_argument("--duration", type=float, default=None, help="override, seconds")
     ap.add_argument("--no-command", action="store_true", help="skip the whole-command timing")
     ap.add_argument("--no-breakdown", action="store_true")
+    ap.add_argument(
+        "--breakdown-duration", type=float, default=None, help="seconds of the breakdown run"
+    )
     ap.add_argument("--check", type=Path, default=None, metavar="OTHER_TREE")
     ap.add_argument("--quick", action="store_true", help="--check: a shorter set of scenarios")
     ap.add_argument("--dump", type=Path, default=None, help=argparse.SUPPRESS)
@@ -350,7 +353,9 @@ def main() -> int:
     if not a.no_breakdown:
         for io in ios:
             stages, total = _best(
-                lambda io=io: breakdown(a.scenario, io, a.duration), a.repeat, lambda r: r[1]
+                lambda io=io: breakdown(a.scenario, io, a.breakdown_duration or a.duration),
+                a.repeat,
+                lambda r: r[1],
             )
             print(f"  per-stage, io {io} (us per cycle, wrapped run {total:.1f} us per cycle):")
             for key, label in STAGES:
