@@ -387,7 +387,9 @@ class FaultableBus(can.BusABC):
             return super().recv(timeout)
         msg, _ = self._recv_internal(0.0)
         if msg and self._matches_filters(msg):  # (BusABC.recv's test: an empty frame is falsy)
-            _CAN_LOG.log(self.RECV_LOGGING_LEVEL, "Received: %s", msg)
+            level = self.RECV_LOGGING_LEVEL
+            if _CAN_LOG.isEnabledFor(level):  # (Logger.log's own test, without its call)
+                _CAN_LOG.log(level, "Received: %s", msg)
             return msg
         return None
 
@@ -586,6 +588,8 @@ class CanIo:
             "CtrlState": _choice_code(codec, "CTRL_Heartbeat", "CtrlState", "disarmed"),
             "CtrlMode": _choice_code(codec, "CTRL_Heartbeat", "CtrlMode", "standby"),
         }
+        # set_status's heartbeat values by (state, mode): looked up in the DBC once each
+        self._status_values: dict[tuple[str, str], dict[str, float]] = {}
 
         # bus health
         self._tx_failed = False
@@ -736,11 +740,16 @@ class CanIo:
         """The supervisor state and control mode the next heartbeats carry: names from the
         DBC value tables (``CtrlState``: disarmed, armed, fault; ``CtrlMode``: standby, type0,
         type1, sealed). Raises :class:`CanIoError` for a name not in the table."""
-        codec = self._codec
-        self._hb_values = {
-            "CtrlState": _choice_code(codec, "CTRL_Heartbeat", "CtrlState", state),
-            "CtrlMode": _choice_code(codec, "CTRL_Heartbeat", "CtrlMode", mode),
-        }
+        key = (state, mode)
+        values = self._status_values.get(key)
+        if values is None:
+            codec = self._codec
+            values = {
+                "CtrlState": _choice_code(codec, "CTRL_Heartbeat", "CtrlState", state),
+                "CtrlMode": _choice_code(codec, "CTRL_Heartbeat", "CtrlMode", mode),
+            }
+            self._status_values[key] = values
+        self._hb_values = values
 
     # ---- diagnostics
 

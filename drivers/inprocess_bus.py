@@ -56,7 +56,9 @@ class InProcessBus(can.BusABC):
             return None
         msg = queue.popleft()  # this end's only consumer: not empty between test and pop
         if msg and self._matches_filters(msg):  # (BusABC.recv's test: an empty frame is falsy)
-            _LOG.log(self.RECV_LOGGING_LEVEL, "Received: %s", msg)
+            level = self.RECV_LOGGING_LEVEL
+            if _LOG.isEnabledFor(level):  # (Logger.log's own test, without its call)
+                _LOG.log(level, "Received: %s", msg)
             return msg
         return None
 
