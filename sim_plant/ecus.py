@@ -370,6 +370,9 @@ class SimulatedEcus:
         self.valve = _CommandNode("valve", codec, "valve_node_silent", _VALVE_CMD, cmd_to[0], hb_to)
         self.io = _CommandNode("io", codec, "io_node_silent", _IO_CMD, cmd_to[1], hb_to)
         self._nodes: tuple[_Node, ...] = (self.adc, self.valve, self.io)
+        # every node started and none silent, after the last _update_life: with no fault
+        # active, another pass would change nothing
+        self._life_steady = False
 
         # The acceptance filter: frame ID -> the nodes that take it.
         self._accept: dict[int, tuple[_CommandNode, ...]] = {
@@ -409,6 +412,8 @@ class SimulatedEcus:
     def _update_life(self, t_ns: int) -> None:
         """Follow the ``*_node_silent`` faults: edges switch a node off and back on (reboot)."""
         faults = self.stand.faults
+        if self._life_steady and not faults.active:
+            return
         for node in self._nodes:
             silent = faults.on(node.fault_name)
             if silent and not node.silent:
@@ -426,6 +431,7 @@ class SimulatedEcus:
                     node.start(t_ns)
                 else:
                     node.started = True
+        self._life_steady = all(n.started and not n.silent for n in self._nodes)
 
     # ------------------------------------------------------------------ transmit
 
@@ -463,7 +469,7 @@ class SimulatedEcus:
 
     def _send(self, node: _Node, name: str, values: Mapping[str, float]) -> None:
         data = node.tx.encode(name, values)
-        rate = self.stand.faults.value("frame_corruption")
+        rate = self.stand.faults.active.get("frame_corruption", 0.0)  # Faults.value
         if rate > 0.0 and self._corrupt_rng.random() < rate:
             bit = self._corrupt_rng.randrange(8 * len(data))
             flipped = bytearray(data)
@@ -481,7 +487,10 @@ class SimulatedEcus:
     def _adc_values(self) -> dict[str, float]:
         st = self.stand
         v, p_spring, p_supply = st.sensed()
-        pot_ok, spring_ok, supply_ok = st.sensor_flags()
+        if st.faults.active:
+            pot_ok, spring_ok, supply_ok = st.sensor_flags()
+        else:  # sensor_flags with no fault
+            pot_ok = spring_ok = supply_ok = True
         counts = pot_counts(v)
         at_rail = pot_at_rail(counts)
         supply_fault = (
