@@ -72,6 +72,7 @@ class Derived:
     amplitude_m: float = 0.0  # bounce envelope (peak-hold of the band-pass's amplitude)
     amplitude_rate_m_s: float = 0.0  # its growth
     envelope_m: float = 0.0  # |height − bounce| + amplitude + growth × horizon
+    envelope_p_m: float = 0.0  # the same motion as the spring pressure sees it (sealed gas)
     omega_n_rad_s: float = 0.0  # eq. (9) at the measured pressure (schedules the band-pass)
     on_lower_stop: bool = False  # the reading says the vehicle rests on the lower stop
     on_upper_stop: bool = False
@@ -237,6 +238,13 @@ class Estimators:
         self._last_dh = math.nan
         self._amp_prev = 0.0
         self._env = 0.0
+        # the motion as the pressure sees it: a view of the bounce a stuck height cannot hide
+        self._p_fast = _Svf(8.0)
+        self._p_center1 = _Ring(p.bounce_cycles)
+        self._p_center2 = _Ring(p.bounce_cycles)
+        self._env_p = 0.0
+        self._env_p_prev = 0.0
+        self._env_p_rate = 0.0
         self._w_filt = math.nan
         self._was_armed = False
         self._valve_fresh = False
@@ -345,6 +353,7 @@ class Estimators:
         d.leak_m2_s = g.leak_coefficient_m2_s()
         d.temperature_k = g.temperature_k
         self._pressure(m, p_ok)
+        self._pressure_motion(pg, dt, p_ok)
         self._lift_check(dt, lifting)
         self._weight(m, dt, h_ok, p_ok)
         self._feedbacks(m, last, dt)
@@ -460,6 +469,32 @@ class Estimators:
         d.envelope_m = abs(d.center_m) + env + growth * p.envelope_horizon_s
         if armed and not d.airborne and abs(dh) < p.exciter_window_m:
             d.airborne = True
+
+    def _pressure_motion(self, pg: float, dt: float, p_ok: bool) -> None:
+        """The vehicle's motion about its slow centre as the spring pressure sees it: over a
+        bounce the spring is nearly sealed and adiabatic, Δp = −γ p ΔV/V with V = A H, so
+        Δh ≈ −H Δp / (γ p_abs). In quadrature with its rate and with the envelope's growth
+        term, as the height's envelope: a diverse view for the exciter window, which a stuck
+        or frozen height reading cannot blind (a resonant drive on a light vehicle reaches
+        the stop within a quarter period)."""
+        p, d = self.p, self.d
+        if not p_ok:
+            return
+        self._p_fast.step(pg, dt)
+        self._p_center1.push(pg)
+        self._p_center2.push(self._p_center1.mean())
+        pc = self._p_center2.mean()
+        k = p.design_height_m / (p.gamma * (pc + p.atmospheric_pressure_abs_pa))
+        x = -k * (pg - pc)
+        rate = -k * self._p_fast.yd
+        w = d.omega_n_rad_s
+        raw = math.sqrt(x * x + (rate / w) ** 2)
+        env = max(raw, self._env_p * math.exp(-dt / 1.0))
+        self._env_p = env
+        a = min(1.0, dt / ENVELOPE_RATE_TAU_S)
+        self._env_p_rate += a * ((env - self._env_p_prev) / dt - self._env_p_rate)
+        self._env_p_prev = env
+        d.envelope_p_m = env + max(self._env_p_rate, 0.0) * p.envelope_horizon_s
 
     def _pressure(self, m: Measurements, p_ok: bool) -> None:
         p, d = self.p, self.d

@@ -103,7 +103,11 @@ def _travel_limit(m: Measurements, d: Derived, p: SafetyParams) -> bool:
 def _exciter_window(m: Measurements, d: Derived, p: SafetyParams) -> bool:
     if not (d.exciter_requested or m.exciter_on):
         return False
-    return abs(d.dh_m) > p.exciter_window_m or d.envelope_m > p.exciter_window_m
+    return (
+        abs(d.dh_m) > p.exciter_window_m
+        or d.envelope_m > p.exciter_window_m
+        or d.envelope_p_m > p.exciter_window_m
+    )
 
 
 def _exciter_window_clear(m: Measurements, d: Derived, p: SafetyParams) -> bool:
@@ -111,7 +115,11 @@ def _exciter_window_clear(m: Measurements, d: Derived, p: SafetyParams) -> bool:
     the hysteresis and the bounce envelope down to half the window; the exciter's request
     being gone (it was withdrawn) does not by itself clear it."""
     w = p.exciter_window_m - p.exciter_hysteresis_m
-    return abs(d.dh_m) < w and d.envelope_m < 0.5 * p.exciter_window_m
+    return (
+        abs(d.dh_m) < w
+        and d.envelope_m < 0.5 * p.exciter_window_m
+        and d.envelope_p_m < 0.5 * p.exciter_window_m
+    )
 
 
 def _height_sensor(m: Measurements, d: Derived, p: SafetyParams) -> bool:
@@ -279,6 +287,7 @@ def _v_window(m: Measurements, d: Derived, p: SafetyParams) -> V:
         ("amplitude_m", d.amplitude_m),
         ("growth_m_s", d.amplitude_rate_m_s),
         ("envelope_m", d.envelope_m),
+        ("envelope_pressure_m", d.envelope_p_m),
         ("window_m", p.exciter_window_m),
     )
 
@@ -488,8 +497,9 @@ def build_table(p: SafetyParams) -> tuple[Interlock, ...]:
             clear=_C.WHEN_CLEAR, scope=_S.ARMED, arming=_R.NO, clear_ns=500 * ms,
             bound_ns=2 * per, values=_v_window,
             condition="exciter requested or on, and |Δh| beyond the window or the bounce "
-            "envelope (|centre| + amplitude + growth × horizon) beyond it; clears inside "
-            "the window minus the hysteresis",
+            "envelope (|centre| + amplitude + growth × horizon) beyond it, or the same "
+            "envelope of the motion the spring pressure sees (sealed gas: Δh ≈ −H Δp/(γ p)); "
+            "clears inside the window minus the hysteresis",
             reason="height (or the growing bounce) leaving the exciter's travel: exciter "
             "withdrawn, bounce damped, control continues",
             why="the exciter would hit its own travel limit; control is fine, and the damper "
