@@ -400,10 +400,10 @@ def describe(scn: Scenario) -> str:
                 ("weight_rate", "value"), ("weight_ramp", "rate"),
             ):  # fmt: skip
                 args.append(f"{value / LB_N:.4g} lb/s")
-            elif isinstance(value, float) and (a.do, key) in (
-                ("weight_ramp", "to"), ("exciter", "force"), ("force_pulse", "force"),
-            ):  # fmt: skip
+            elif isinstance(value, float) and (a.do, key) == ("weight_ramp", "to"):
                 args.append(f"{value / LB_N:.0f} lb")
+            elif isinstance(value, float) and key == "force":
+                args.append(f"{value / LB_N:.0f} lbf")
             elif isinstance(value, float) and a.do == "supply":
                 args.append(f"{value / PSI_PA:.0f} psig")
             elif isinstance(value, float):

@@ -106,7 +106,7 @@ def test_a_fast_contact_while_armed_is_caught_at_the_speed_of_the_impact(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     """No trip latches and the valve is held wide open: the vehicle strikes the upper stop
-    while armed. The speed checked is the impact's (a reference stepped at 10 µs), not the
+    while armed. The speed checked is the impact's (a reference stepped at 20 µs), not the
     speed sampled at the first cycle in contact, which the stiff stop has already cut."""
     _no_trips(monkeypatch)
     scn = _scenario(8_000, 1.5, *ARMED)
@@ -120,7 +120,7 @@ def test_a_fast_contact_while_armed_is_caught_at_the_speed_of_the_impact(
     v_ref = 0.0
     while ref.state.height_m < h_stop and ref.t_s < 1.5:
         v_ref = ref.state.velocity_m_s
-        ref.advance(1e-5)
+        ref.advance(2e-5)
     assert v_checked == pytest.approx(v_ref, rel=0.05), (v_checked, v_ref)
 
 

@@ -20,13 +20,17 @@ from pathlib import Path
 
 import pytest
 
-from airspring_rt.app.scenario import load_scenario
+from airspring_rt.app.scenario import Action, Scenario, load_scenario
 from sim_plant.faults import CAN_ONLY, FAULTS
 from tests.conftest import ROOT
 from tests.random_timelines import (
+    LB_N,
     MENU,
     Outcome,
+    base_config,
+    describe,
     random_scenario,
+    reduce,
     run_scenario_checked,
     run_seed,
     run_seed_args,
@@ -154,3 +158,28 @@ def test_a_short_random_run_is_checked_through_can() -> None:
     the warm-up) is exercised without the slow marker."""
     _, inv = run_scenario_checked(random_scenario(10_001, "can", "ci"))
     assert inv.violations == []
+
+
+@pytest.mark.slow
+def test_a_violation_is_reduced_to_the_actions_it_needs() -> None:
+    """The benchmark's reduction: a blow no output can answer (5,000 lbf for 0.1 s on
+    8,000 lb, what the generator never draws) among unrelated actions is cut after the
+    violation and stripped to the arm and the blow."""
+    ms = 1_000_000
+    tl = (
+        Action(0, "mode", {"value": "type1"}, None), Action(0, "arm", {}, None),
+        Action(300 * ms, "step", {"value": 0.001}, None),
+        Action(500 * ms, "exciter_request", {}, None),
+        Action(700 * ms, "force_pulse", {"force": -5000 * LB_N, "duration": 0.1}, None),
+        Action(1200 * ms, "step", {"value": -0.001}, None),
+        Action(2000 * ms, "weight_rate", {"value": -100.0}, None),
+    )  # fmt: skip
+    scn = Scenario("reduce", base_config(), "direct", 8000 * LB_N, "at_height", 2.5, tl)
+    got = reduce(scn)
+    assert got is not None
+    small, (t, what) = got
+    assert "while armed" in what and 0.7 < t < 0.9
+    assert [a.do for a in small.timeline if a.do != "mode"] == ["arm", "force_pulse"]
+    assert small.duration_s < scn.duration_s
+    line = describe(small)
+    assert "force_pulse -5000 lbf" in line and "8000 lb at_height" in line
