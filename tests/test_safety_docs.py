@@ -66,3 +66,53 @@ def test_the_poisson_bound_is_the_textbook_one() -> None:
     assert abs(bench.poisson_upper(0, 1.0) - 2.9957) < 1e-3  # -ln(0.05)
     assert abs(bench.poisson_upper(1, 1.0) - 4.7439) < 1e-3
     assert abs(bench.poisson_upper(0, 2.0) - 1.4979) < 1e-3
+def test_every_row_has_operator_guidance_and_no_guidance_names_a_missing_row() -> None:
+    from airspring_rt.safety.guidance import INTERLOCK_GUIDANCE, PREARM_GUIDANCE
+
+    missing = [n for n in NAMES if n not in INTERLOCK_GUIDANCE]
+    assert not missing, f"rows without guidance in airspring_rt/safety/guidance.py: {missing}"
+    stray = sorted(set(INTERLOCK_GUIDANCE) - set(NAMES))
+    assert not stray, f"guidance for rows that do not exist: {stray}"
+    assert not set(PREARM_GUIDANCE) & set(NAMES)
+    for name, g in {**INTERLOCK_GUIDANCE, **PREARM_GUIDANCE}.items():
+        assert len(g.meaning) > 40 and len(g.before_reset) > 40, name
+    old, _ = render()
+    section = old.split("<!-- BEGIN GENERATED: guidance -->")[1].split("<!-- END GENERATED")[0]
+    for name in NAMES:
+        assert f"| `{name}` |" in section, name
+
+
+def test_prearm_guidance_keys_are_the_prefixes_the_refusals_carry() -> None:
+    """Each non-row pre-arm refusal the code produces starts with a key of PREARM_GUIDANCE,
+    so the operator finds its entry by the refusal's first words."""
+    import dataclasses
+
+    from airspring_rt.app.config_loader import load_config
+    from airspring_rt.app.loopproc import realtime_blockers
+    from airspring_rt.app.rt import RealtimeStatus
+    from airspring_rt.safety.design import design_blockers
+    from airspring_rt.safety.guidance import PREARM_GUIDANCE
+    from airspring_rt.supervisor import TRANSITIONS
+    from tests.conftest import ROOT
+
+    cfg = load_config(ROOT / "config" / "langley.yaml")
+    rt = dataclasses.replace(cfg.daemon.realtime, require="sched_fifo,mlockall")
+    rt_cfg = dataclasses.replace(cfg, daemon=dataclasses.replace(cfg.daemon, realtime=rt))
+    weak = dataclasses.replace(cfg.supply, pressure_low_gauge_pa=1e5)  # below the upper stop
+    texts = [
+        *(t.refusal for t in TRANSITIONS.values() if t.refusal.startswith("in fault")),
+        *realtime_blockers(rt_cfg, RealtimeStatus()),
+        *design_blockers(dataclasses.replace(cfg, supply=weak)),
+    ]
+    assert any(t.startswith("real-time") for t in texts)
+    assert any(t.startswith("design") for t in texts)
+    for text in texts:
+        assert any(text.startswith(k) for k in PREARM_GUIDANCE), text
+
+
+def test_safety_md_names_no_issue_numbers() -> None:
+    import re
+
+    old, _ = render()
+    assert not re.search(r"\bissues?\s*#?\d", old, re.I), "docs/SAFETY.md refers to an issue"
+    assert "final report" not in old.lower()

@@ -12,6 +12,7 @@ from airspring_rt.commands import CommandBounds
 from airspring_rt.config import StandConfig
 from airspring_rt.safety.actions import BASE_REACTION, CONTEXT_RULES, Action
 from airspring_rt.safety.design import design_checks
+from airspring_rt.safety.guidance import INTERLOCK_GUIDANCE, PREARM_GUIDANCE
 from airspring_rt.safety.params import SafetyParams
 from airspring_rt.safety.table import build_table
 
@@ -86,8 +87,32 @@ def design_table(cfg: StandConfig) -> str:
     return "\n".join(rows)
 
 
+def guidance_table(cfg: StandConfig) -> str:
+    """Per trip: what it means and what to check before the reset; then the pre-arm refusals
+    that are not rows. A row without guidance is an error (the test says which)."""
+    p = SafetyParams.from_config(cfg)
+    rows = [
+        "| trip | action | clear | what it means | before `airspringctl reset` |",
+        "|---|---|---|---|---|",
+    ]
+    for il in build_table(p):
+        g = INTERLOCK_GUIDANCE.get(il.name)
+        if g is None:
+            raise ValueError(f"airspring_rt/safety/guidance.py has no entry for {il.name!r}")
+        before = g.before_reset if il.action.latches else f"(does not latch) {g.before_reset}"
+        rows.append(
+            f"| `{il.name}` | {il.action.label} | {il.clear.value} | {_esc(g.meaning)} | "
+            f"{_esc(before)} |"
+        )
+    rows += ["", "| refusal starting with | what it means | what to do |", "|---|---|---|"]
+    for prefix, g in PREARM_GUIDANCE.items():
+        rows.append(f"| `{prefix}` | {_esc(g.meaning)} | {_esc(g.before_reset)} |")
+    return "\n".join(rows)
+
+
 def generated_blocks(cfg: StandConfig) -> dict[str, str]:
     return {
+        "guidance": guidance_table(cfg),
         "interlocks": interlock_table(cfg),
         "reactions": reaction_table(cfg),
         "context": context_table(),
