@@ -108,13 +108,24 @@ spring_pressure ABSOLUTE_PRESSURE (0x8)               ``pressure_gauge_pa`` fini
 supply_pressure DIFFERENTIAL_PRESSURE (0x10)          ``supply_pressure_gauge_pa`` finite
 valve_node      MOTOR_OUTPUTS (0x8000)                ``valve_position`` finite (valve ECU answers)
 io_node         PROXIMITY (0x4000000)                 ``io_errors`` == 0 (E-stop, zone, bleed node)
-height_control  Z_ALTITUDE_CONTROL (0x2000)           reports fresh and state ≠ fault; enabled when
-                                                      armed in type0/type1
-interlocks      GEOFENCE (0x100000)                   ``faults`` empty (no trip active)
+height_control  Z_ALTITUDE_CONTROL (0x2000)           reports fresh, state ≠ fault, no I/O fault;
+                                                      enabled when armed in type0/type1
+travel_fence    GEOFENCE (0x100000)                   no travel trip (see below)
+estimators      AHRS (0x200000)                       no gas-law / force-balance / leak trip
 recorder        LOGGING (0x1000000)                   present if the report has ``recording``;
                                                       enabled = ``recording``; ``recorder_ok``
 prearm          MAV_SYS_STATUS_PREARM_CHECK           ``ready_to_arm`` true, or armed
 =============== ===================================== ==============================================
+
+Besides, each active trip (the report's ``trips``; ``faults`` when it has none) marks
+the subsystem it concerns unhealthy (:data:`TRIP_SUBSYSTEMS`): ``travel_limit``,
+``exciter_window`` and ``bleed_capacity`` the travel fence (GEOFENCE, the only "fence
+breach"); ``overpressure``, ``pressure_sensor``, ``pressure_switch`` the spring pressure;
+``supply_pressure_low`` the supply; ``height_sensor`` the height sensor; ``estop``, the valve
+rows and the bleed, isolation and exciter feedback rows the outputs (MOTOR_OUTPUTS);
+``personnel_zone`` the I/O node (PROXIMITY: the zone's door / light curtain); ``gas_balance``,
+``force_balance``, ``leak`` the estimators (AHRS); ``node_lost``, ``bus_integrity``,
+``loop_overrun`` height control; ``weight_change`` none (no part is at fault).
 
 A report may override any of these with ``sensors_present`` / ``sensors_enabled`` /
 ``sensors_healthy`` mappings from the names above to bools.
@@ -215,6 +226,7 @@ __all__ = [
     "SIM_FAULT_NAMES",
     "SIM_INPUT_NAMES",
     "SYS_STATUS_BITS",
+    "TRIP_SUBSYSTEMS",
     "Inbound",
     "InboundKind",
     "MavlinkClient",
@@ -419,9 +431,40 @@ SYS_STATUS_BITS: Final[Mapping[str, int]] = {
     "valve_node": mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS,
     "io_node": mavlink.MAV_SYS_STATUS_SENSOR_PROXIMITY,
     "height_control": mavlink.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL,
-    "interlocks": mavlink.MAV_SYS_STATUS_GEOFENCE,
+    "travel_fence": mavlink.MAV_SYS_STATUS_GEOFENCE,
+    "estimators": mavlink.MAV_SYS_STATUS_AHRS,
     "recorder": mavlink.MAV_SYS_STATUS_LOGGING,
     "prearm": mavlink.MAV_SYS_STATUS_PREARM_CHECK,
+}
+
+#: active trip -> the SYS_STATUS subsystem it marks unhealthy (None: a warning about no part:
+#: the stand is healthy). A ground station shows the part the trip concerns, and only the
+#: travel rows show as a fence breach. Every interlock row is listed (a test checks it); a
+#: fault that is not a row (an I/O write failure) marks ``height_control``.
+TRIP_SUBSYSTEMS: Final[Mapping[str, str | None]] = {
+    "estop": "valve_node",  # the chain has removed the outputs' power
+    "personnel_zone": "io_node",  # the zone's door / light-curtain input
+    "overpressure": "spring_pressure",
+    "travel_limit": "travel_fence",
+    "exciter_window": "travel_fence",
+    "height_sensor": "height_sensor",
+    "pressure_sensor": "spring_pressure",
+    "gas_balance": "estimators",
+    "force_balance": "estimators",
+    "node_lost": "height_control",  # a node's watchdog vents: no control
+    "bus_integrity": "height_control",  # no frame can be trusted: no control
+    "valve_feedback": "valve_node",
+    "valve_fault": "valve_node",
+    "bleed_feedback": "valve_node",
+    "isolation_feedback": "valve_node",
+    "exciter_feedback": "valve_node",
+    "leak": "estimators",  # the gas observer's unexplained outflow
+    "valve_no_effect": "valve_node",
+    "weight_change": None,  # a weight the loop holds: no part at fault
+    "bleed_capacity": "travel_fence",  # the vehicle is about to leave the exciter window
+    "supply_pressure_low": "supply_pressure",
+    "loop_overrun": "height_control",
+    "pressure_switch": "spring_pressure",
 }
 
 #: NAMED_VALUE_FLOAT name (≤ 10 chars) -> (report key, scale). "mode" is computed.
@@ -453,6 +496,16 @@ _BUCKETS_MAX: Final = 1024  # per-address rate buckets kept (the rest share one)
 _TS_PER_S: Final = 100_000  # signing timestamp units (10 µs) per second
 _SIGNING_EPOCH_S: Final = 1420070400  # 2015-01-01, the MAVLink signing epoch
 _FLOAT32 = struct.Struct("<f")
+
+
+def _names(value: object) -> tuple[str, ...]:
+    """A report's ``faults`` / ``trips`` as names; a lone string is one name, anything not
+    iterable none (a malformed report must not stop the telemetry)."""
+    if isinstance(value, str):
+        return (value,)
+    if isinstance(value, Iterable):
+        return tuple(str(v) for v in value)
+    return ()
 
 
 def _f32(x: float) -> float:
@@ -1499,7 +1552,11 @@ class MavlinkComponent:
         state = self._state()
         armed = not stale and state == "armed"
         mode = str(self._r("mode", ""))
-        faults = self._r("faults", ())
+        all_faults = _names(self._r("faults", ()))
+        raw_trips = self._r("trips", None)
+        trips = all_faults if raw_trips is None else _names(raw_trips)
+        faults = tuple(f for f in all_faults if f not in trips)  # not rows: I/O failures
+        tripped = {TRIP_SUBSYSTEMS.get(t, "height_control") for t in trips}
         recording = self._r("recording")
         io_errors = self._num("io_errors")
         present = {n: True for n in SYS_STATUS_BITS}
@@ -1513,11 +1570,15 @@ class MavlinkComponent:
             "supply_pressure": math.isfinite(self._num("supply_pressure_gauge_pa")),
             "valve_node": math.isfinite(self._num("valve_position")),
             "io_node": not io_errors > 0,  # unknown (NaN) counts as healthy
-            "height_control": not stale and state != "fault",
-            "interlocks": not faults,
+            "height_control": not stale and state != "fault" and not faults,
+            "travel_fence": True,
+            "estimators": True,
             "recorder": bool(self._r("recorder_ok", True)),
             "prearm": armed or bool(self._r("ready_to_arm", False)),
         }
+        for n in tripped:
+            if n is not None:
+                healthy[n] = False
         if stale:
             healthy = {n: False for n in healthy}
         for table, key in (

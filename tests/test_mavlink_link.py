@@ -36,6 +36,7 @@ from drivers.mavlink_link import (
     MAV_CMD_STAND_WEIGHT_RATE,
     NAMED_VALUES,
     SYS_STATUS_BITS,
+    TRIP_SUBSYSTEMS,
     Inbound,
     InboundKind,
     MavlinkClient,
@@ -831,6 +832,54 @@ def test_heartbeat_rate_and_stale_report() -> None:
         clock.t += 3_000_000_000  # the loop stopped reporting
         comp.poll()
         assert peer.wait("HEARTBEAT").system_status == mavlink.MAV_STATE_CRITICAL
+    finally:
+        peer.close()
+        comp.close()
+
+
+def test_every_trip_marks_the_part_it_concerns_and_only_travel_is_a_fence_breach() -> None:
+    """SYS_STATUS health per trip: a ground station (QGC's health list, MAVProxy's "fence
+    breach" on GEOFENCE) shows the part a trip concerns, not a geofence for every interlock."""
+    from airspring_rt.safety.table import NAMES
+
+    assert set(TRIP_SUBSYSTEMS) == set(NAMES)
+    assert all(v is None or v in SYS_STATUS_BITS for v in TRIP_SUBSYSTEMS.values())
+    fence = {n for n, v in TRIP_SUBSYSTEMS.items() if v == "travel_fence"}
+    assert fence == {"travel_limit", "exciter_window", "bleed_capacity"}
+    clock = FakeClock()
+    comp = _component(clock=clock)
+    peer = RawPeer(comp.address[1])
+    base = {"state": "armed", "mode": Mode.TYPE1, "height_m": 0.0, "pressure_gauge_pa": 1e5,
+            "supply_pressure_gauge_pa": 2e6, "valve_position": 0.0, "io_errors": 0}  # fmt: skip
+    try:
+        comp.publish({**base, "faults": (), "trips": ()})
+        clean = comp.sensor_flags()
+        for name in NAMES:
+            comp.publish({**base, "faults": (name,), "trips": (name,)})
+            flags = comp.sensor_flags()
+            sick = {n for n, (_, _, h) in flags.items() if not h and clean[n][2]}
+            want = TRIP_SUBSYSTEMS[name]
+            assert sick == (set() if want is None else {want}), name
+            assert flags["travel_fence"][2] == (name not in fence), name
+        # the bits on the wire: overpressure clears ABSOLUTE_PRESSURE's health, not GEOFENCE's
+        peer.send(peer.mav.heartbeat_encode(6, 8, 0, 0, 0))
+        _poll_until(comp, lambda: comp.stats()["peers"] == 1)
+        clock.t += 2_000_000_000
+        comp.publish({**base, "faults": ("overpressure",), "trips": ("overpressure",)})
+        ss = peer.wait("SYS_STATUS")
+        while ss.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE:
+            ss = peer.wait("SYS_STATUS")  # the one sent before this report
+        assert ss.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_GEOFENCE
+        assert ss.onboard_control_sensors_present & mavlink.MAV_SYS_STATUS_GEOFENCE
+        # a fault that is no row (an I/O write failure) marks height control, not the fence
+        comp.publish({**base, "state": "armed", "faults": ("io.write: OSError: x",), "trips": ()})
+        flags = comp.sensor_flags()
+        assert not flags["height_control"][2] and flags["travel_fence"][2]
+        # malformed: a lone name is one trip, a non-iterable none; the telemetry goes on
+        comp.publish({**base, "faults": "travel_limit", "trips": "travel_limit"})
+        assert not comp.sensor_flags()["travel_fence"][2]
+        comp.publish({**base, "faults": 5, "trips": None})
+        assert comp.sensor_flags()["travel_fence"][2]
     finally:
         peer.close()
         comp.close()
