@@ -66,6 +66,8 @@ def test_the_poisson_bound_is_the_textbook_one() -> None:
     assert abs(bench.poisson_upper(0, 1.0) - 2.9957) < 1e-3  # -ln(0.05)
     assert abs(bench.poisson_upper(1, 1.0) - 4.7439) < 1e-3
     assert abs(bench.poisson_upper(0, 2.0) - 1.4979) < 1e-3
+
+
 def test_every_row_has_operator_guidance_and_no_guidance_names_a_missing_row() -> None:
     from airspring_rt.safety.guidance import INTERLOCK_GUIDANCE, PREARM_GUIDANCE
 
