@@ -62,6 +62,10 @@ id     name                           params                                    
 31009  STAND_STATUS                   none; read-only: the status as JSON in one   STATUS
                                       chunked STATUSTEXT ("STATUS {...}", DEBUG) to
                                       the asker, then ACCEPTED (signed or not)
+31010  STAND_PROGRAMME                p1: 1 start / 0 abort / 2 input (answer to    PROGRAMME
+                                      its prompt, SI, in p3); p2: index in
+                                      PROGRAMME_NAMES; p3..p7 the programme's
+                                      arguments (airspring_rt.app.programme_host)
 512    MAV_CMD_REQUEST_MESSAGE        p1: 0 HEARTBEAT, 1 SYS_STATUS, 148 AUTOPILOT_VERSION (link)
 520    MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES                                       (link)
 other  anything else                  → COMMAND_ACK UNSUPPORTED at once (e.g. MAVProxy's 410)
@@ -212,6 +216,7 @@ from airspring_rt.errors import AirspringError
 __all__ = [
     "CUSTOM_MODES",
     "MAV_CMD_STAND_EXCITER",
+    "MAV_CMD_STAND_PROGRAMME",
     "MAV_CMD_STAND_RECORD",
     "MAV_CMD_STAND_RESET",
     "MAV_CMD_STAND_SEAL",
@@ -223,6 +228,7 @@ __all__ = [
     "MAV_CMD_STAND_WEIGHT_RATE",
     "MODE_NUMBERS",
     "NAMED_VALUES",
+    "PROGRAMME_NAMES",
     "SIM_FAULT_NAMES",
     "SIM_INPUT_NAMES",
     "SYS_STATUS_BITS",
@@ -268,6 +274,16 @@ MAV_CMD_STAND_SIM_INPUT: Final = 31008
 #: DEBUG, text ``STATUS {...}``, to the asking peer only) and then COMMAND_ACK ACCEPTED.
 MAV_CMD_STAND_STATUS: Final = 31009
 STATUS_PREFIX: Final = "STATUS "
+#: A commissioning programme run by the daemon's I/O process (p1 action, p2 name index, p3..p7
+#: its arguments; the daemon's programme host checks and bounds them).
+MAV_CMD_STAND_PROGRAMME: Final = 31010
+#: Programme names, in the order of STAND_PROGRAMME's p2 (airspring_rt.app.programme_host.BUILDERS;
+#: tests/test_programme_host.py checks that the two agree).
+PROGRAMME_NAMES: Final = (
+    "sealed_bounce", "bleed_nozzle", "valve_gain", "area_slope", "effective_area",
+    "step_type0", "step_type1", "square_step",
+)  # fmt: skip
+PROGRAMME_ACTIONS: Final = {0.0: "abort", 1.0: "start", 2.0: "input"}
 #: Fault names of the simulator, in the order of STAND_SIM_FAULT's p1 (sim_plant.faults.FAULTS;
 #: tests/test_mavlink_link.py checks that the two agree).
 SIM_FAULT_NAMES: Final = (
@@ -310,6 +326,7 @@ class InboundKind(enum.StrEnum):
     SIM_FAULT = "sim_fault"
     SIM_INPUT = "sim_input"
     STATUS = "status"
+    PROGRAMME = "programme"
 
 
 _CYCLE_KINDS: Final = frozenset(
@@ -322,6 +339,7 @@ _CYCLE_KINDS: Final = frozenset(
         InboundKind.SIM_FAULT,
         InboundKind.SIM_INPUT,
         InboundKind.STATUS,
+        InboundKind.PROGRAMME,
     )
 )
 
@@ -396,6 +414,15 @@ def _sim_input(p: Sequence[float]) -> _Mapped | str:
     return (InboundKind.SIM_INPUT, p[1], None)
 
 
+def _programme(p: Sequence[float]) -> _Mapped | str:
+    if p[0] not in PROGRAMME_ACTIONS:
+        return "programme: p1 must be 1 (start), 0 (abort) or 2 (input)"
+    i = p[1]
+    if p[0] == 1.0 and not (i == int(i) and 0 <= int(i) < len(PROGRAMME_NAMES)):
+        return f"programme: p2 must index PROGRAMME_NAMES (0..{len(PROGRAMME_NAMES) - 1})"
+    return (InboundKind.PROGRAMME, p[0], None)
+
+
 # command id -> params (p1..p7) -> mapped request, or a reason to refuse it at once
 _COMMANDS: Final[Mapping[int, Callable[[Sequence[float]], _Mapped | str]]] = {
     mavlink.MAV_CMD_COMPONENT_ARM_DISARM: lambda p: _flag(
@@ -415,6 +442,7 @@ _COMMANDS: Final[Mapping[int, Callable[[Sequence[float]], _Mapped | str]]] = {
     MAV_CMD_STAND_WEIGHT_RATE: lambda p: _finite(InboundKind.WEIGHT_RATE, p[0], "weight rate"),
     MAV_CMD_STAND_SIM_FAULT: _sim_fault,
     MAV_CMD_STAND_SIM_INPUT: _sim_input,
+    MAV_CMD_STAND_PROGRAMME: _programme,
 }
 
 
@@ -1939,6 +1967,15 @@ class MavlinkClient:
         return self.command(
             MAV_CMD_STAND_SIM_INPUT, [SIM_INPUT_NAMES.index(name), 1 if good else 0]
         )
+
+    def programme(
+        self, action: str, name: str = "", args: Sequence[float] = ()
+    ) -> tuple[bool, int, str]:
+        """Start (``name`` in :data:`PROGRAMME_NAMES`, up to five arguments), abort, or answer
+        (``input``, the value in ``args[0]``) the daemon's commissioning programme."""
+        code = {v: k for k, v in PROGRAMME_ACTIONS.items()}[action]
+        idx = PROGRAMME_NAMES.index(name) if action == "start" else 0
+        return self.command(MAV_CMD_STAND_PROGRAMME, [code, idx, *list(args)[:5]])
 
     def weight_rate(self, rate_n_s: float) -> tuple[bool, int, str]:
         return self.command(MAV_CMD_STAND_WEIGHT_RATE, [rate_n_s])

@@ -250,6 +250,14 @@ def format_status(st: dict[str, Any], d: Display) -> str:
         add(f"last min   {lm.get('missed_periods', 0)} missed periods, worst gap "
             f"{lm.get('worst_gap_ms', 0):.1f} ms, p99 lateness {lm.get('late_p99_us', 0):.0f} us, "
             f"p99 execution {lm.get('exec_p99_us', 0):.0f} us (uncapped)")  # fmt: skip
+    if "programme" in st:
+        add(f"programme  {programme_line(st['programme'])}")
+        res = (st["programme"] or {}).get("result")
+        if res:
+            vals = ", ".join(f"{k} {v['value']:.6g} ± {v['u95']:.2g} {v['unit']}"
+                             for k, v in (res.get("fits") or {}).items())  # fmt: skip
+            add(f"last run   {res.get('programme')} {res.get('status')} ({res.get('state')})"
+                f"{': ' + vals if vals else ''}")  # fmt: skip
     rec = st.get("recording")
     add(f"recording  {'n/a' if rec is None else ('on' if rec else 'paused')}")
     for msg in st.get("messages", [])[-5:]:
@@ -375,14 +383,15 @@ def _bounded(text: str, lo: float, hi: float, what: str, *, integer: bool = Fals
 
 def cmd_step(args: argparse.Namespace) -> int:
     """One step, or a square wave of steps for identification (figure 10). The square wave
-    is timed against absolute deadlines on the monotonic clock (no drift from sleeps), shows
-    each half-period and stops cleanly (back to the start) on Ctrl-C."""
+    is a programme the daemon runs (``square_step``, :mod:`airspring_rt.app.programme_host`):
+    its edges fall on the loop's report clock, not the client's; ``--follow`` shows its
+    progress until it ends (Ctrl-C aborts it: the set-point goes back where it started)."""
     d = _display(args, _cfg(args))
     size = quantity(args.size, "m", "step", d)
     period = cycles = None
     if args.square is not None:
         period = _bounded(args.square, *SQUARE_PERIOD_S, "step --square (period, s)")
-        cycles = int(_bounded(str(args.cycles), *SQUARE_CYCLES, "step --cycles", integer=True))
+        cycles = int(_bounded(str(args.cycles or 3), *SQUARE_CYCLES, "step --cycles", integer=True))
     elif args.cycles is not None:
         raise BadInputError("step --cycles: only with --square PERIOD_S")
     c = _client(args)
@@ -391,28 +400,49 @@ def cmd_step(args: argparse.Namespace) -> int:
         ok, _, reason = c.step(size)
         return _result(ok, reason, f"step {label}")
     assert cycles is not None
-    half = period / 2.0
-    t0 = time.monotonic()
-    level = 0  # steps taken minus steps undone
+    ok, _, reason = c.programme("start", "square_step", [period, cycles, size])
+    what = f"square wave {label}, {cycles} cycles of {period:g} s"
+    if not ok or not args.follow:
+        code = _result(ok, reason, what)
+        if ok:
+            print("progress: `airspringctl status` (programme line); stop: "
+                  "`airspringctl commission abort`")  # fmt: skip
+        return code
+    print(f"{what}: started; Ctrl-C aborts it", flush=True)
+    return follow_programme(c, "square_step")
+
+
+def programme_line(pg: dict[str, Any] | None) -> str:
+    """The status's programme entry in one line."""
+    if not pg or pg.get("programme") is None:
+        return "idle"
+    text = f"{pg['programme']} {pg.get('status')}"
+    if pg.get("status") == "running":
+        text += f" {100 * float(pg.get('progress') or 0):.0f} %: {pg.get('phase')}"
+        if pg.get("prompt"):
+            text += f"; ASKS: {pg['prompt']} (`airspringctl commission input VALUE`)"
+    elif pg.get("reason"):
+        text += f": {pg['reason']}"
+    return text
+
+
+def follow_programme(c: Any, name: str, interval_s: float = 1.0) -> int:
+    """Print the programme's progress until it ends; Ctrl-C aborts it. 0 done, 1 otherwise."""
+    shown = ""
     try:
-        for k in range(cycles * 2):  # up by size, back down: a square wave about the start
-            deadline = t0 + k * half
-            time.sleep(max(0.0, deadline - time.monotonic()))
-            ok, _, reason = c.step(size if k % 2 == 0 else -size)
-            if not ok:
-                return _result(ok, reason, f"square wave, step {k + 1} of {cycles * 2}")
-            level += 1 if k % 2 == 0 else -1
-            late_ms = (time.monotonic() - deadline) * 1e3
-            print(f"square wave: step {k + 1}/{cycles * 2} "
-                  f"{'up' if k % 2 == 0 else 'down'} at t={time.monotonic() - t0:.3f} s "
-                  f"({late_ms:.1f} ms after its deadline)", flush=True)  # fmt: skip
-        time.sleep(max(0.0, t0 + cycles * period - time.monotonic()))
+        while True:
+            pg = _full_status(c).get("programme") or {}
+            line = programme_line(pg)
+            if line != shown:
+                print(f"{time.strftime('%H:%M:%S')} {line}", flush=True)
+                shown = line
+            if pg.get("programme") == name and pg.get("status") in ("done", "aborted", "refused"):
+                return EXIT_OK if pg.get("status") == "done" else EXIT_REFUSED
+            time.sleep(interval_s)
     except KeyboardInterrupt:
-        if level:
-            c.step(-size * level)
-        print("square wave: stopped by Ctrl-C; height command back where it started")
-        return EXIT_OK
-    return _result(True, "", f"square wave {label}, {cycles} cycles of {period:g} s")
+        ok, _, reason = c.programme("abort")
+        print(f"{name}: Ctrl-C: abort {'sent' if ok else 'refused: ' + reason}")
+        return EXIT_REFUSED
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
@@ -540,6 +570,7 @@ def add_parsers(sub: Any, common: Any) -> None:
     p.add_argument("size", help="e.g. '0.1 in'")
     p.add_argument("--square", default=None, help="period of a square wave, seconds (0.5..600)")
     p.add_argument("--cycles", default=None, help="square-wave cycles (1..100, default 3)")
+    p.add_argument("--follow", action="store_true", help="with --square: show progress to the end")
     p.set_defaults(func=cmd_step)
     p = sub.add_parser("exciter", help="request | release the exciter permission")
     common(p)

@@ -54,6 +54,7 @@ from airspring_rt.app.lockstep import (
 from airspring_rt.app.logs import configure_logging
 from airspring_rt.app.loophealth import LoopHealth, cannot_hold_period, overrun_advice
 from airspring_rt.app.loopproc import LoopSpec, build_cycle
+from airspring_rt.app.programme_host import ProgrammeHost
 from airspring_rt.app.resolved import resolved_values, source_chain
 from airspring_rt.app.rt import RealtimeStatus
 from airspring_rt.app.sdnotify import SdNotifier
@@ -63,6 +64,8 @@ from airspring_rt.config import StandConfig
 from airspring_rt.cycle import CycleReport
 from airspring_rt.errors import AirspringError, ConfigError
 from drivers.mavlink_link import (
+    PROGRAMME_ACTIONS,
+    PROGRAMME_NAMES,
     SIM_FAULT_NAMES,
     SIM_INPUT_NAMES,
     STATUS_PREFIX,
@@ -195,6 +198,14 @@ class Daemon:
         self._health_at_ns = 0
         self.desk = StatusDesk()
         self.live = self._build_live_view(live_port) if live_port is not None else None
+        # commissioning programmes (airspring_rt.app.programme_host): fed every report
+        self.programmes = ProgrammeHost(
+            lambda: self.cfg,
+            lambda cmd: self._send_to_loop("cmd", cmd),
+            lambda: (record_dir or Path(cfg.daemon.record.directory)) / "programmes",
+            log,
+        )
+        self.subscribe(self.programmes.on_report)
 
     def subscribe(self, fn: ReportSubscriber) -> None:
         """``fn(report, late_ns)`` for every cycle report the I/O process receives, in order
@@ -478,7 +489,8 @@ class Daemon:
             if ev.kind == "trip" and ev.name == "loop_overrun":
                 self._explain_overrun(r.t_ns, ev.detail)
         for res in r.results:
-            inb = self._pending.pop(res.command.seq, None)
+            prog = res.command.source.startswith("programme:")  # its own seq: not acked here
+            inb = None if prog else self._pending.pop(res.command.seq, None)
             if inb is not None:
                 self.mav.ack(inb, res.accepted, res.reason)
             if res.command.source == "reload":
@@ -673,6 +685,7 @@ class Daemon:
             design_window_m=self.cfg.limits.exciter_travel_m,
             design_height_m=self.cfg.spring.design_height_m,
         )
+        status["programme"] = self.programmes.status()
         return STATUS_PREFIX + json.dumps(status, separators=(",", ":"), default=str)
 
     def _inbound(self, inb: Inbound) -> None:
@@ -682,6 +695,16 @@ class Daemon:
             return
         if inb.kind in (InboundKind.SIM_FAULT, InboundKind.SIM_INPUT):
             self._sim_request(inb)
+            return
+        if inb.kind is InboundKind.PROGRAMME:
+            action = PROGRAMME_ACTIONS[inb.value]
+            p = inb.params
+            args = p[2:7] if action != "input" else p[2:3]
+            name = PROGRAMME_NAMES[int(p[1])] if action == "start" else ""
+            ok, why = self.programmes.request(action, name, args)
+            self.mav.ack(inb, ok, why)
+            self._log_event(r_t(self._last), "programme", name or action, why,
+                            "info" if ok else "warning")  # fmt: skip
             return
         if inb.kind in (InboundKind.RECORD_START, InboundKind.RECORD_STOP):
             if self.recorder is None:

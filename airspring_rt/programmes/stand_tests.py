@@ -17,6 +17,8 @@ itself, so a programme is cheap enough to run inside the loop's process.
   gives the valve's capacity relative to K_N; small set-point steps give the positioner's lag
   from the commanded and measured stem positions.
 * :class:`StepResponse` (figure 10): a 0.1 in step of the set-point in type 0 or type 1.
+* :class:`SquareStep` (figure 10, ``airspringctl step --square``): a square wave of the
+  set-point about where it was, its edges timed on the reports' clock ``t_ns``.
 
 Open-loop valve openings are not used: every test runs under the stand's own controller
 or with the spring sealed or venting, so no programme can command more air than the loop
@@ -25,7 +27,9 @@ could, and each ends back in the mode it started from.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
+from typing import Any
 
 from airspring_rt.commands import CommandKind, Mode
 from airspring_rt.config import IN_M, LB_N, StandConfig
@@ -37,6 +41,7 @@ __all__ = [
     "EffectiveArea",
     "EffectiveAreaDrain",
     "SealedBounce",
+    "SquareStep",
     "StepResponse",
     "ValveGain",
 ]
@@ -371,3 +376,79 @@ class StepResponse(Programme):
         self.progress = 0.9
         yield self.set_height(0.0)
         yield from self.wait(3.0)
+
+
+#: ``step --square`` bounds: period (figure 10 used 10 s) and number of cycles.
+SQUARE_PERIOD_S = (0.5, 600.0)
+SQUARE_CYCLES = (1, 100)
+#: The response is recorded for at most this long (≈ 2.5 M samples at 4 ms); the edges always.
+SQUARE_RECORD_MAX_S = 10_000.0
+
+
+class SquareStep(Programme):
+    """A square wave of the set-point: ``cycles`` periods of ``period_s``, up by ``size_m``
+    from where the set-point stood, back down, … ending where it started. Edges fall on the
+    first report at or after t_0 + k·period/2 (the loop's own clock, so no drift whatever the
+    I/O side's latency); :attr:`edges_t_s` holds the report time of the cycle that applied
+    each one. The size is bounded by the cycle's command bounds like an operator's step (a
+    refusal aborts the programme, back to the start)."""
+
+    name = "square_step"
+    title = "Square-wave step identification (figure 10)"
+
+    def __init__(self, cfg: StandConfig, period_s: float, cycles: int, size_m: float) -> None:
+        super().__init__(cfg)
+        self.period_s = float(period_s)
+        self.cycles = cycles
+        self.size_m = float(size_m)
+        self.edges_t_s: list[float] = []
+
+    def check_inputs(self) -> list[str]:
+        why = []
+        lo, hi = SQUARE_PERIOD_S
+        if not (math.isfinite(self.period_s) and lo <= self.period_s <= hi):
+            why.append(f"period {self.period_s:g} s outside {lo:g} .. {hi:g} s")
+        if self.period_s < 4 * self.cfg.control.period_ns * 1e-9:
+            why.append("the period must span at least 4 control cycles")
+        clo, chi = SQUARE_CYCLES
+        if not clo <= self.cycles <= chi:
+            why.append(f"cycles {self.cycles} outside {clo} .. {chi}")
+        if not (math.isfinite(self.size_m) and self.size_m != 0.0):
+            why.append("the step size must be finite and not zero")
+        return why
+
+    def script(self) -> Script:
+        half = self.period_s / 2.0
+        base = self._orig_target_m
+        t0 = self.t_s
+        n = 2 * self.cycles
+        tr = self.start_recording("square", period_s=self.period_s, size_m=self.size_m)
+        for k in range(n):
+            t_edge = t0 + k * half
+            while self.t_s < t_edge - 1e-9:
+                yield []
+            self.phase = f"edge {k + 1}/{n} {'up' if k % 2 == 0 else 'down'}"
+            step = self.set_height(base + self.size_m if k % 2 == 0 else base)
+            yield step
+            yield from self.until(
+                lambda r, seq=step[0].seq: any(
+                    x.command.seq == seq and x.command.source == self.source for x in r.results
+                ),
+                1.0,
+                "the loop to apply the edge",
+            )
+            self.edges_t_s.append(self.t_s)  # the report of the cycle that applied it
+            self.progress = (k + 1) / (n + 1)
+            if self.t_s - t0 > SQUARE_RECORD_MAX_S and self._recording is tr:
+                self.stop_recording()
+                self.notes.append(f"response recorded for the first {SQUARE_RECORD_MAX_S:g} s")
+        yield from self.wait(max(0.0, t0 + n * half - self.t_s))
+        self.stop_recording()
+
+    def summary(self) -> dict[str, Any]:
+        out = super().summary()
+        out["edges_t_s"] = list(self.edges_t_s)
+        out["half_periods_s"] = [
+            b - a for a, b in zip(self.edges_t_s[:-1], self.edges_t_s[1:], strict=True)
+        ]
+        return out

@@ -1,0 +1,184 @@
+"""Commissioning programmes run by the daemon (issue 13, live part; issue 12 item 8): the real
+``airspringctl`` against a real ``airspringd`` on the embedded simulator in real time (whose
+true plant equals its config), one daemon for the module."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from airspring_rt import physics as ph
+from airspring_rt.app.config_loader import load_config
+from airspring_rt.app.programme_host import BUILDERS, build_programme
+from drivers.mavlink_link import PROGRAMME_NAMES
+from tests.conftest import ROOT
+
+BIN = Path(sys.executable).parent
+SIM = ROOT / "config" / "sim.yaml"
+LB_N = 4.4482216152605
+
+
+def test_names_agree_and_bad_arguments_are_refused() -> None:
+    assert tuple(BUILDERS) == PROGRAMME_NAMES
+    cfg = load_config(SIM)
+    for name, args, says in [
+        ("sealed_bounce", [0, 0, math.nan], "finite"),
+        ("sealed_bounce", [0, 0, 0.1], "decay 0.1 s outside"),
+        ("square_step", [1.0, 1.5, 0.001], "not a whole number"),
+        ("nonesuch", [], "unknown programme"),
+    ]:
+        got = build_programme(cfg, name, args)
+        assert isinstance(got, str) and says in got, got
+    sq = build_programme(cfg, "square_step", [0.0, 3, 0.001])
+    assert not isinstance(sq, str) and any("period 0 s" in w for w in sq.check_inputs())
+    sq = build_programme(cfg, "square_step", [1.0, -1, 0.001])
+    assert not isinstance(sq, str) and any("cycles -1" in w for w in sq.check_inputs())
+
+
+class _Daemon:
+    def __init__(self, tmp: Path) -> None:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("127.0.0.1", 0))
+            self.port = int(s.getsockname()[1])
+        self.config = tmp / "stand.yaml"
+        self.config.write_text(
+            f'base: {SIM}\ndaemon:\n  mavlink:\n    address: "127.0.0.1:{self.port}"\n'
+        )
+        self.tmp = tmp
+        self.runs = tmp / "runs"
+        self.log = tmp / "airspringd.log"
+        with self.log.open("w") as log:
+            self.proc = subprocess.Popen(
+                [str(BIN / "airspringd"), "--config", str(self.config),
+                 "--record-dir", str(self.runs)],
+                stdout=subprocess.DEVNULL, stderr=log, text=True, cwd=tmp,
+            )  # fmt: skip
+
+    def ctl(self, *args: str, timeout: float = 60) -> subprocess.CompletedProcess[str]:
+        e = {**os.environ, "AIRSPRING_CONFIG": str(self.config)}
+        return subprocess.run(
+            [str(BIN / "airspringctl"), *args, "--timeout", "10"], capture_output=True,
+            text=True, timeout=timeout, check=False, env=e, cwd=self.tmp,
+        )  # fmt: skip
+
+    def status(self) -> dict[str, object]:
+        r = self.ctl("status", "--json")
+        assert r.returncode == 0, r.stderr
+        out: dict[str, object] = json.loads(r.stdout)
+        return out
+
+    def armed(self) -> None:
+        if self.status()["state"] != "armed":
+            r = self.ctl("arm")
+            assert r.returncode == 0, r.stderr
+        time.sleep(4.0)  # the start slew to H and a settle
+
+
+@pytest.fixture(scope="module")
+def daemon(tmp_path_factory: pytest.TempPathFactory) -> Iterator[_Daemon]:
+    d = _Daemon(tmp_path_factory.mktemp("programmes"))
+    deadline = time.monotonic() + 60
+    while True:
+        assert d.proc.poll() is None, d.log.read_text()[-2000:]
+        if d.ctl("status", "--json").returncode == 0:
+            break
+        assert time.monotonic() < deadline, "airspringd did not answer"
+        time.sleep(0.5)
+    yield d
+    d.proc.send_signal(signal.SIGTERM)
+    try:
+        d.proc.wait(timeout=15)
+    except subprocess.TimeoutExpired:
+        d.proc.kill()
+        d.proc.wait()
+
+
+def _summary(d: _Daemon, out: Path) -> dict[str, object]:
+    r = d.ctl("commission", "result", "--out", str(out))
+    assert r.returncode in (0, 1), r.stderr
+    s: dict[str, object] = json.loads((out / "summary.json").read_text())
+    return s
+
+
+def test_refused_while_disarmed_with_the_reason(daemon: _Daemon) -> None:
+    r = daemon.ctl("commission", "run", "bleed_nozzle", "--no-follow")
+    assert r.returncode == 1 and "not armed" in r.stderr, (r.stdout, r.stderr)
+
+
+def test_sealed_bounce_and_bleed_nozzle_on_the_daemon(daemon: _Daemon) -> None:
+    cfg = load_config(SIM)
+    daemon.armed()
+    out = daemon.tmp / "bounce"
+    r = daemon.ctl("commission", "run", "sealed_bounce", "--weight", "41500 lb",
+                   "--decay", "10 s", "--out", str(out), timeout=120)  # fmt: skip
+    assert r.returncode == 0, (r.stdout, r.stderr, daemon.log.read_text()[-3000:])
+    s = _summary(daemon, out)
+    fits = s["fits"]
+    assert isinstance(fits, dict)
+    f_n = fits["natural_frequency"]["value"]
+    f_cfg = ph.operating_point(cfg, 41_500 * LB_N).f_n_hz
+    assert f_n == pytest.approx(f_cfg, rel=0.03), (f_n, f_cfg)
+    assert (out / "sealed_bounce.png").stat().st_size > 10_000 and (out / "traces.json").is_file()
+    assert "sealed_bounce done" in daemon.ctl("status").stdout
+
+    out = daemon.tmp / "nozzle"
+    r = daemon.ctl("commission", "run", "bleed_nozzle", "--out", str(out), timeout=120)
+    assert r.returncode == 0, (r.stdout, r.stderr)
+    fits = _summary(daemon, out)["fits"]
+    assert isinstance(fits, dict)
+    k_n = fits["bleed.nozzle_coefficient"]["value"]
+    assert k_n == pytest.approx(cfg.bleed.nozzle_coefficient_m2_s, rel=0.03)
+
+
+def test_square_wave_edges_on_the_loop_clock(daemon: _Daemon) -> None:
+    """Issue 12 item 8: the half-periods between the recorded set-point edges are the
+    period/2 within one control cycle (the client used to drift 0.69 s on 5 s)."""
+    daemon.armed()
+    r = daemon.ctl("step", "0.02 in", "--square", "1.0", "--cycles", "2", "--follow",
+                   timeout=60)  # fmt: skip
+    assert r.returncode == 0, (r.stdout, r.stderr)
+    out = daemon.tmp / "square"
+    s = _summary(daemon, out)
+    halves = s["half_periods_s"]
+    assert isinstance(halves, list) and len(halves) == 3
+    period_s = load_config(SIM).control.period_ns * 1e-9
+    for h in halves:
+        assert abs(h - 0.5) <= period_s + 1e-6, halves
+    traces = json.loads((out / "traces.json").read_text())
+    cmd = traces[0]["cols"]["height_command_m"]
+    assert max(cmd) - min(cmd) == pytest.approx(0.02 * 0.0254, rel=1e-6)
+    st = daemon.status()
+    assert abs(st["setpoint"]["target_m"]) < 1e-9  # type: ignore[index]  # back where it was
+
+
+def test_disarm_mid_programme_aborts_keeping_the_data(daemon: _Daemon) -> None:
+    daemon.armed()
+    r = daemon.ctl("step", "0.02 in", "--square", "6", "--cycles", "3")  # 18 s, recording
+    assert r.returncode == 0, r.stderr
+    time.sleep(3.0)
+    assert daemon.ctl("disarm").returncode == 0
+    deadline = time.monotonic() + 30
+    while True:
+        pg = daemon.status()["programme"]
+        assert isinstance(pg, dict)
+        if pg["status"] != "running" and (pg.get("result") or {}).get("state") != "fitting":
+            break
+        assert time.monotonic() < deadline, pg
+        time.sleep(0.5)
+    out = daemon.tmp / "aborted"
+    s = _summary(daemon, out)
+    assert s["status"] == "aborted" and "left armed" in str(s["reason"])
+    traces = s["traces"]
+    assert isinstance(traces, list) and traces[0]["samples"] > 100  # the partial data kept
+    assert json.loads((out / "traces.json").read_text())[0]["cols"]["t_s"]
+    assert "aborted" in daemon.ctl("commission", "result", "--out", str(out)).stdout
