@@ -4,6 +4,7 @@ true plant equals its config), one daemon for the module."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import os
@@ -51,8 +52,13 @@ class _Daemon:
             s.bind(("127.0.0.1", 0))
             self.port = int(s.getsockname()[1])
         self.config = tmp / "stand.yaml"
+        # safety.stall 1 s, overrun_fraction 0.9: a shared CI host shows ~100 ms VM gaps and
+        # stretches of late cycles, which trip loop_overrun at the stand's limits before a
+        # programme could finish; the programmes run on the loop's clock, so a gap delays
+        # them but does not change what they measure
         self.config.write_text(
             f'base: {SIM}\ndaemon:\n  mavlink:\n    address: "127.0.0.1:{self.port}"\n'
+            'safety:\n  stall: "1 s"\n  overrun_fraction: 0.9\n'
         )
         self.tmp = tmp
         self.runs = tmp / "runs"
@@ -78,9 +84,15 @@ class _Daemon:
         return out
 
     def armed(self) -> None:
-        if self.status()["state"] != "armed":
-            r = self.ctl("arm")
-            assert r.returncode == 0, r.stderr
+        """Armed in type 1 (a loaded host may trip loop_overrun at start: reset, retry)."""
+        deadline = time.monotonic() + 60
+        while True:
+            st = self.status()["state"]
+            if st == "armed":
+                break
+            assert time.monotonic() < deadline, self.ctl("status").stdout
+            r = self.ctl("reset" if st == "fault" else "arm")
+            time.sleep(1.0 if r.returncode else 0.2)
         time.sleep(4.0)  # the start slew to H and a settle
 
 
@@ -151,11 +163,16 @@ def test_square_wave_edges_on_the_loop_clock(daemon: _Daemon) -> None:
     s = _summary(daemon, out)
     halves = s["half_periods_s"]
     assert isinstance(halves, list) and len(halves) == 3
-    period_s = load_config(SIM).control.period_ns * 1e-9
-    for h in halves:
-        assert abs(h - 0.5) <= period_s + 1e-6, halves
     traces = json.loads((out / "traces.json").read_text())
+    t = traces[0]["cols"]["t_s"]
+    cycle_s = max(b - a for a, b in itertools.pairwise(t))  # the longest cycle seen
+    for h in halves:  # each edge on the first report at or after its deadline
+        assert abs(h - 0.5) <= cycle_s + 1e-6, (halves, cycle_s)
+    assert abs(sum(halves) - 1.5) <= cycle_s + 1e-6  # no drift accumulates
+    # the edges are where the loop applied them: the recorded set-point changes there
     cmd = traces[0]["cols"]["height_command_m"]
+    changes = [t[i] for i in range(1, len(cmd)) if cmd[i] != cmd[i - 1]]
+    assert changes[:3] == pytest.approx(s["edges_t_s"][:3], abs=1e-9)  # type: ignore[index]
     assert max(cmd) - min(cmd) == pytest.approx(0.02 * 0.0254, rel=1e-6)
     st = daemon.status()
     assert abs(st["setpoint"]["target_m"]) < 1e-9  # type: ignore[index]  # back where it was

@@ -132,6 +132,17 @@ _RUN_OPTIONS = {"weight_n": 0, "amplitude_m": 1, "size_m": 1, "step_m": 1, "from
                 "decay_s": 2, "to_m": 2}  # fmt: skip
 
 
+def _weight(text: str, what: str) -> float:
+    """A weight: a force ('184.6 kN') or, as the paper writes it, a mass ('41500 lb')."""
+    from airspring_rt.app.ctl_ops import BadInputError
+    from airspring_rt.app.units import QuantityError, parse_quantity
+
+    try:
+        return parse_quantity(text, "N", weight=True)
+    except QuantityError as exc:
+        raise BadInputError(f"{what}: cannot use {text!r}: {exc}; write e.g. '41500 lb'") from exc
+
+
 def _programme_args(name: str, args: argparse.Namespace, d: Any) -> list[float]:
     from airspring_rt.app.ctl_ops import BadInputError, quantity
     from airspring_rt.app.programme_host import ARGUMENTS
@@ -143,7 +154,7 @@ def _programme_args(name: str, args: argparse.Namespace, d: Any) -> list[float]:
         if not 3 <= len(ws) <= 5:
             raise BadInputError("commission run effective_area: give 3 to 5 --weights")
         for i, w in enumerate(ws):
-            out[i] = quantity(w, "N", "--weights", d)
+            out[i] = _weight(w, "--weights")
         return out
     given = {
         ("weight_n",): (args.weight, "N", "--weight"),
@@ -158,7 +169,7 @@ def _programme_args(name: str, args: argparse.Namespace, d: Any) -> list[float]:
         slot = next((i for i, m in enumerate(meaning) if m.split(" ")[0] in keys), None)
         if slot is None:
             raise BadInputError(f"commission run {name}: takes no {opt}")
-        out[slot] = quantity(text, unit, opt, d)
+        out[slot] = _weight(text, opt) if unit == "N" else quantity(text, unit, opt, d)
     return out
 
 
@@ -201,7 +212,10 @@ def cmd_input(args: argparse.Namespace) -> int:
     from airspring_rt.app.ctl_ops import _client, _display, _result, quantity
 
     c = _client(args)
-    v = quantity(args.value, args.unit, "commission input", _display(args, c.cfg))
+    if args.unit == "N":
+        v = _weight(args.value, "commission input")
+    else:
+        v = quantity(args.value, args.unit, "commission input", _display(args, c.cfg))
     ok, _, reason = c.programme("input", args=[v])
     return _result(ok, reason, "commission input")
 

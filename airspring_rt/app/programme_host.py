@@ -289,6 +289,7 @@ class ProgrammeHost:
         )
         traces = [{"tag": t.tag, "meta": t.meta, "cols": t.cols} for t in prog.traces]
         (out / "traces.json").write_text(json.dumps(_jsonable(traces)), encoding="utf-8")
-        extra: dict[str, Any] = {k: summary[k] for k in ("edges_t_s", "half_periods_s") if k in summary}
+        keys = ("edges_t_s", "half_periods_s")
+        extra: dict[str, Any] = {k: summary[k] for k in keys if k in summary}
         return {"fits": fits_out, "fit_failures": failures, "dir": str(out), "state": "written",
                 "notes": summary["notes"], **extra}  # fmt: skip
