@@ -199,3 +199,38 @@ def test_disarm_mid_programme_aborts_keeping_the_data(daemon: _Daemon) -> None:
     assert isinstance(traces, list) and traces[0]["samples"] > 100  # the partial data kept
     assert json.loads((out / "traces.json").read_text())[0]["cols"]["t_s"]
     assert "aborted" in daemon.ctl("commission", "result", "--out", str(out)).stdout
+
+
+def test_square_step_in_lockstep_exact_edges_and_abort_restores() -> None:
+    """Virtual time: every half-period is exactly period/2 (edges on the report clock, the
+    command applied the next cycle); an operator's abort while up puts the set-point back."""
+    from airspring_rt.app.commission import Harness
+    from airspring_rt.programmes import ProgrammeRunner
+    from airspring_rt.programmes.stand_tests import SquareStep
+
+    cfg = load_config(SIM)
+    h = Harness(cfg, 41_500 * LB_N)
+    r = h.arm()
+    runner = ProgrammeRunner()
+    prog = SquareStep(cfg, period_s=1.0, cycles=2, size_m=0.02 * 0.0254)
+    assert runner.start(prog, r) == ""
+    cmds: list = []
+    while runner.active is not None:
+        r = h.cycle_once(cmds)
+        cmds = runner.on_report(r)
+    h.cycle_once(cmds)
+    assert prog.status == "done", prog.reason
+    assert prog.summary()["half_periods_s"] == pytest.approx([0.5, 0.5, 0.5], abs=1e-9)
+    assert h.last is not None and h.last.height_target_m == pytest.approx(
+        cfg.spring.design_height_m
+    )
+    prog = SquareStep(cfg, period_s=4.0, cycles=2, size_m=0.02 * 0.0254)
+    assert runner.start(prog, h.last) == ""
+    for _ in range(250):  # 1 s: the set-point is up
+        cmds = runner.on_report(h.cycle_once(cmds))
+    assert h.last.height_target_m > cfg.spring.design_height_m
+    runner.abort()
+    for _ in range(3):
+        cmds = runner.on_report(h.cycle_once(cmds))
+    assert prog.status == "aborted" and prog.traces[0].cols["t_s"]
+    assert h.last.height_target_m == pytest.approx(cfg.spring.design_height_m)

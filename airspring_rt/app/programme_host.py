@@ -289,7 +289,10 @@ class ProgrammeHost:
         )
         traces = [{"tag": t.tag, "meta": t.meta, "cols": t.cols} for t in prog.traces]
         (out / "traces.json").write_text(json.dumps(_jsonable(traces)), encoding="utf-8")
-        keys = ("edges_t_s", "half_periods_s")
-        extra: dict[str, Any] = {k: summary[k] for k in keys if k in summary}
+        extra: dict[str, Any] = {}
+        halves = summary.get("half_periods_s")
+        if halves:  # the lists are in summary.json; status stays short (one STATUSTEXT)
+            extra["half_period_s"] = {"n": len(halves), "min": min(halves), "max": max(halves),
+                                      "mean": math.fsum(halves) / len(halves)}  # fmt: skip
         return {"fits": fits_out, "fit_failures": failures, "dir": str(out), "state": "written",
                 "notes": summary["notes"], **extra}  # fmt: skip

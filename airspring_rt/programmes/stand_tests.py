@@ -31,9 +31,10 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
-from airspring_rt.commands import CommandKind, Mode
+from airspring_rt.commands import Command, CommandKind, Mode
 from airspring_rt.config import IN_M, LB_N, StandConfig
-from airspring_rt.programmes.base import Programme, Script
+from airspring_rt.programmes.base import Programme, Script, Step
+from airspring_rt.supervisor import State
 
 __all__ = [
     "AreaSlope",
@@ -444,6 +445,17 @@ class SquareStep(Programme):
                 self.notes.append(f"response recorded for the first {SQUARE_RECORD_MAX_S:g} s")
         yield from self.wait(max(0.0, t0 + n * half - self.t_s))
         self.stop_recording()
+
+    def _abort_now(self, reason: str) -> Step:
+        """An abort while armed and untripped (the operator's, a refused step) also puts the
+        set-point back where the wave started, as the client-timed wave did on Ctrl-C."""
+        out = super()._abort_now(reason)
+        r = self.report
+        if r is not None and r.state is State.ARMED and r.safety_action in ("none", "warn"):
+            out.insert(0, Command(CommandKind.SET_HEIGHT, self._orig_target_m, None,
+                                  source=self.source, seq=self._seq + 1))  # fmt: skip
+            self._seq += 1
+        return out
 
     def summary(self) -> dict[str, Any]:
         out = super().summary()
