@@ -28,6 +28,7 @@ from airspring_rt.cycle import CommandKind, Mode
 from drivers.mavlink_link import (
     CUSTOM_MODES,
     MAV_CMD_STAND_EXCITER,
+    MAV_CMD_STAND_PROGRAMME,
     MAV_CMD_STAND_RECORD,
     MAV_CMD_STAND_RESET,
     MAV_CMD_STAND_SEAL,
@@ -298,6 +299,7 @@ def test_mode_table_is_one_to_one_and_kinds_match_the_cycle() -> None:
             InboundKind.SIM_FAULT,
             InboundKind.SIM_INPUT,
             InboundKind.STATUS,  # read-only, answered by the daemon's I/O side
+            InboundKind.PROGRAMME,  # run by the daemon's I/O side (programme_host)
         ):
             continue
         assert CommandKind(k.value).value == k.value
@@ -326,7 +328,18 @@ CASES: list[tuple[int, list[float], InboundKind, float, Mode | None]] = [
     (MAV_CMD_STAND_RECORD, [1], InboundKind.RECORD_START, 0.0, None),
     (MAV_CMD_STAND_RECORD, [0], InboundKind.RECORD_STOP, 0.0, None),
     (MAV_CMD_STAND_WEIGHT_RATE, [-2980.0], InboundKind.WEIGHT_RATE, -2980.0, None),
+    (MAV_CMD_STAND_PROGRAMME, [1, 7, 10.0, 3, 0.002], InboundKind.PROGRAMME, 1.0, None),
+    (MAV_CMD_STAND_PROGRAMME, [0], InboundKind.PROGRAMME, 0.0, None),
 ]
+
+
+def test_programme_command_refuses_bad_actions_and_names(client: MavlinkClient) -> None:
+    from drivers.mavlink_link import PROGRAMME_NAMES
+
+    for params, says in (([3, 0], "p1 must be 1"), ([1, len(PROGRAMME_NAMES)], "p2 must index"),
+                         ([1, 0.5], "p2 must index"), ([1, -1], "p2 must index")):  # fmt: skip
+        ok, result, reason = client.command(MAV_CMD_STAND_PROGRAMME, params)
+        assert not ok and result == mavlink.MAV_RESULT_DENIED and says in reason, reason
 
 
 def test_commands_are_mapped_and_acked(stand: Stand, client: MavlinkClient) -> None:
@@ -340,7 +353,7 @@ def test_commands_are_mapped_and_acked(stand: Stand, client: MavlinkClient) -> N
         assert math.isclose(i.value, value, rel_tol=1e-6)  # params travel as float32
         assert (i.source_system, i.source_component) == (255, 190) and not i.signed
         c = i.to_command(seq=5)
-        if kind in (InboundKind.RECORD_START, InboundKind.RECORD_STOP):
+        if kind in (InboundKind.RECORD_START, InboundKind.RECORD_STOP, InboundKind.PROGRAMME):
             assert c is None
         else:
             assert c is not None and c.kind.value == kind.value and c.mode == mode
