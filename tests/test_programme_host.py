@@ -86,14 +86,16 @@ class _Daemon:
     def armed(self) -> None:
         """Armed in type 1 (a loaded host may trip loop_overrun at start: reset, retry)."""
         deadline = time.monotonic() + 60
+        settle_s = 0.0
         while True:
             st = self.status()["state"]
             if st == "armed":
                 break
+            settle_s = 4.0
             assert time.monotonic() < deadline, self.ctl("status").stdout
             r = self.ctl("reset" if st == "fault" else "arm")
             time.sleep(1.0 if r.returncode else 0.2)
-        time.sleep(4.0)  # the start slew to H and a settle
+        time.sleep(settle_s)  # after arming: the start slew to H and a settle
 
 
 @pytest.fixture(scope="module")
@@ -119,6 +121,7 @@ def _summary(d: _Daemon, out: Path) -> dict[str, object]:
     r = d.ctl("commission", "result", "--out", str(out))
     assert r.returncode in (0, 1), r.stderr
     s: dict[str, object] = json.loads((out / "summary.json").read_text())
+    s["_printed"] = r.stdout
     return s
 
 
@@ -198,7 +201,7 @@ def test_disarm_mid_programme_aborts_keeping_the_data(daemon: _Daemon) -> None:
     traces = s["traces"]
     assert isinstance(traces, list) and traces[0]["samples"] > 100  # the partial data kept
     assert json.loads((out / "traces.json").read_text())[0]["cols"]["t_s"]
-    assert "aborted" in daemon.ctl("commission", "result", "--out", str(out)).stdout
+    assert "square_step: aborted: the stand left armed" in str(s["_printed"])
 
 
 def test_square_step_in_lockstep_exact_edges_and_abort_restores() -> None:

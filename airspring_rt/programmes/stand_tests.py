@@ -421,9 +421,10 @@ class SquareStep(Programme):
     def script(self) -> Script:
         half = self.period_s / 2.0
         base = self._orig_target_m
-        t0 = self.t_s
         n = 2 * self.cycles
         tr = self.start_recording("square", period_s=self.period_s, size_m=self.size_m)
+        yield []  # one report at the base level before the first edge
+        t0 = self.t_s
         for k in range(n):
             t_edge = t0 + k * half
             while self.t_s < t_edge - 1e-9:
