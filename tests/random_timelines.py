@@ -119,6 +119,8 @@ def _fault_value(rng: random.Random, name: str) -> float | None:
         return sign * rng.choice((rng.uniform(0.002, 0.02), rng.uniform(0.02, 0.4))) * IN_M
     if name == "pressure_sensor_stuck":
         return rng.uniform(0.0, 200.0) * PSI_PA
+    if name == "pressure_sensor_drift":
+        return sign * rng.uniform(0.2, 3.0) * PSI_PA  # psi/s
     if name in ("supply_valve_stuck_open", "rogue_valve_command"):
         return round(rng.uniform(0.0, 1.0), 3)
     if name == "rogue_adc":

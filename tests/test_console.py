@@ -28,6 +28,7 @@ from tests.conftest import ROOT
 
 BIN = Path(sys.executable).parent
 SIM = ROOT / "config" / "sim.yaml"
+TEST_HOST = ROOT / "tests" / "rig" / "test-host.yaml"  # sim.yaml with a CI host's gaps allowed
 IN_M = 0.0254
 
 
@@ -331,7 +332,7 @@ class _Daemon:
             self.live_port = int(s.getsockname()[1])
         self.config = tmp / "stand.yaml"
         self.config.write_text(
-            f'base: {SIM}\ndaemon:\n  mavlink:\n    address: "127.0.0.1:{self.port}"\n'
+            f'base: {TEST_HOST}\ndaemon:\n  mavlink:\n    address: "127.0.0.1:{self.port}"\n'
         )
         self.tmp = tmp
         self.log = tmp / "airspringd.log"

@@ -66,7 +66,7 @@ class Daemon:
 def _write_config(tmp: Path, port: int, extra: str = "") -> Path:
     cfg = tmp / "stand.yaml"
     cfg.write_text(
-        f"base: {ROOT / 'config' / 'sim.yaml'}\n"
+        f"base: {ROOT / 'tests' / 'rig' / 'test-host.yaml'}\n"
         f'daemon:\n  mavlink:\n    address: "127.0.0.1:{port}"\n{extra}'
     )
     return cfg
@@ -81,11 +81,14 @@ def _start(tmp: Path, extra: str = "") -> Daemon:
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp,
     )  # fmt: skip
     d = Daemon(proc, cfg, port, rec)
-    deadline = time.monotonic() + 20
+    deadline = time.monotonic() + 60  # two interpreters start: seconds on a loaded CI host
     while time.monotonic() < deadline:
         if proc.poll() is not None:
             raise AssertionError(f"airspringd exited {proc.returncode}: {proc.stderr.read()}")
-        r = d.ctl("status", "--json", timeout=5)
+        try:
+            r = d.ctl("status", "--json", timeout=20)
+        except subprocess.TimeoutExpired:
+            continue
         if r.returncode == 0:
             return d
         time.sleep(0.3)

@@ -59,7 +59,7 @@ def _launch(tmp: Path, record_dir: Path) -> tuple[Daemon, Path]:
         )  # fmt: skip
     d = Daemon(proc, cfg, port, record_dir)
     try:
-        _wait(lambda: proc.poll() is not None or d.ctl("status", timeout=5).returncode == 0, 20)
+        _wait(lambda: proc.poll() is not None or d.ctl("status", timeout=20).returncode == 0, 60)
     except BaseException:
         _stop(d, signal.SIGKILL)
         raise

@@ -94,7 +94,7 @@ def test_sigkill_of_the_daemon_leaves_the_nodes_safe(netns: str, tmp_path: Path)
     port = 14_600
     cfg = tmp_path / "stand.yaml"
     cfg.write_text(
-        f"base: {ROOT / 'config' / 'sim.yaml'}\n"
+        f"base: {ROOT / 'tests' / 'rig' / 'test-host.yaml'}\n"
         "sim: null\n"
         f"can:\n  interface: udp_multicast\n  channel: {GROUP}\n"
         f'daemon:\n  mavlink:\n    address: "127.0.0.1:{port}"\n'
