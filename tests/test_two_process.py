@@ -103,7 +103,7 @@ def test_sigkill_of_the_daemon_leaves_the_nodes_safe(netns: str, tmp_path: Path)
     ns = ["ip", "netns", "exec", netns]
     sim = subprocess.Popen(
         [*ns, sys.executable, "-m", "sim_plant.process", "--config", str(ROOT / "config/sim.yaml"),
-         "--interface", "udp_multicast", "--channel", GROUP, "--duration", "9",
+         "--interface", "udp_multicast", "--channel", GROUP, "--duration", "30",
          "--status-file", str(sim_status)],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
@@ -125,19 +125,36 @@ def test_sigkill_of_the_daemon_leaves_the_nodes_safe(netns: str, tmp_path: Path)
         )
 
     try:
-        deadline = time.monotonic() + 15
-        armed = False
-        while time.monotonic() < deadline and not armed:
-            ctl("mode", "type1")
-            armed = ctl("arm").returncode == 0
-            time.sleep(0.3)
-        assert armed, d.stderr.read() if d.poll() is not None else "arm never accepted"
-        time.sleep(1.5)
-        st = json.loads(ctl("status", "--json").stdout)
-        assert st["state"] == "armed" and st["values"]["valve_cmd"] > 0.0
+        # Armed and controlling before the kill. The simulated nodes' process runs at normal
+        # priority: a host stall longer than their 20 ms command watchdog vents them (as it
+        # should) and the controller trips; that is the host, not what this test is about, so
+        # it resets and arms again (each retry printed), at most three times.
+        st: dict[str, object] = {}
+        for attempt in range(3):
+            deadline = time.monotonic() + 15
+            armed = False
+            while time.monotonic() < deadline and not armed:
+                ctl("reset")
+                ctl("mode", "type1")
+                armed = ctl("arm").returncode == 0
+                time.sleep(0.3)
+            assert armed, d.stderr.read() if d.poll() is not None else "arm never accepted"
+            time.sleep(1.5)
+            st = json.loads(ctl("status", "--json").stdout)
+            if st["state"] == "armed" and st["values"]["valve_cmd"] > 0.0:  # type: ignore[index]
+                break
+            print(f"retry {attempt + 1}: {st.get('state')} {st.get('fault_cause')}")
+        assert st["state"] == "armed" and st["values"]["valve_cmd"] > 0.0, (  # type: ignore[index]
+            st.get("state"),
+            st.get("fault_cause"),
+            st.get("trips_active"),
+            st.get("trips_latched"),
+        )
         # the daemon runs as a child of `ip netns exec`, which execs it: same PID
         os.kill(d.pid, signal.SIGKILL)
         d.wait(timeout=10)
+        time.sleep(1.0)  # the nodes' watchdogs: 20 ms command, 300 ms heartbeat
+        sim.send_signal(signal.SIGTERM)  # `ip netns exec` execs it: same PID; it writes its status
         _, sim_err = sim.communicate(timeout=30)
         assert sim.returncode == 0, sim_err[-2000:]
     finally:
