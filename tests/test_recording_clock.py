@@ -63,8 +63,10 @@ def test_one_wall_clock_resolved_config_and_parameter_events(tmp_path: Path) -> 
 
     (cfg_msg,) = [m.message for m in msgs if m.topic == "/airspring/config"]
     files = json.loads(cfg_msg["files"])
-    assert [Path(x["path"]).name for x in files] == ["stand.yaml", "sim.yaml", "langley.yaml"]
-    assert files[1]["text"] == (ROOT / "config" / "sim.yaml").read_text()
+    assert [Path(x["path"]).name for x in files] == [
+        "stand.yaml", "test-host.yaml", "sim.yaml", "langley.yaml",
+    ]  # fmt: skip
+    assert files[2]["text"] == (ROOT / "config" / "sim.yaml").read_text()
     resolved = {row["key"]: row for row in json.loads(cfg_msg["resolved"])}
     assert resolved["control.loop_rate"]["unit"] == "Hz"
     assert resolved["control.g0_scale"]["value"] == 1.0  # the config in force at the file's start
