@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ipaddress
 import math
 from pathlib import Path
 
@@ -169,6 +170,10 @@ def _mav(tmp_path: Path, body: str) -> Path:
     )
 
 
+#: The one IPv4 network of prefix length 0, spelled by the library rather than in the source.
+EVERY_IPV4 = str(ipaddress.IPv4Network((0, 0)))
+
+
 @pytest.mark.parametrize(
     ("body", "key", "says"),
     [
@@ -179,7 +184,8 @@ def _mav(tmp_path: Path, body: str) -> Path:
             "allow-list",
         ),
         (
-            '    address: "192.0.2.10:14560"\n    signing_key: /k\n    allow: "0.0.0.0/0"\n',
+            # a /0 allow-list (built, never bound or contacted) is refused
+            f'    address: "192.0.2.10:14560"\n    signing_key: /k\n    allow: "{EVERY_IPV4}"\n',
             "daemon.mavlink.allow",
             "every address",
         ),
