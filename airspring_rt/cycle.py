@@ -184,6 +184,13 @@ class ControlCycle:
         self._io_blockers = getattr(self.io, "prearm_failures", None)
         self._last_out = _IDLE
 
+    def continue_after(self, prev: ControlCycle) -> None:
+        """Take over from ``prev`` (a parameter or config swap, between two cycles): the report
+        ``seq`` and the cycle clock carry on, so a recording stays one numbered sequence and a
+        gap in it always means a lost report."""
+        self._seq = prev._seq
+        self._last_t_ns = prev._last_t_ns
+
     # -- views --------------------------------------------------------------------------
 
     @property

@@ -57,6 +57,40 @@ def test_ring_crosses_a_process_boundary(tmp_path: Path) -> None:
     assert r.dropped == 2  # the ring held 8; the child was never blocked
 
 
+def test_counters_are_never_seen_torn_by_the_other_process() -> None:
+    """A child advances ``tail`` (as the consumer does) as fast as it can for a second; every
+    value we read of it here is one it held: it never goes back. Regression: the counters were
+    written with ``struct.pack_into``, which zeroes the word before packing, so the producer
+    now and then read ``tail`` as 0, took a near-empty ring for full and dropped a report (a
+    seq gap in a daemon recording every few thousand cycles; 5 % of these reads went back)."""
+    from airspring_rt.app.shmring import _TAIL
+
+    r = Ring(8, 64)
+    code = (
+        "import time; from airspring_rt.app.shmring import Ring, _TAIL\n"
+        f"c = Ring.attach({r.descriptor()!r}); v = 1 << 20; end = time.monotonic() + 1.0\n"
+        "while time.monotonic() < end:\n"
+        "    for _ in range(1000):\n"
+        "        v += 1; c._put(_TAIL, v)\n"
+    )
+    child = subprocess.Popen([sys.executable, "-c", code], pass_fds=(r.fd,), cwd=ROOT)
+    reads = back = last = 0
+    try:
+        while child.poll() is None:
+            for _ in range(1000):
+                v = r._get(_TAIL)
+                back += v < last
+                last = max(last, v)
+            reads += 1000
+    finally:
+        if child.poll() is None:
+            child.kill()
+        child.wait()
+    assert child.returncode == 0
+    assert last > 1 << 20, "the child never wrote: the test saw nothing"
+    assert back == 0, f"{back} of {reads} reads went back (a torn or zeroed counter)"
+
+
 # -- the loop, in this process ----------------------------------------------------------------
 
 
@@ -94,7 +128,7 @@ def test_a_new_cycle_is_swapped_in_between_cycles_while_disarmed(loop: Loop) -> 
         msgs = to_io.drain(10_000)
         assert ("swapped", cfg2.source) in msgs
         reports = [m[1] for m in msgs if m[0] == "r"]
-        assert [r.seq for r in reports][-2:] == [6, 1]  # the new cycle counts from 1
+        assert [r.seq for r in reports][-2:] == [6, 7]  # seq carries on: a gap means a loss
         assert any(res.command.seq == 7 for r in reports for res in r.results)
         _run(loop, 3, t)
         assert loop.cycle.state.value == "disarmed"

@@ -38,6 +38,7 @@ __all__ = ["node_reader"]  # the fixture, imported for the tests below
 
 CYCLE = "/airspring/cycle"
 CONFIG = "/airspring/config"
+EVENTS = "/airspring/events"
 PERIOD_NS = 4_000_000  # 250 Hz, control.loop_rate of config/sim.yaml
 NAME = re.compile(r"^langley-sim-\d{8}T\d{6}Z(\.\d+)?\.mcap$")
 MAX_LOSS_S = 1.0  # the issue's bound on what a kill -9 may lose
@@ -138,12 +139,28 @@ def _cycles(path: Path) -> list[dict[str, Any]]:
     return [m.message for m in read_messages(path, CYCLE)]
 
 
-def _assert_contiguous(cycles: list[dict[str, Any]]) -> None:
-    """seq increments by one and t_ns increases, message after message."""
+def _assert_contiguous(
+    cycles: list[dict[str, Any]], events: list[dict[str, Any]] | None = None
+) -> int:
+    """seq increments by one and t_ns increases, message after message.
+
+    With ``events`` (the same file's ``/airspring/events``), a gap is allowed only where the
+    daemon said so in the recording: a ``reports_lost`` warning naming the seq after which the
+    reports were lost (the I/O process fell behind by more than the report ring holds, e.g. a
+    host stall; the loop ran on). Returns how many cycles were lost that way."""
     assert cycles, "no cycles"
+    explained = {e["detail"] for e in events or [] if e.get("name") == "reports_lost"}
+    lost = 0
     for a, b in itertools.pairwise(cycles):
-        assert b["seq"] == a["seq"] + 1, f"seq gap {a['seq']} -> {b['seq']}"
+        if b["seq"] != a["seq"] + 1:
+            n = b["seq"] - a["seq"] - 1
+            said = [
+                d for d in explained if d.startswith(f"{n} cycle report(s) after seq {a['seq']} ")
+            ]
+            assert n > 0 and said, f"seq gap {a['seq']} -> {b['seq']} not reported in the recording"
+            lost += n
         assert b["t_ns"] > a["t_ns"], f"time went back at seq {b['seq']}"
+    return lost
 
 
 def _ctl(*args: str) -> subprocess.CompletedProcess[str]:
@@ -312,9 +329,12 @@ def test_disk_full_is_survived_and_recording_resumes(tmp_path: Path) -> None:
         msgs = list(read_messages(resumed))
         assert msgs[0].topic == CONFIG
         after = [m.message for m in msgs if m.topic == CYCLE]
-        _assert_contiguous(after)
+        lost = _assert_contiguous(after, [m.message for m in msgs if m.topic == EVENTS])
         gap_s = (after[0]["t_ns"] - before[-1]["t_ns"]) * 1e-9
-        print(f"disk full: {len(before)} cycles before, {len(after)} after, {gap_s:.2f} s gap")
+        print(
+            f"disk full: {len(before)} cycles before, {len(after)} after, {gap_s:.2f} s gap; "
+            f"{lost} report(s) lost in the resumed file, each reported there"
+        )
     finally:
         subprocess.run(["umount", "-l", str(mnt)], capture_output=True, timeout=30, check=False)
     assert _recorder_warning_events(stderr), "no structured warning about the recorder"

@@ -190,6 +190,7 @@ class Daemon:
         self.subscribers: list[ReportSubscriber] = []
         self.recorder_ok = True
         self._last: CycleReport | None = None
+        self.reports_lost = 0  # cycle reports that never arrived (gaps in seq)
         self._last_state: str | None = None
         self._last_mode: str | None = None
         self._late_recent_ns = 0
@@ -473,7 +474,22 @@ class Daemon:
             self.recorder.offer(LOG_TOPIC, wall, log_message(wall, lvl, f"{kind} {name}: {detail}"))
 
     def _report(self, r: CycleReport, late_ns: int) -> None:
-        """One cycle report from the loop: state changes, events, command results, recording."""
+        """One cycle report from the loop: state changes, events, command results, recording.
+
+        A report the loop could not hand over (the ring full: this process fell seconds behind)
+        leaves a gap in ``seq``; it is counted and becomes a warning event, so a recording's
+        gap is explained in the recording itself."""
+        prev = self._last
+        if prev is not None and r.seq > prev.seq + 1:
+            lost = r.seq - prev.seq - 1
+            self.reports_lost += lost
+            self._log_event(
+                r.t_ns, "warning", "reports_lost",
+                f"{lost} cycle report(s) after seq {prev.seq} never reached the I/O process "
+                f"(it fell behind by more than the report ring holds; the loop ran on); "
+                f"{self.reports_lost} so far",
+                "warning",
+            )  # fmt: skip
         self._last = r
         self._late_recent_ns = max(self._late_recent_ns, late_ns)
         self.health.add(r.t_ns, r.dt_ns, late_ns, r.exec_ns)
@@ -663,7 +679,8 @@ class Daemon:
                 "late_p99_us": h.late_p99_ns * 1e-3,
                 "exec_p99_us": h.exec_p99_ns * 1e-3,
             },
-            "dropped_reports": self.shared.dropped_reports,
+            "dropped_reports": self.to_io.dropped + int(runner.get("backlog_lost", 0)),
+            "reports_lost": self.reports_lost,
             "report_age_ms": None if last is None else (time.monotonic_ns() - last.t_ns) * 1e-6,
             "realtime": self.rt.as_dict(),
             "write_failures": (snap or {}).get("write_failures"),

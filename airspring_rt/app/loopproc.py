@@ -241,7 +241,9 @@ class Loop:
             return
         if self.backlog or not self.to_io.offer(data):
             if not important:
-                return  # counted by the ring (or behind a backlog: counted here)
+                if self.backlog:  # the ring may have room, but this must not pass the backlog
+                    self.backlog_lost += 1
+                return  # a full ring counted it itself
             if len(self.backlog) < BACKLOG_MAX:
                 self.backlog.append(data)
             else:
@@ -274,6 +276,7 @@ class Loop:
             return
         mode = self.cycle.mode
         new.io = self.port.io
+        new.continue_after(self.cycle)
         self.cycle = new
         self.cfg = new.cfg
         self.pending_cycle = None

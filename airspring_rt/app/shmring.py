@@ -9,9 +9,17 @@ cycles I/O → loop. Fixed layout, no locks, no allocation in the shared block:
 each slot ``[length u32][payload …]`` of ``slot_bytes``. Only the producer writes ``head`` and
 ``dropped``, only the consumer ``tail`` (each on a cache line of its own). The producer writes
 the slot, then advances ``head``; the consumer reads the slot, then advances ``tail``. On x86
-(total store order) and CPython (``struct.pack_into`` is a plain store of 8 aligned bytes) a
-reader never sees a head ahead of its slot's bytes. :meth:`offer` never waits: a full ring, or a
-payload too large for a slot, is refused and counted in ``dropped``.
+(total store order) a reader never sees a head ahead of its slot's bytes. :meth:`offer` never
+waits: a full ring, or a payload too large for a slot, is refused and counted in ``dropped``.
+
+The three counters are read and written through a ``memoryview`` cast to ``Q``: an item
+assignment is one aligned 8-byte ``memcpy`` (a single store on x86-64), so the other process
+sees the old value or the new one. ``struct.pack_into`` must not be used for them: CPython's
+``s_pack_internal`` first ``memset`` s the destination to zero and then packs, so for a moment
+the shared counter reads 0. A producer that read ``tail`` as 0 refused a report as "ring full"
+(one report lost every few thousand cycles, the recording's seq gap that failed CI at stop 17;
+``tests/test_shmring.py::test_counters_are_never_seen_torn_by_the_other_process`` measured
+80,000 of 1.56 million cross-process reads going backwards before this).
 
 The block is an anonymous ``memfd`` mapped in both processes: the child inherits the file
 descriptor (``pass_fds``) and maps it again (:meth:`Ring.attach`); nothing is left behind in
@@ -26,7 +34,6 @@ import pickle
 import struct
 from typing import Any
 
-_U64 = struct.Struct("<Q")
 _U32 = struct.Struct("<I")
 _HEAD, _TAIL, _DROPPED = 0, 64, 128
 _HEADER = 192
@@ -47,6 +54,7 @@ class Ring:
         self.fd = fd
         self._map = mmap.mmap(fd, size)
         self._buf = memoryview(self._map)
+        self._words = self._buf[:_HEADER].cast("Q")  # the counters: single 8-byte stores
 
     def descriptor(self) -> tuple[int, int, int]:
         """What the other process needs to :meth:`attach` (its fd passed with ``pass_fds``)."""
@@ -60,10 +68,10 @@ class Ring:
     # -- counters ---------------------------------------------------------------------------
 
     def _get(self, off: int) -> int:
-        return int(_U64.unpack_from(self._buf, off)[0])
+        return int(self._words[off >> 3])
 
     def _put(self, off: int, v: int) -> None:
-        _U64.pack_into(self._buf, off, v)
+        self._words[off >> 3] = v  # never struct.pack_into: it zeroes the word first
 
     @property
     def dropped(self) -> int:
