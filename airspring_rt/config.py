@@ -465,8 +465,8 @@ class SafetyConfig:
         "alive_anomalies_max",
         0,
         100000,
-        "alive-counter skips and repeats per window beyond the frames rejected (a frame lost "
-        "to a bad CRC explains the skip after it)",
+        "unexplained alive-counter breaks per window: every repeat, and every skip on an ID "
+        "that lost no frame to a bad CRC or length before it",
         default=10,
     )
     node_rx_errors_max: int = count(

@@ -73,7 +73,7 @@ class Measurements:
     nodes_ok: bool  # all of the above node flags
     io_errors: int  # frames rejected so far (wrong length, checksum, counter, unknown id)
     foreign_frames: int  # frames under an ID only this controller sends, not sent by it
-    alive_anomalies: int  # received frames whose alive counter skipped or repeated
+    alive_anomalies: int  # alive-counter repeats, and skips no corrupted frame of that ID explains
     node_rx_errors: int  # frames the nodes themselves rejected (their heartbeat counters)
 
     @staticmethod

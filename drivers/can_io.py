@@ -58,9 +58,14 @@ Reading (:meth:`CanIo.read`)
       (the data are good) and counted in :meth:`CanIo.stats` only; own-ID frames (echoes and
       foreign) are not in ``io_errors`` either.
     * Integrity counters, cumulative since construction (across reconnects):
-      ``foreign_frames`` (above); ``alive_anomalies``: ``ALIVE_SKIP`` + ``ALIVE_REPEAT`` over
-      every received message (a second sender of a node's ID interleaves two counters; a
-      replayed frame breaks the sequence); ``node_rx_errors``: what the valve and I/O nodes
+      ``foreign_frames`` (above); ``alive_anomalies``: the counter breaks no corruption
+      explains — every ``ALIVE_REPEAT``, and every ``ALIVE_SKIP`` on an ID that lost no frame
+      to a bad CRC or length since its last good frame (a second sender of a node's ID
+      interleaves two counters; a replayed frame breaks the sequence; a forger that sends the
+      real counter + 1 makes the real frame a repeat). The explanation is per ID and is
+      decided here, in the driver: rejected frames on other IDs, unknown IDs or error frames
+      explain nothing (``alive_explained`` in :meth:`CanIo.stats` counts the skips that were
+      explained); ``node_rx_errors``: what the valve and I/O nodes
       themselves rejected — the increments of their heartbeats' 8-bit ``RxErrorCount``, unwrapped
       modulo 256 from each node's first heartbeat, a decrease in or right after a ``boot``
       heartbeat being a reboot (its counter restarted at 0), not a wrap.
@@ -159,6 +164,8 @@ _RX_ERROR_MODULUS: Final = 256
 # SocketCAN error-frame classes (linux/can/error.h), in the error frame's arbitration ID.
 _ALIVE_SKIP: Final = FrameError.ALIVE_SKIP
 _ALIVE_REPEAT: Final = FrameError.ALIVE_REPEAT
+_BAD_CHECKSUM: Final = FrameError.BAD_CHECKSUM
+_WRONG_DLC: Final = FrameError.WRONG_DLC
 _CAN_ERR_BUSOFF: Final = 0x40
 _CAN_ERR_RESTARTED: Final = 0x100
 
@@ -610,6 +617,10 @@ class CanIo:
         self._own_id_frames = 0
         self._foreign_frames = 0
         self._alive_anomalies = 0
+        self._alive_explained = 0
+        # per ID: frames lost to a bad CRC or length since the last good one (they explain the
+        # counter skip of the next good frame on that ID, and nothing on any other ID)
+        self._lost_since: dict[int, int] = {}
         self._node_rx_errors = 0
         self._send_failures = 0
         self._encode_failures = 0
@@ -676,12 +687,22 @@ class CanIo:
             error, values = decode(fid, msg.data, msg.is_extended_id)
             if error is not None:
                 errors[error] += 1
-                if error is _ALIVE_SKIP or error is _ALIVE_REPEAT:
-                    self._alive_anomalies += 1
+                if error is _ALIVE_SKIP:
+                    lost = self._lost_since
+                    if lost.get(fid, 0) > 0:  # the frames this ID lost to corruption
+                        self._alive_explained += 1
+                    else:
+                        self._alive_anomalies += 1
+                elif error is _ALIVE_REPEAT:
+                    self._alive_anomalies += 1  # never explained: a frame is never sent twice
+                elif error is _BAD_CHECKSUM or error is _WRONG_DLC:
+                    self._lost_since[fid] = self._lost_since.get(fid, 0) + 1
             if values is None:
                 rejected += 1
                 continue
             good += 1
+            if fid in self._lost_since:
+                del self._lost_since[fid]
             slot = by_id.get(fid)
             if slot is not None:
                 slot.values = values
@@ -764,7 +785,8 @@ class CanIo:
         ``frames_rx`` = ``frames_good`` + ``error_frames`` + ``remote_frames`` + ``fd_frames``
         + ``own_id_frames`` + ``foreign_frames`` + ``unknown_id`` + ``wrong_dlc`` +
         ``bad_checksum`` + ``out_of_range`` + ``alive_repeat``; ``alive_skip`` frames are among
-        the good ones. ``alive_anomalies`` = ``alive_skip`` + ``alive_repeat``;
+        the good ones. ``alive_anomalies`` + ``alive_explained`` = ``alive_skip`` +
+        ``alive_repeat``;
         ``node_rx_errors`` is the nodes' own count (their heartbeats), not frames we received.
         """
         out = {
@@ -789,6 +811,7 @@ class CanIo:
             drain_limit_hits=self._drain_limit_hits,
             io_errors=self._rejected,
             alive_anomalies=self._alive_anomalies,
+            alive_explained=self._alive_explained,
             node_rx_errors=self._node_rx_errors,
         )
         return out

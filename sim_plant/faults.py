@@ -47,6 +47,9 @@ rogue_adc                  a rogue sender forges ``ADC_Measurement`` frames ever
 rogue_adc_replay           a rogue sender records the real ``ADC_Measurement`` frames and re-sends
                            every period, verbatim, the one it saw the value ago; value: s
                            (``io: can`` only)
+rogue_adc_tracking         as ``rogue_adc``, but each forged frame carries the real node's alive
+                           counter + 1, so the forgery is in sequence and the real frame repeats;
+                           value: m relative to H (``io: can`` only)
 rogue_valve_command        a rogue sender forges ``Valve_Command`` frames every period (good CRC,
                            ValveEnable = 1, its own alive counter); value: opening 0..1
                            (``io: can`` only)
@@ -90,11 +93,12 @@ FAULTS: dict[str, str | None] = {
     "rogue_adc_replay": "s",
     "rogue_valve_command": "",
     "pressure_sensor_drift": "Pa/s",
+    "rogue_adc_tracking": "m",
 }
-CAN_ONLY = frozenset(
-    {"bus_off", "frame_corruption", "rogue_adc", "rogue_adc_replay", "rogue_valve_command"}
+ROGUE_FAULTS = frozenset(
+    {"rogue_adc", "rogue_adc_replay", "rogue_valve_command", "rogue_adc_tracking"}
 )
-ROGUE_FAULTS = frozenset({"rogue_adc", "rogue_adc_replay", "rogue_valve_command"})
+CAN_ONLY = frozenset({"bus_off", "frame_corruption"}) | ROGUE_FAULTS
 """The faults :class:`sim_plant.rogue.RogueSender` acts on."""
 _FRACTIONS = frozenset({"frame_corruption", "supply_valve_stuck_open", "rogue_valve_command"})
 

@@ -15,6 +15,12 @@ node, driven by the simulator's faults (:mod:`sim_plant.faults`, all ``io: can``
     verbatim (so CRC and alive counter are the old ones), the newest it saw at least ``delay``
     before now; until it has seen one that old it sends nothing. It starts listening when its
     first fault is set (after the node's frame of that period).
+``rogue_adc_tracking`` (value: height relative to H, m)
+    The same forged ``ADC_Measurement`` as ``rogue_adc``, but sent with the *real* node's alive
+    counter + 1 (read from the real frame the rogue just saw): each forgery is in sequence and
+    is used, and it is the real node's next frame that breaks the sequence (a repeat). A
+    receiver that forgives a repeat because it also rejected the frame sees nothing at all.
+    Until the rogue has seen a real frame it sends nothing.
 ``rogue_valve_command`` (value: opening 0..1)
     Every period, a forged ``Valve_Command``: correct CRC, ``ValveEnable`` = 1, the opening, its
     own alive counter.
@@ -32,6 +38,7 @@ raises for bus errors: they are counted.
 from __future__ import annotations
 
 import collections
+import contextlib
 import math
 from collections.abc import Callable
 from typing import Any, Final
@@ -73,6 +80,7 @@ class RogueSender:
         self._adc_id = codec.frame_id(_ADC_MEAS)
         self._valve_id = codec.frame_id(_VALVE_CMD)
         adc = codec.message(_ADC_MEAS)
+        self._alive_mask = (1 << codec.message(_ADC_MEAS).signal("AliveCounter").length) - 1
         self._ranges = {
             name: (adc.signal(name).minimum, adc.signal(name).maximum)
             for name in ("PotCounts", "SpringPressureGauge", "SupplyPressureGauge")
@@ -88,6 +96,7 @@ class RogueSender:
         self.sent: dict[str, int] = dict.fromkeys(sorted(ROGUE_FAULTS), 0)
         """Frames sent per rogue fault."""
         self.recorded = 0
+        self._real_alive: int | None = None  # the last real ADC frame's counter
         self.send_errors = 0
         self.recv_errors = 0
         self.open_failures = 0
@@ -103,7 +112,8 @@ class RogueSender:
         height = faults.get("rogue_adc")
         delay = faults.get("rogue_adc_replay")
         opening = faults.get("rogue_valve_command")
-        if height is None and delay is None and opening is None:
+        tracking = faults.get("rogue_adc_tracking")
+        if height is None and delay is None and opening is None and tracking is None:
             if self._bus is not None:
                 self.close()
             return
@@ -121,6 +131,12 @@ class RogueSender:
             data = self._recorded_before(t_ns - round(delay * 1e9))
             if data is not None:
                 self._send(bus, "rogue_adc_replay", self._adc_id, data)
+        if tracking is not None and self._real_alive is not None:
+            values = self._forged_values(tracking)
+            values["AliveCounter"] = (self._real_alive + 1) & self._alive_mask
+            self._send(
+                bus, "rogue_adc_tracking", self._adc_id, self.codec.encode(_ADC_MEAS, values)
+            )
         if opening is not None:
             x = min(max(opening, 0.0), 1.0) if math.isfinite(opening) else 0.0
             data = self.tx.encode(_VALVE_CMD, {"ValveOpeningCmd": x, "ValveEnable": 1})
@@ -130,6 +146,7 @@ class RogueSender:
         """Shut the rogue's bus down and forget what it recorded (its counters stay)."""
         bus, self._bus = self._bus, None
         self._history.clear()
+        self._real_alive = None
         if bus is not None:
             bus.shutdown()
 
@@ -161,8 +178,12 @@ class RogueSender:
                 and not msg.is_error_frame
                 and not msg.is_remote_frame
             ):
-                self._history.append((t_ns, bytes(msg.data)))
+                data = bytes(msg.data)
+                self._history.append((t_ns, data))
                 self.recorded += 1
+                # a corrupted frame (wrong length) keeps the last counter
+                with contextlib.suppress(Exception):
+                    self._real_alive = int(self.codec.decode(adc_id, data)["AliveCounter"])
 
     def _recorded_before(self, t_ns: int) -> bytes | None:
         """The newest recorded frame seen at or before ``t_ns`` (older ones are dropped)."""
@@ -186,6 +207,9 @@ class RogueSender:
         return value
 
     def _forged_adc(self, height_m: float) -> bytes:
+        return self.tx.encode(_ADC_MEAS, self._forged_values(height_m))
+
+    def _forged_values(self, height_m: float) -> dict[str, float]:
         st = self.stand
         volts = self._pot_v_at_h + self._pot_gain * height_m
         counts = int(self._clamp("PotCounts", round(volts / self._volts_per_count)))
@@ -203,7 +227,7 @@ class RogueSender:
             "SpringPressureFault": 0,
             "SupplyPressureFault": 0,
         }
-        return self.tx.encode(_ADC_MEAS, values)
+        return values
 
     def _send(self, bus: can.BusABC, fault: str, frame_id: int, data: bytes) -> None:
         msg = can.Message(arbitration_id=frame_id, data=data, is_extended_id=False)

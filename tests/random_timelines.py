@@ -123,7 +123,7 @@ def _fault_value(rng: random.Random, name: str) -> float | None:
         return sign * rng.uniform(0.2, 3.0) * PSI_PA  # psi/s
     if name in ("supply_valve_stuck_open", "rogue_valve_command"):
         return round(rng.uniform(0.0, 1.0), 3)
-    if name == "rogue_adc":
+    if name in ("rogue_adc", "rogue_adc_tracking"):
         return sign * rng.uniform(0.0, 0.45) * IN_M
     if name == "rogue_adc_replay":
         return rng.uniform(0.01, 2.0)

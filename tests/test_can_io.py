@@ -198,7 +198,8 @@ def check_accounting(stats: dict[str, int]) -> None:
     own = stats["own_id_frames"] + stats["foreign_frames"]
     assert stats["frames_rx"] == stats["frames_good"] + own + rejected
     assert stats["io_errors"] == rejected
-    assert stats["alive_anomalies"] == stats["alive_skip"] + stats["alive_repeat"]
+    breaks = stats["alive_skip"] + stats["alive_repeat"]
+    assert stats["alive_anomalies"] + stats["alive_explained"] == breaks
 
 
 # --------------------------------------------------------------------------- set-up
@@ -486,11 +487,13 @@ def test_each_bad_frame_is_counted_and_does_not_refresh(rig: Rig, codec: FrameCo
     assert m.io_errors == s["io_errors"] == 10
     check_accounting(s)
 
-    # a skipped counter: the data are good and used, and counted
+    # a skipped counter: the data are good and used, and counted; the frames of this ID lost
+    # to a bad CRC and length above explain it, so it is not an anomaly (alive_explained)
     nodes.frame("ADC_Measurement", _adc_values(3000))  # lost on the way
     nodes.adc(counts=4000)
     m = io.read(12 * MS)
-    assert io.stats()["alive_skip"] == 1 and m.io_errors == 10 and m.alive_anomalies == 2
+    assert io.stats()["alive_skip"] == 1 and m.io_errors == 10 and m.alive_anomalies == 1
+    assert io.stats()["alive_explained"] == 1
     assert m.height_age_ns == 0 and m.height_v == pytest.approx(4000 * 100 / 65536)
     check_accounting(io.stats())
 
@@ -936,6 +939,64 @@ def test_alive_skips_repeats_and_replays_are_alive_anomalies(rig: Rig, codec: Fr
     assert m.alive_anomalies == 3 and rig.io.stats()["alive_repeat"] == 1
     assert m.io_errors == 1
     check_accounting(rig.io.stats())
+
+
+def test_only_a_corrupted_frame_of_the_same_id_explains_a_skip(rig: Rig, codec: FrameCodec) -> None:
+    """A skip after a frame of the same ID lost to a bad CRC is explained (not an anomaly);
+    a rejected frame of any other kind or ID explains nothing, and a repeat never is."""
+    adc_id = codec.frame_id("ADC_Measurement")
+    rig.nodes.heartbeats()
+    rig.nodes.adc(counts=1000)
+    assert rig.io.read(0).alive_anomalies == 0
+    bad = bytearray(rig.nodes.frame("ADC_Measurement", _adc_values(1001)))  # counter advances
+    bad[-1] ^= 0x5A  # its CRC byte: rejected, lost
+    rig.nodes.send_raw(adc_id, bytes(bad))
+    rig.nodes.adc(counts=1002)
+    m = rig.io.read(PERIOD)
+    s = rig.io.stats()
+    assert s["bad_checksum"] == 1 and s["alive_skip"] == 1
+    assert m.alive_anomalies == 0 and s["alive_explained"] == 1  # the lost frame explains it
+    # frames rejected for other reasons (unknown IDs, error frames, a corrupt heartbeat of
+    # another node) do not explain a skip on ADC_Measurement
+    for _ in range(20):
+        rig.nodes.bus.send(
+            can.Message(arbitration_id=0x7FF, data=b"\x00" * 8, is_extended_id=False)
+        )
+        rig.nodes.bus.send(can.Message(arbitration_id=0x40, is_error_frame=True))
+    hb = bytearray(rig.nodes.frame("Valve_Heartbeat", {"NodeState": 1, "RxErrorCount": 0}))
+    hb[-1] ^= 0x5A
+    rig.nodes.send_raw(codec.frame_id("Valve_Heartbeat"), bytes(hb))
+    rig.nodes.frame("ADC_Measurement", _adc_values(1003))  # lost without a trace
+    rig.nodes.adc(counts=1004)
+    m = rig.io.read(2 * PERIOD)
+    assert m.io_errors > 20 and m.alive_anomalies == 1  # the skip counts
+    assert rig.io.stats()["alive_explained"] == 1
+    check_accounting(rig.io.stats())
+
+
+def test_a_forger_tracking_the_real_counter_is_an_anomaly_every_frame(
+    rig: Rig, codec: FrameCodec
+) -> None:
+    """A second sender of ADC_Measurement that sends the real node's counter + 1 right after
+    it: each forgery is in sequence and used, each real frame is then a repeat, rejected —
+    and counted, once per frame (it used to cancel itself against its own rejection)."""
+    adc_id = codec.frame_id("ADC_Measurement")
+    rig.nodes.heartbeats()
+    rig.nodes.adc(counts=1000)
+    rig.io.read(0)
+    for k in range(1, 11):
+        real = rig.nodes.adc(counts=1000 + k)
+        alive = int(codec.decode(adc_id, real)["AliveCounter"])
+        forged = codec.encode(
+            "ADC_Measurement", {**_adc_values(30000), "AliveCounter": (alive + 1) & 0xF}
+        )
+        rig.nodes.send_raw(adc_id, forged)
+        m = rig.io.read(k * PERIOD)
+        assert m.alive_anomalies == k - 1  # from the second period on, the real frame repeats
+        assert m.height_v == pytest.approx(30000 * 100 / 65536)  # CAN cannot tell
+    s = rig.io.stats()
+    assert s["alive_repeat"] == 9 and s["alive_skip"] == 0 and s["alive_explained"] == 0
+    check_accounting(s)
 
 
 def test_node_rx_error_counts_are_unwrapped_across_wraps_and_reboots(rig: Rig) -> None:

@@ -77,4 +77,5 @@ def test_one_wall_clock_resolved_config_and_parameter_events(tmp_path: Path) -> 
     assert param[0]["detail"] == "control.g0_scale: 1.0 -> 0.5"
     assert any(e["kind"] == "applied" for e in events)  # swapped in by the loop
     assert not [e for e in events if e["kind"] == "command"]  # no spurious "mode accepted"
-    assert 1 in seen[100:], "the new cycle (seq from 1) never came into force"
+    # the new cycle took over the numbering: one unbroken sequence across the swap
+    assert seen == list(range(1, len(seen) + 1)), "seq restarted or skipped at the swap"

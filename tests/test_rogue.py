@@ -118,6 +118,28 @@ def test_rogue_adc_forges_a_height_with_good_crc_and_its_own_counter(lab: Lab) -
     assert not lab.rig.rogue.active and len(lab.adc_frames(len(lab.heard) - 1)) == 1
 
 
+def test_rogue_adc_tracking_sends_the_real_counter_plus_one(lab: Lab) -> None:
+    """The forger that follows the real node: every forged frame is in sequence and is used,
+    every real frame after it repeats the counter — and each repeat is an anomaly (the driver
+    no longer forgives it against its own rejection, which used to net this attack to zero)."""
+    claim = -0.3 * IN_M
+    before = lab.period()
+    start = len(lab.heard)
+    lab.stand.faults.set("rogue_adc_tracking", claim)
+    ms = lab.run(41)
+    assert len(lab.adc_frames(start)) == 1  # its bus opened after the node's frame: it waits
+    for k in range(start + 1, start + 41):
+        real, forged = lab.adc_frames(k)
+        a_real = lab.codec.decode(ADC_ID, real)["AliveCounter"]
+        assert lab.codec.decode(ADC_ID, forged)["AliveCounter"] == (a_real + 1) % 16
+    fooled = sum(m.height_v < before.height_v - 0.05 for m in ms[1:])
+    assert fooled == 40  # CAN cannot tell: the controller reads the forged height every period
+    s = lab.rig.io.stats()
+    assert s["alive_skip"] == 0 and s["alive_repeat"] == 39  # every real frame after a forgery
+    assert ms[-1].alive_anomalies - before.alive_anomalies == 39
+    assert lab.rig.rogue.sent["rogue_adc_tracking"] == 40
+
+
 def test_rogue_adc_replay_resends_old_frames_verbatim(lab: Lab) -> None:
     period = lab.stand.cfg.control.period_ns
     delay_periods = 25
@@ -198,6 +220,7 @@ def test_rogue_sender_directly_on_a_bus(sim_cfg: StandConfig) -> None:
         assert not rogue.active and listener.recv(0.0) is None
         assert rogue.counters()["sent"] == {
             "rogue_adc": 1, "rogue_adc_replay": 0, "rogue_valve_command": 1,
+            "rogue_adc_tracking": 0,
         }  # fmt: skip
     finally:
         rogue.close()

@@ -30,7 +30,10 @@ from tests.invariants import Invariants
 
 SAFETY = ROOT / "tests" / "scenarios" / "safety"
 IO_PATHS = ["direct", "can"]
-CAN_ONLY = {"rogue_adc_forged.yaml", "rogue_adc_replay.yaml", "rogue_valve_in_fault.yaml"}
+CAN_ONLY = {
+    "rogue_adc_forged.yaml", "rogue_adc_replay.yaml", "rogue_valve_in_fault.yaml",
+    "rogue_adc_tracking.yaml",
+}  # fmt: skip
 SCENARIOS = sorted(p.name for p in SAFETY.glob("*.yaml"))
 
 _CACHE: dict[tuple[str, str], tuple[RunResult, Invariants]] = {}

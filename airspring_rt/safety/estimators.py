@@ -228,7 +228,6 @@ class Estimators:
         self._int_foreign = [0] * p.integrity_window_cycles
         self._int_alive = [0] * p.integrity_window_cycles
         self._int_node = [0] * p.integrity_window_cycles
-        self._int_rej = [0] * p.integrity_window_cycles
         self._int_i = 0
         self._int_seeded = False
         self._over = bytearray(p.overrun_window)
@@ -378,18 +377,17 @@ class Estimators:
                 self._int_foreign[k] = m.foreign_frames
                 self._int_alive[k] = m.alive_anomalies
                 self._int_node[k] = m.node_rx_errors
-                self._int_rej[k] = m.io_errors
             self._int_seeded = True
         d.foreign_frames = m.foreign_frames - self._int_foreign[i]
-        # a frame lost to a bad CRC (or any rejection) explains the counter skip after it
-        rejected = m.io_errors - self._int_rej[i]
-        alive = m.alive_anomalies - self._int_alive[i] - rejected
-        d.alive_anomalies = alive if alive > 0 else 0  # max(0, ·)
+        # unexplained breaks only: the driver forgives a skip after a frame of the same ID lost
+        # to a bad CRC or length, and nothing else (a rejected frame on another ID, or the
+        # repeated frame itself, must not cancel an anomaly: a forger tracking the real
+        # node's counter + 1 would otherwise net zero)
+        d.alive_anomalies = m.alive_anomalies - self._int_alive[i]
         d.node_rx_errors = m.node_rx_errors - self._int_node[i]
         self._int_foreign[i] = m.foreign_frames
         self._int_alive[i] = m.alive_anomalies
         self._int_node[i] = m.node_rx_errors
-        self._int_rej[i] = m.io_errors
         self._int_i = (i + 1) % len(self._int_foreign)
 
     def _height(
