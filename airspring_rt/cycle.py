@@ -42,7 +42,7 @@ from airspring_rt.safety.actions import (
 )
 from airspring_rt.safety.bank import InterlockBank
 from airspring_rt.safety.design import design_blockers
-from airspring_rt.safety.estimators import Estimators
+from airspring_rt.safety.estimators import PRESSURE_DISTRUST_TRIPS, Estimators
 from airspring_rt.safety.params import SafetyParams
 from airspring_rt.supervisor import TRANSITIONS, Event, State, Supervisor
 from airspring_rt.valve import ValveModel
@@ -370,6 +370,7 @@ class ControlCycle:
         if sup.state is not State.FAULT:
             for e in bank.reset(now_ns, m, d):  # latched non-fault trips, if any
                 events.append(SafetyEvent(e.kind, e.name, e.action.label, e.detail))
+            self._est.reset()
             return CommandResult(cmd, True, "nothing to reset")
         if self._reaction is not Reaction.VENT:
             return self._refuse(
@@ -383,6 +384,7 @@ class ControlCycle:
             return self._refuse(cmd, "trips still active: " + ", ".join(still), events)
         for e in bank.reset(now_ns, m, d):
             events.append(SafetyEvent(e.kind, e.name, e.action.label, e.detail))
+        self._est.reset()  # a distrusted pressure's bound goes only once below 20 psig
         sup.fire(Event.RESET, guard_ok=True)
         self._clear_commands()
         self._landing = False
@@ -446,6 +448,8 @@ class ControlCycle:
         if edges:
             for e in edges:
                 events.append(SafetyEvent(e.kind, e.name, e.action.label, e.detail))
+                if e.kind == "trip" and e.name in PRESSURE_DISTRUST_TRIPS:
+                    self._est.distrust_pressure()
                 if e.kind == "trip" and e.action.latches:
                     if sup.state is not State.FAULT:
                         self._clear_commands()

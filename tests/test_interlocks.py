@@ -27,7 +27,7 @@ from airspring_rt.safety.actions import (
     choose_reaction,
 )
 from airspring_rt.safety.bank import InterlockBank
-from airspring_rt.safety.estimators import Derived
+from airspring_rt.safety.estimators import Derived, Estimators
 from airspring_rt.safety.params import SafetyParams
 from airspring_rt.safety.table import NAMES, build_table
 from tests.conftest import IN_M, LB_N, PSI_PA
@@ -359,3 +359,58 @@ def test_stage_exception_fails_safe_and_the_loop_goes_on(sim_cfg: StandConfig) -
     c._est.update = real  # type: ignore[method-assign]
     r = c.run(3 * period)
     assert r.state is State.FAULT and io.written[-1] == Outputs.safe()
+
+
+def _bound_run(est: Estimators, seconds: float, t0_ns: int, **kw: object) -> int:
+    """Feed a vented, landed stand (transducer and switch both reading low) for ``seconds``."""
+    period = 4_000_000
+    t = t0_ns
+    for _ in range(round(seconds * 1e9 / period)):
+        t += period
+        fields: dict[str, object] = {
+            "spring_pressure_gauge_pa": 0.0, "pressure_switch_high": False,
+            "valve_position": 0.0, "height_v": 40.0, **kw,
+        }  # fmt: skip
+        m = healthy(t, **fields)
+        est.update(
+            m, period, armed=False, controlling=False, lifting=False, exciter_requested=False,
+            last=Outputs.safe(), height_command_m=0.0, flow_command_kg_s=0.0,
+            weight_rate_cmd_n_s=0.0,
+        )  # fmt: skip
+    return t
+
+
+def test_a_distrusted_pressure_is_bounded_from_the_relief_down_by_the_nozzle(
+    sim_cfg: StandConfig,
+) -> None:
+    """After a pressure-distrust trip the personnel rules take a bound, not the readings: it
+    starts at the relief valve's full-open pressure, falls only while the bleed reads open and
+    the supply is shut, and a reset forgets it only once it is below 20 psig."""
+    p = SafetyParams.from_config(sim_cfg)
+    est = Estimators(p)
+    t = _bound_run(est, 0.2, 0)
+    assert math.isnan(est.d.pressure_bound_pa) and not est.d.pressure_unproven
+    est.distrust_pressure()
+    top = p.relief_setpoint_pa + p.relief_full_open_pa
+    assert est.d.pressure_bound_pa == top
+    t = _bound_run(est, 5.0, t, bleed_closed=True)  # sealed: nothing goes out
+    assert est.d.pressure_bound_pa == top and est.d.pressure_unproven
+    t = _bound_run(est, 5.0, t, supply_isolation_open=True, valve_position=0.3)  # fed
+    assert est.d.pressure_bound_pa == top
+    # bleeding: the bound falls, slower than the plant's real (adiabatic, full-K_N) decay
+    t = _bound_run(est, 20.0, t)
+    after_20 = est.d.pressure_bound_pa
+    assert 20 * PSI_PA < after_20 < top
+    est.reset()  # refused: the spring may still be above 20 psig
+    assert est.d.pressure_bound_pa == after_20 and est.d.pressure_unproven
+    # bleeding on until the bound proves the spring below 20 psig (isothermal, 80 % of K_N)
+    n = 0
+    while est.d.pressure_bound_pa > 20 * PSI_PA and n < 100:
+        t = _bound_run(est, 10.0, t)
+        n += 1
+    below_s = 30.0 + 10.0 * n
+    print(f"bound from {top / PSI_PA:.0f} psig below 20 psig after {below_s:.0f} s of bleeding")
+    assert 60.0 < below_s < 600.0
+    assert not est.d.pressure_unproven
+    est.reset()
+    assert math.isnan(est.d.pressure_bound_pa)

@@ -219,6 +219,18 @@ def format_status(st: dict[str, Any], d: Display) -> str:
     add(f"valve      command {d.text('fraction', vc)} open, stem {d.text('fraction', vp)};"
         f" bleed {'open' if me.get('bleed_open') else 'closed'}, isolation "
         f"{'open' if me.get('isolation_open') else 'closed'}")  # fmt: skip
+    pers = st.get("personnel")
+    if pers:
+        limit = d.text("pressure", pers.get("personnel_pressure_pa"))
+        bound = pers.get("pressure_bound_pa")
+        if not pers.get("pressure_unproven"):
+            add(f"people     spring proven below {limit} (transducer, switch and force balance)")
+        elif bound is not None:
+            add(f"people     KEEP OUT: the pressure readings are distrusted; worst case "
+                f"{d.text('pressure', bound)} bleeding down, proven below {limit} only "
+                f"once that bound is")  # fmt: skip
+        else:
+            add(f"people     KEEP OUT: the spring cannot be proven below {limit}")
     w = st.get("weight", {})
     add(f"weight     estimate {d.text('force', w.get('estimate_n'))}; rate announced "
         f"{d.text('force_rate', w.get('announced_rate_n_s'))}, estimated "

@@ -94,6 +94,11 @@ def loop_snapshot(cycle: Any, now_ns: int) -> dict[str, Any]:
         "trips": trips,
         "height_target_m": float(cycle.target_m),
         "weight_rate_n_s": float(cycle.weight_rate_n_s),
+        "personnel": {
+            "pressure_unproven": bool(d.pressure_unproven),
+            "pressure_bound_pa": _num(d.pressure_bound_pa),
+            "personnel_pressure_pa": float(p.personnel_pressure_pa),
+        },
         "us_units": bool(p.us_units),
     }
 
@@ -229,6 +234,7 @@ def build_status(
         "setpoint": setpoint,
         "weight": weight,
         "measurements": measurements,
+        "personnel": snap.get("personnel"),
         "lift_phase": val("lift_phase"),
         "saturated": val("saturated"),
         "sim": None

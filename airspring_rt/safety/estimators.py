@@ -122,6 +122,9 @@ class Derived:
     pressure_excess: bool = False
     moving: bool = False
     pressure_unproven: bool = True  # the personnel rules treat the spring as above 20 psig
+    # after the pressure channels were distrusted: a worst-case bound of the spring pressure
+    # (gauge), from the relief valve's full-open pressure bled down by the nozzle law
+    pressure_bound_pa: float = math.nan  # nan: the readings are not distrusted
 
     def since(self, t0_ns: int) -> int:
         """How long a condition that started at ``t0_ns`` (−1: not active) has held."""
@@ -207,6 +210,16 @@ class _Ring:
 
     def mean(self) -> float:
         return self.sum / (self.n if self.full else max(self.i, 1))
+
+
+#: The trips that say a pressure reading cannot be trusted: from then on the personnel rules
+#: use the worst-case bound (:meth:`Estimators.distrust_pressure`) until it is below 20 psig.
+PRESSURE_DISTRUST_TRIPS = frozenset(
+    {"pressure_sensor", "pressure_switch", "gas_balance", "force_balance"}
+)
+#: The nozzle flow the bound assumes, as a fraction of the configured K_N's (a margin for a
+#: nozzle that is partly blocked or a K_N measured high).
+BOUND_NOZZLE_FRACTION = 0.8
 
 
 class Estimators:
@@ -352,6 +365,8 @@ class Estimators:
         d.leak_m2_s = g.leak_coefficient_m2_s()
         d.temperature_k = g.temperature_k
         self._pressure(m, p_ok)
+        if not math.isnan(d.pressure_bound_pa):
+            self._bleed_bound(m, dt)
         self._pressure_motion(pg, dt, p_ok)
         self._lift_check(dt, lifting)
         self._weight(m, dt, h_ok, p_ok)
@@ -359,6 +374,52 @@ class Estimators:
         self._context(m, p_ok)
         self._bleed_capacity(pg)
         return d
+
+    # -- distrusted pressure -------------------------------------------------------------------
+
+    def distrust_pressure(self) -> None:
+        """A trip said the pressure readings cannot be trusted (:data:`PRESSURE_DISTRUST_TRIPS`).
+
+        From now on the personnel rules do not take the transducer's or the switch's word that
+        the spring is below 20 psig: they take a bound, which starts at the relief valve's
+        full-open pressure (no more can be in the spring) and falls only by what the nozzle can
+        bleed — while the bleed reads open and the supply is shut off — isothermally at the
+        configured temperature (slower than the real, cooling expansion), at
+        :data:`BOUND_NOZZLE_FRACTION` of K_N, in the largest volume the stops allow. The
+        transducer stuck at 0 psig with the switch stuck low (two faults) still cannot open
+        the zone while the spring may hold people's danger. :meth:`reset` forgets the bound
+        once it is below the personnel pressure."""
+        p, d = self.p, self.d
+        top = p.relief_setpoint_pa + p.relief_full_open_pa
+        d.pressure_bound_pa = (
+            top if math.isnan(d.pressure_bound_pa) else max(top, d.pressure_bound_pa)
+        )
+        d.pressure_unproven = True
+
+    def reset(self) -> None:
+        """The operator's reset: the bound is forgotten once it proves the spring below the
+        personnel pressure (never while it could still be above)."""
+        d = self.d
+        if not math.isnan(d.pressure_bound_pa) and d.pressure_bound_pa <= (
+            self.p.personnel_pressure_pa
+        ):
+            d.pressure_bound_pa = math.nan
+
+    def _bleed_bound(self, m: Measurements, dt: float) -> None:
+        p, d = self.p, self.d
+        top = p.relief_setpoint_pa + p.relief_full_open_pa
+        # air comes in only through the isolation valve and the supply valve in series: one
+        # of them reading shut (fresh, from its own node) is enough; NaN reads open
+        valve_open = not self._valve_fresh or not (m.valve_position <= 0.02)
+        isolation_open = not self._io_fresh or m.supply_isolation_open
+        if (valve_open and isolation_open) or m.bleed_closed or not self._io_fresh:
+            d.pressure_bound_pa = top  # air may be coming in, or none going out
+            return
+        p_abs = d.pressure_bound_pa + p.atmospheric_pressure_abs_pa
+        v_max = p.volume_design_m3 + abs(p.volume_slope_m2) * p.stop_travel_m
+        dp = BOUND_NOZZLE_FRACTION * p.bleed_flow_kg_s(p_abs) * p.rt_cfg_m2_s2 / v_max * dt
+        b = d.pressure_bound_pa - dp
+        d.pressure_bound_pa = 0.0 if b < 0.0 else b
 
     # -- parts --------------------------------------------------------------------------------
 
@@ -695,4 +756,5 @@ class Estimators:
             or stuck
             or d.weight_bad_since_ns >= 0
             or (d.switch_disagree_ns >= 0 and d.since(d.switch_disagree_ns) >= p.feedback_time_ns)
+            or d.pressure_bound_pa > p.personnel_pressure_pa  # False while nan
         )

@@ -262,6 +262,7 @@ def _v_zone(m: Measurements, d: Derived, p: SafetyParams) -> V:
         ("spring_pressure_gauge_pa", m.spring_pressure_gauge_pa),
         ("pressure_switch_high", float(m.pressure_switch_high)),
         ("pressure_unproven", float(d.pressure_unproven)),
+        ("pressure_bound_pa", d.pressure_bound_pa),  # unknown: the readings are trusted
         ("personnel_pressure_pa", p.personnel_pressure_pa),
         ("weight_known_n", d.weight_known_n),
         ("heaviest_needs_pa", p.pressure_for_weight_pa(p.weight_max_n, -p.stop_travel_m)),
@@ -464,7 +465,10 @@ def build_table(p: SafetyParams) -> tuple[Interlock, ...]:
             bound_ns=2 * per, values=_v_zone,
             condition="zone not clear and (spring > personnel pressure, or the pressure switch "
             "reads above, or the pressure is unproven — invalid, stuck, implausible by the "
-            "force balance, or disagreeing with the switch — or armed with a vehicle that "
+            "force balance, disagreeing with the switch, or, since a pressure_sensor, "
+            "pressure_switch, gas_balance or force_balance trip, a worst-case bound (the "
+            "relief's full-open pressure bled down by 80 % of the nozzle law) above it — or "
+            "armed with a vehicle that "
             "needs more); arming: refused with the zone not clear whatever the pressure reads",
             reason="personnel zone not clear while the spring is (or may be) above the personnel "
             "pressure: venting below it",
