@@ -74,6 +74,9 @@ def _one_line(err: str) -> str:
         (("mode", "bogus"), "invalid choice: 'bogus'"),
         (("status", "--timeout", "abc"), "'abc' is not a number of seconds"),
         (("status", "--timeout", "0"), "allowed 0.1 .. 60"),
+        (("watch", "--interval", "-1"), "allowed 0.1 .. 60"),
+        (("watch", "--interval", "nan"), "allowed 0.1 .. 60"),
+        (("watch", "--count", "-1"), "allowed 0 (never stop) or more"),
         (("--units", "imperial", "status"), "invalid choice: 'imperial'"),
         (("nosuchcommand",), "invalid choice: 'nosuchcommand'"),
         (("status", "--config", "/nonexistent/stand.yaml"), "no such file (named by --config)"),
@@ -316,7 +319,12 @@ def test_report_takes_a_directory_and_several_files(
     code, out, _ = _main(capsys, "report", str(recs / "a.mcap"), str(recs / "b.mcap"))
     assert code == 0 and (recs / "a.png").stat().st_size > 10_000 and (recs / "b.png").is_file()
     code, _, err = _main(capsys, "report", str(tmp_path / "missing"))
-    assert code == 1 and "no such file or directory" in _one_line(err)
+    assert code == 2 and "no such file or directory" in _one_line(err)  # a bad argument
+    (tmp_path / "not.mcap").write_text("not a recording\n")
+    code, _, err = _main(capsys, "report", str(tmp_path / "not.mcap"))
+    assert code == 2 and "not a readable recording" in _one_line(err), err
+    code, out, _ = _main(capsys, "report", "--units", "si", "--no-plot", str(recs / "a.mcap"))
+    assert code == 0 and "max_abs_height_error_mm" in out and "_in " not in out  # --units
 
 
 # -- against a real daemon ----------------------------------------------------------------

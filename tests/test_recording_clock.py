@@ -6,6 +6,7 @@ process (its loop in a process of its own), driven through its report-subscriber
 from __future__ import annotations
 
 import json
+import subprocess
 import time
 from pathlib import Path
 from typing import Any
@@ -15,7 +16,7 @@ from airspring_rt.app.config_loader import load_config
 from airspring_rt.cycle import CycleReport
 from drivers.recorder import read_messages
 from tests.conftest import ROOT
-from tests.test_daemon import _free_port, _write_config
+from tests.test_daemon import BIN, _free_port, _write_config
 
 
 class _Log:
@@ -77,5 +78,18 @@ def test_one_wall_clock_resolved_config_and_parameter_events(tmp_path: Path) -> 
     assert param[0]["detail"] == "control.g0_scale: 1.0 -> 0.5"
     assert any(e["kind"] == "applied" for e in events)  # swapped in by the loop
     assert not [e for e in events if e["kind"] == "command"]  # no spurious "mode accepted"
+    # report and plot put the run on the wall clock: the cycle's log time minus its t_ns
+    # (this read 1970 while report took the offset from /log, now on the wall clock too)
+    from airspring_rt.app.report import columns_from_mcap
+
+    cols, _ = columns_from_mcap(f)
+    start_wall_s = cols["t_s"][0] + float(cols["wall_offset_s"][0])
+    assert wall0 * 1e-9 - 10 <= start_wall_s <= wall1 * 1e-9 + 10
+    r = subprocess.run(
+        [str(BIN / "airspringctl"), "report", str(f)],
+        capture_output=True, text=True, timeout=120, check=False,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert time.strftime("from %Y-%m-%d", time.gmtime(wall0 * 1e-9)) in r.stdout, r.stdout
     # the new cycle took over the numbering: one unbroken sequence across the swap
     assert seen == list(range(1, len(seen) + 1)), "seq restarted or skipped at the swap"

@@ -128,15 +128,22 @@ def _cmd_design(args: argparse.Namespace) -> int:
 def _cmd_scenario_run(args: argparse.Namespace) -> int:
     from airspring_rt.app.scenario_cli import run_scenario_command
 
-    return run_scenario_command(Path(args.file), Path(args.out), quiet=bool(args.quiet))
+    return run_scenario_command(
+        Path(args.file), Path(args.out), quiet=bool(args.quiet), units=getattr(args, "units", None)
+    )
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
-    from airspring_rt.app.report import report_command
+    from airspring_rt.app.ctl_ops import BadInputError
+    from airspring_rt.app.report import BadRecordingError, report_command
 
-    return report_command(
-        [Path(p) for p in args.path], plot=not args.no_plot, as_json=bool(args.json)
-    )
+    try:
+        return report_command(
+            [Path(p) for p in args.path], plot=not args.no_plot, as_json=bool(args.json),
+            units=getattr(args, "units", None),
+        )  # fmt: skip
+    except BadRecordingError as exc:  # a path that is not a recording: a bad argument
+        raise BadInputError(str(exc)) from exc
 
 
 def _cmd_recover(args: argparse.Namespace) -> int:

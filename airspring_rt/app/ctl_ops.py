@@ -45,6 +45,26 @@ class BadInputError(AirspringError):
 # -- helpers ------------------------------------------------------------------------------
 
 
+def _interval(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
+    if not (math.isfinite(v) and 0.1 <= v <= 60.0):
+        raise argparse.ArgumentTypeError(f"{text} s is out of range; allowed 0.1 .. 60")
+    return v
+
+
+def _count(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"{n} is out of range; allowed 0 (never stop) or more")
+    return n
+
+
 def _display(args: argparse.Namespace, cfg: Any = None) -> Display:
     return Display(choose(getattr(cfg, "display_units", None), getattr(args, "units", None)))
 
@@ -555,8 +575,10 @@ def add_parsers(sub: Any, common: Any) -> None:
     p.set_defaults(func=cmd_status)
     p = sub.add_parser("watch", help="a refreshing status with the height error bar")
     common(p)
-    p.add_argument("--interval", type=float, default=1.0, help="seconds between refreshes")
-    p.add_argument("--count", type=int, default=0, help="stop after N refreshes (0: never)")
+    p.add_argument("--interval", type=_interval, default=1.0,
+                   help="seconds between refreshes (0.1 .. 60)")  # fmt: skip
+    p.add_argument("--count", type=_count, default=0,
+                   help="stop after N refreshes (0: never)")  # fmt: skip
     p.set_defaults(func=cmd_watch)
     p = sub.add_parser("checks", help="every failing pre-arm check and the design checks")
     common(p)

@@ -39,6 +39,14 @@ _CYCLE_KEYS = (
 )  # fmt: skip
 
 
+class BadRecordingError(AirspringError):
+    """The path given is not a recording ``report`` can read (a bad argument: exit 2)."""
+
+
+#: An offset this large is an epoch (wall clock, after 2001), not a clock near zero.
+_EPOCH_PLAUSIBLE_S = 1.0e9
+
+
 def columns_from_mcap(path: Path) -> tuple[dict[str, np.ndarray], list[dict[str, Any]]]:
     """Per-cycle columns (SI) and the events of one recording. ``cols["wall_offset_s"]`` (a
     one-element array) is wall − recorded time where the recording tells it (daemon)."""
@@ -50,10 +58,13 @@ def columns_from_mcap(path: Path) -> tuple[dict[str, np.ndarray], list[dict[str,
     plant: dict[int, dict[str, Any]] = {}
     events: list[dict[str, Any]] = []
     offsets: list[float] = []
+    cycle_offsets: list[float] = []
     for msg in read_messages(path):
         d = msg.message
         if msg.topic == "/airspring/cycle":
             rows["t_s"].append(d["t_ns"] * 1e-9)
+            if len(cycle_offsets) < 50:
+                cycle_offsets.append((msg.log_time_ns - d["t_ns"]) * 1e-9)
             for k in _CYCLE_KEYS:
                 v = d.get(k)
                 rows[k].append(math.nan if v is None else float(v))
@@ -73,15 +84,23 @@ def columns_from_mcap(path: Path) -> tuple[dict[str, np.ndarray], list[dict[str,
             with contextlib.suppress(TypeError, KeyError):
                 offsets.append(ts["sec"] + ts["nsec"] * 1e-9 - msg.log_time_ns * 1e-9)
     if not rows["t_s"]:
-        raise AirspringError(f"{path}: no /airspring/cycle messages")
+        raise BadRecordingError(f"{path}: no /airspring/cycle messages")
     cols = {k: np.asarray(v) for k, v in rows.items()}
     t_ns = np.round(cols["t_s"] * 1e9).astype(np.int64)
     cols["weight_n"] = np.asarray([plant.get(int(t), {}).get("weight_n", math.nan) for t in t_ns])
     cols["true_height_m"] = np.asarray(
         [plant.get(int(t), {}).get("height_m", math.nan) for t in t_ns]
     )
-    if offsets:
-        cols["wall_offset_s"] = np.asarray([float(np.median(offsets))])
+    # wall clock = monotonic t_ns + offset. Daemon recordings since the one-clock change log
+    # every topic at wall-clock time with the monotonic t_ns in the payload: the cycle's own
+    # log_time - t_ns is the offset. Older ones logged at monotonic time (offset 0 there) and
+    # only /log's wall-clock timestamp gives it. Lockstep runs have neither: no wall clock.
+    for cand in (cycle_offsets, offsets):
+        if cand:
+            off = float(np.median(cand))
+            if abs(off) > _EPOCH_PLAUSIBLE_S:
+                cols["wall_offset_s"] = np.asarray([off])
+                break
     return cols, events
 
 
@@ -338,12 +357,12 @@ def expand_paths(paths: list[Path]) -> list[Path]:
                 continue
             found = sorted(q for q in p.glob("*.mcap") if q.is_file())
             if not found:
-                raise AirspringError(f"{p}: a directory without run.mcap or any .mcap file")
+                raise BadRecordingError(f"{p}: a directory without run.mcap or any .mcap file")
             out.extend(found)
         elif p.is_file():
             out.append(p)
         else:
-            raise AirspringError(f"{p}: no such file or directory")
+            raise BadRecordingError(f"{p}: no such file or directory")
     return out
 
 
@@ -393,7 +412,14 @@ def report_command(
                 summary = json.loads(summary_path.read_text())
         h, win, stop, cfg_units = _limits_for(mcap, summary)
         d = Display(choose(cfg_units, units))
-        cols, events = columns_from_mcap(mcap)
+        try:
+            cols, events = columns_from_mcap(mcap)
+        except BadRecordingError:
+            raise
+        except Exception as exc:  # not MCAP, truncated before the header, not ours
+            raise BadRecordingError(
+                f"{mcap}: not a readable recording ({type(exc).__name__}: {exc})"
+            ) from exc
         result = analyse(cols, events, h)
         result["file"] = str(mcap)
         if plot:

@@ -18,8 +18,8 @@ sees the old value or the new one. ``struct.pack_into`` must not be used for the
 ``s_pack_internal`` first ``memset`` s the destination to zero and then packs, so for a moment
 the shared counter reads 0. A producer that read ``tail`` as 0 refused a report as "ring full"
 (one report lost every few thousand cycles, the recording's seq gap that failed CI at stop 17;
-``tests/test_shmring.py::test_counters_are_never_seen_torn_by_the_other_process`` measured
-80,000 of 1.56 million cross-process reads going backwards before this).
+``tests/test_loopproc.py::test_counters_are_never_seen_torn_by_the_other_process`` saw 79,752
+of 1.56 million cross-process reads of a counter go backwards before this, none after).
 
 The block is an anonymous ``memfd`` mapped in both processes: the child inherits the file
 descriptor (``pass_fds``) and maps it again (:meth:`Ring.attach`); nothing is left behind in
