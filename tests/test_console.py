@@ -192,6 +192,33 @@ def test_status_names_the_trip_in_fault_and_splits_active_from_latched() -> None
     json.dumps(st, allow_nan=False)
 
 
+def test_a_loop_overrun_trip_shows_its_advice_in_status() -> None:
+    """The advice the I/O process writes after a loop_overrun trip (what was measured, what
+    it suggests) reaches status and its text, not only the log and a STATUSTEXT."""
+    from airspring_rt.app.ctl_ops import format_status
+    from airspring_rt.app.display import Display, choose
+    from airspring_rt.app.status import StatusDesk, build_status
+
+    desk = StatusDesk()
+    desk.note_event(1, 2, "trip", "loop_overrun", "vent: 1 gap of 212 ms")
+    desk.note_event(1, 2, "advice", "loop_overrun", "host load: run at SCHED_FIFO (priority 0)")
+    snap = {
+        "t_ns": 5, "state": "fault", "mode": "type1", "prearm_failures": [], "trips": [
+            {"name": "loop_overrun", "action": "vent", "reason": "the loop missed its period",
+             "condition_holds": False, "clear_text": "needs reset", "values_now": []},
+        ],
+    }  # fmt: skip
+    st = build_status(
+        {"t_ns": 10, "state": "fault", "mode": "type1"}, snap, stand_id="s", config_source="c",
+        trip_events=desk.trip_events, messages=desk.messages,
+    )  # fmt: skip
+    (t,) = st["trips_latched"]
+    assert t["advice"] == "host load: run at SCHED_FIFO (priority 0)"
+    assert [m["kind"] for m in st["messages"]] == ["trip", "advice"]
+    text = format_status(st, Display(choose("us", None)))
+    assert "advice:  host load: run at SCHED_FIFO" in text
+
+
 def test_a_failing_snapshot_never_raises_into_the_loop() -> None:
     from airspring_rt.app.status import safe_loop_snapshot
 

@@ -242,3 +242,35 @@ def test_a_message_larger_than_a_slot_is_counted_and_blocks_nothing(loop: Loop) 
         assert [m[0] for m in to_io.drain(10)] == ["r", "r", "r"]
     finally:
         loop.port.close()
+
+
+def test_a_report_lost_between_the_processes_is_counted_and_recorded(
+    loop: Loop, tmp_path: Path
+) -> None:
+    """The I/O process sees each cycle's seq: a gap (reports the full ring refused) becomes
+    reports_lost in status and a warning event naming where the gap is, so the recording
+    explains its own gap. Fed here with the loop's real reports, two of them withheld."""
+    from airspring_rt.app import daemon as daemon_mod
+
+    to_io, _ = loop._test_rings  # type: ignore[attr-defined]
+    cfg_path = _write_config(tmp_path, _free_port())
+    events: list[tuple[str, str, dict[str, object]]] = []
+
+    class Log:
+        def __getattr__(self, level: str) -> object:
+            return lambda event, **kw: events.append((level, event, kw))
+
+    dmn = daemon_mod.Daemon(load_config(cfg_path), cfg_path, record_dir=None, log=Log())
+    try:
+        _run(loop, 6, 10**9)
+        reports = [m[1] for m in to_io.drain(10_000) if m[0] == "r"]
+        assert [r.seq for r in reports] == [1, 2, 3, 4, 5, 6]
+        for r in reports[:2] + reports[4:]:  # seq 3 and 4 never arrive
+            dmn._report(r, 0)
+        assert dmn.reports_lost == 2
+        (warn,) = [kw for lvl, ev, kw in events if kw.get("name") == "reports_lost"]
+        assert str(warn["detail"]).startswith("2 cycle report(s) after seq 2 ")
+        assert any(m["name"] == "reports_lost" for m in dmn.desk.messages)
+    finally:
+        dmn.mav.close()
+        loop.port.close()

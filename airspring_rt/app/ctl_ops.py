@@ -203,6 +203,8 @@ def format_status(st: dict[str, Any], d: Display) -> str:
             add(f"{title:<10} {t['name']} ({t.get('action', '?')}): {t.get('reason', '')}")
             if t.get("tripped_detail"):
                 add(f"             at trip: {t['tripped_detail']}")
+            if t.get("advice"):
+                add(f"             advice:  {t['advice']}")
             if t.get("values_now"):
                 add(f"             now:     {_values_text(t['values_now'], d)}")
             if t.get("clear_text"):
@@ -276,7 +278,8 @@ def format_status(st: dict[str, Any], d: Display) -> str:
     add(f"loop       {lp.get('cycles')} cycles of {lp.get('period_ms', 0):g} ms, missed "
         f"{lp.get('missed_periods')}, late p99 {lat.get('p99_ns', 0) / 1e3:.0f} us max "
         f"{lat.get('max_ns', 0) / 1e3:.0f} us, exec p99 {ex_.get('p99_ns', 0) / 1e3:.0f} us, "
-        f"dropped reports {lp.get('dropped_reports')}")  # fmt: skip
+        f"dropped reports {lp.get('dropped_reports')} "
+        f"(gaps seen {lp.get('reports_lost')})")  # fmt: skip
     lm = lp.get("last_minute")
     if lm:
         add(f"last min   {lm.get('missed_periods', 0)} missed periods, worst gap "

@@ -191,6 +191,7 @@ class Daemon:
         self.recorder_ok = True
         self._last: CycleReport | None = None
         self.reports_lost = 0  # cycle reports that never arrived (gaps in seq)
+        self._arm_warnings: dict[int, str] = {}  # command seq -> the pre-arm warning it got
         self._last_state: str | None = None
         self._last_mode: str | None = None
         self._late_recent_ns = 0
@@ -508,7 +509,11 @@ class Daemon:
             prog = res.command.source.startswith("programme:")  # its own seq: not acked here
             inb = None if prog else self._pending.pop(res.command.seq, None)
             if inb is not None:
-                self.mav.ack(inb, res.accepted, res.reason)
+                why = res.reason
+                warned = self._arm_warnings.pop(res.command.seq, None)
+                if warned is not None and res.accepted:
+                    why = f"{why}; pre-arm warning: {warned}"
+                self.mav.ack(inb, res.accepted, why)
             if res.command.source == "reload":
                 continue  # the mode carried over a swap: not an operator's command
             self._log_event(
@@ -731,10 +736,11 @@ class Daemon:
             self.mav.ack(inb, True, "recording" if self.recording else "recording paused")
             self.log.info("record", on=self.recording)
             return
+        warning = None
         if inb.kind is InboundKind.ARM:
             warning = self.prearm_warning()
-            if warning is not None:
-                self.log.warning("pre-arm warning", reason=warning)
+            if warning is not None:  # recorded, shown by status, and carried by the ack
+                self._log_event(r_t(self._last), "warning", "prearm", warning, "warning")
                 self.mav.statustext(4, f"pre-arm warning: {warning}")
         self._seq += 1
         cmd = inb.to_command(self._seq)
@@ -745,6 +751,8 @@ class Daemon:
             self.mav.ack(inb, False, "controller busy: command queue full, try again")
             return
         self._pending[self._seq] = inb
+        if warning is not None:
+            self._arm_warnings[self._seq] = warning
 
     # -- parameters and reload: built and validated here, swapped in by the loop -----------
 

@@ -154,6 +154,8 @@ def build_status(
         if ev is not None:
             entry["tripped_detail"] = ev.get("detail", "")
             entry["tripped_t_ns"] = ev.get("t_ns")
+            if ev.get("advice"):
+                entry["advice"] = ev["advice"]
         trips_out.append(entry)
     known = {t["name"] for t in trips_out}
     for name in val("trips") or ():  # the report is newer than the snapshot
@@ -266,7 +268,9 @@ class StatusDesk:
             self.trip_events[name] = {"t_ns": t_ns, "detail": detail}
         elif kind == "clear":
             self.trip_events.pop(name, None)
-        if kind in ("trip", "clear", "refused", "withdrawn", "warning", "sim", "state"):
+        elif kind == "advice" and name in self.trip_events:  # what the trip suggests
+            self.trip_events[name]["advice"] = detail
+        if kind in ("trip", "clear", "refused", "withdrawn", "warning", "advice", "sim", "state"):
             self.messages.append(
                 {"wall_time_ns": wall_ns, "kind": kind, "name": name, "detail": detail}
             )
