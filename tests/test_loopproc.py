@@ -274,3 +274,38 @@ def test_a_report_lost_between_the_processes_is_counted_and_recorded(
     finally:
         dmn.mav.close()
         loop.port.close()
+
+
+def test_a_parameter_is_acked_only_if_it_can_be_applied_and_reverted_if_not(
+    tmp_path: Path,
+) -> None:
+    """PARAM_SET builds the whole config before the ack (the loader's refusal is the ack's
+    reason); a change the daemon then cannot apply (armed in between) puts the table back on
+    the value in force, says so, and announces it to every ground station."""
+    from airspring_rt.app import daemon as daemon_mod
+
+    cfg_path = _write_config(tmp_path, _free_port())
+    events: list[tuple[str, str, dict[str, object]]] = []
+
+    class Log:
+        def __getattr__(self, level: str) -> object:
+            return lambda event, **kw: events.append((level, event, kw))
+
+    dmn = daemon_mod.Daemon(load_config(cfg_path), cfg_path, record_dir=None, log=Log())
+    try:
+        dmn.shared.last_state = "disarmed"
+        ok, now, why = dmn.params.try_set("CTL_G0_SCALE", 0.5)
+        assert ok and now == 0.5 and why == ""
+        dmn.shared.last_state = "armed"  # armed before the consumer applied it
+        for name, value in dmn.params.drain_changes():
+            dmn._param_change(name, value)
+        assert dmn.params.get("CTL_G0_SCALE") == 1.0 and dmn.cfg.control.g0_scale == 1.0
+        (warn,) = [kw for lvl, ev, kw in events if lvl == "warning" and kw.get("name") == "param"]
+        assert "CTL_G0_SCALE not applied (only while disarmed); it stays 1.0" in str(warn)
+        dmn.shared.last_state = "disarmed"
+        assert dmn.params.try_set("CTL_G0_SCALE", 0.5)[0]
+        for name, value in dmn.params.drain_changes():
+            dmn._param_change(name, value)
+        assert dmn.cfg.control.g0_scale == 0.5 and dmn.params.get("CTL_G0_SCALE") == 0.5
+    finally:
+        dmn.mav.close()

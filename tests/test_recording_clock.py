@@ -45,7 +45,7 @@ def test_one_wall_clock_resolved_config_and_parameter_events(tmp_path: Path) -> 
         seen.append(r.seq)
         if len(seen) == 100:  # from the I/O process, as a programme would
             assert r.state.value == "disarmed", r.trips
-            dmn._param_change("CTL_G0_SCALE", 0.5)
+            assert dmn.params.try_set("CTL_G0_SCALE", 0.5)[0]  # as a PARAM_SET does
 
     dmn.subscribe(on_report)
     wall0 = time.time_ns()

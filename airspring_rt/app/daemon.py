@@ -192,6 +192,7 @@ class Daemon:
         self._last: CycleReport | None = None
         self.reports_lost = 0  # cycle reports that never arrived (gaps in seq)
         self._arm_warnings: dict[int, str] = {}  # command seq -> the pre-arm warning it got
+        self._validated: dict[str, tuple[float, StandConfig]] = {}  # PARAM_SET, checked
         self._last_state: str | None = None
         self._last_mode: str | None = None
         self._late_recent_ns = 0
@@ -232,7 +233,7 @@ class Daemon:
             )
             for name, (_, lo, hi, typ) in _PARAMS.items()
         ]
-        table = ParamTable(specs)
+        table = ParamTable(specs, on_change=self._validate_param)
         try:
             comp = MavlinkComponent(
                 host.strip("[]"),
@@ -763,24 +764,45 @@ class Daemon:
             return False
         return True
 
-    def _param_change(self, name: str, value: float) -> None:
-        if self.shared.last_state != "disarmed":
-            self.log.warning("param refused", name=name, reason="only while disarmed")
-            return
+    def _validate_param(self, name: str, value: float) -> None:
+        """The table's on_change, before a PARAM_SET is accepted: the whole config is built
+        with the new value, so the loader's refusal (with file, key and range) is what the
+        ground station's ack says, and nothing is acked that cannot be applied."""
         key, v = _override(name, value)
         try:
             new = load_config(self.config_path, {**self._overrides, key: v})
         except ConfigError as exc:
-            self.log.warning("param refused", name=name, reason=str(exc))
-            return
+            raise ValueError(" ".join(str(exc).split())) from None
+        self._validated[name] = (value, new)
+
+    def _param_change(self, name: str, value: float) -> None:
         old = _param_value(self.cfg, name)
-        if self._offer_config(new):
-            self._overrides[key] = v
-            self.cfg = new
-            self.log.info("param", name=name, value=value)
+        checked = self._validated.pop(name, None)
+        new = checked[1] if checked is not None and checked[0] == value else None
+        why = ""
+        if self.shared.last_state != "disarmed":
+            why = "only while disarmed"
+        elif new is None:
+            why = "not validated"
+        elif not self._offer_config(new):
+            why = "the loop's command queue is full"
+        if why or new is None:
+            # acked already: put the table (and every ground station) back on what is in force
+            self.params.set_local(name, old)
+            self.mav.announce_param(name)
             self._log_event(
-                r_t(self._last), "param", name, f"{key}: {old!r} -> {_param_value(new, name)!r}"
-            )
+                r_t(self._last), "warning", "param",
+                f"{name} not applied ({why}); it stays {old!r}", "warning",
+            )  # fmt: skip
+            self.mav.statustext(4, f"{name} not applied ({why}); it stays {old:g}")
+            return
+        key, v = _override(name, value)
+        self._overrides[key] = v
+        self.cfg = new
+        self.log.info("param", name=name, value=value)
+        self._log_event(
+            r_t(self._last), "param", name, f"{key}: {old!r} -> {_param_value(new, name)!r}"
+        )
 
     def _reload(self) -> None:
         if self.shared.last_state != "disarmed":
