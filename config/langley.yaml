@@ -117,7 +117,7 @@ daemon:
     directory: /var/lib/airspring-rt/runs   # AIRSPRING_RECORD_DIR or --record-dir override it
     rotate_size: "512 MiB"
     rotate_interval: "1 hour"
-    flush_interval: "0.5 s"
+    flush_interval: "0.25 s"              # a crash loses at most this + one write (< 0.5 s)
   realtime:
     priority: 70                    # SCHED_FIFO
     cpus: "1"                       # keep the loop off CPU 0 (interrupts)

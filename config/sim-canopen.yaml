@@ -22,7 +22,7 @@ daemon:
     directory: ./runs
     rotate_size: "256 MiB"
     rotate_interval: "1 hour"
-    flush_interval: "0.5 s"
+    flush_interval: "0.25 s"              # a crash loses at most this + one write (< 0.5 s)
   realtime:
     priority: 0                     # no SCHED_FIFO for the embedded default (no root needed)
     cpus: all

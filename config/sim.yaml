@@ -21,7 +21,7 @@ daemon:
     directory: ./runs
     rotate_size: "256 MiB"
     rotate_interval: "1 hour"
-    flush_interval: "0.5 s"
+    flush_interval: "0.25 s"              # a crash loses at most this + one write (< 0.5 s)
   realtime:
     priority: 50                    # SCHED_FIFO for the loop process where permitted (root or
                                     # CAP_SYS_NICE); elsewhere it runs at normal priority and

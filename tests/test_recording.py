@@ -41,7 +41,7 @@ CONFIG = "/airspring/config"
 EVENTS = "/airspring/events"
 PERIOD_NS = 4_000_000  # 250 Hz, control.loop_rate of config/sim.yaml
 NAME = re.compile(r"^langley-sim-\d{8}T\d{6}Z(\.\d+)?\.mcap$")
-MAX_LOSS_S = 1.0  # the bound on what a kill -9 may lose
+MAX_LOSS_S = 0.5  # the bound on what a kill -9 may lose (flush_interval 0.25 s + a stall)
 
 
 # -- helpers ---------------------------------------------------------------------------------
@@ -172,7 +172,7 @@ def _ctl(*args: str) -> subprocess.CompletedProcess[str]:
 # -- 1. kill -9 --------------------------------------------------------------------------------
 
 
-def test_kill_9_loses_at_most_a_second_and_the_file_reads_everywhere(
+def test_kill_9_loses_at_most_half_a_second_and_the_file_reads_everywhere(
     tmp_path: Path, node_reader: Path, record_property: Callable[[str, object], None]
 ) -> None:
     d = _start(tmp_path)
@@ -192,6 +192,9 @@ def test_kill_9_loses_at_most_a_second_and_the_file_reads_everywhere(
     cycles = [m.message for m in msgs if m.topic == CYCLE]
     _assert_contiguous(cycles)
     assert cycles[0]["seq"] == 1  # from the first cycle on
+    # one clock in the crashed file too: every cycle at wall time = its monotonic t + 1 offset
+    offsets = {m.log_time_ns - m.message["t_ns"] for m in msgs if m.topic == CYCLE}
+    assert len(offsets) == 1 and offsets.pop() > 10**18  # epoch ns, not boot time
     loss_s = (kill_ns - cycles[-1]["t_ns"]) * 1e-9
     span_ns = cycles[-1]["t_ns"] - cycles[0]["t_ns"]
     skipped = round(span_ns / PERIOD_NS) - (len(cycles) - 1)
