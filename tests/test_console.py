@@ -522,3 +522,17 @@ def test_live_view_publishes_the_recording_topics(daemon: _Daemon) -> None:
         assert isinstance(m["height_m"], float)
     t = [int(m["t_ns"]) for m in msgs]  # type: ignore[call-overload]
     assert t == sorted(t) and min(b - a for a, b in itertools.pairwise(t)) >= 19_000_000
+
+
+def test_an_installed_stand_config_wins_over_the_repository_simulator(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """`make install` leaves both /opt/airspring-rt/config/sim.yaml and
+    /etc/airspring-rt/stand.yaml: bare commands on the stand must talk to the stand."""
+    from airspring_rt.app import cli
+
+    stand = tmp_path / "stand.yaml"
+    monkeypatch.setattr(cli, "STAND_CONFIG", stand)
+    assert cli.default_config() == cli.REPO_CONFIG  # a development checkout: the simulator
+    stand.write_text("base: langley.yaml\n")
+    assert cli.default_config() == stand

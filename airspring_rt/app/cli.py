@@ -6,8 +6,9 @@ or scenario file: one line naming what was wrong and what is allowed); 3 the dae
 unreachable. No command prints a traceback (``AIRSPRING_DEBUG=1`` shows one for a bug).
 
 The config: ``--config FILE`` (before or after the subcommand), else ``AIRSPRING_CONFIG``,
-else the repository's ``config/sim.yaml`` (found from the installed package, so the current
-directory does not matter), else ``/etc/airspring-rt/stand.yaml``. Display units: ``--units
+else ``/etc/airspring-rt/stand.yaml`` where it exists (an installed stand), else the
+repository's ``config/sim.yaml`` (found from the installed package, so the current directory
+does not matter). Display units: ``--units
 us|si``, else ``AIRSPRING_UNITS``, else the config's ``display_units``.
 
 Subcommands register through :data:`SUBCOMMANDS` (each ``(module, function)`` adds its
@@ -37,12 +38,11 @@ CONFIG_ENV = "AIRSPRING_CONFIG"
 
 
 def default_config() -> Path:
-    """The config when neither --config nor AIRSPRING_CONFIG names one."""
-    if REPO_CONFIG.is_file():
-        return REPO_CONFIG
-    if STAND_CONFIG.is_file():
-        return STAND_CONFIG
-    return REPO_CONFIG
+    """The config when neither --config nor AIRSPRING_CONFIG names one: the stand's own
+    (``/etc/airspring-rt/stand.yaml``, written by ``make install``) where it exists — an
+    installed stand also carries the repository's ``config/sim.yaml``, which must not shadow
+    it — else the repository's embedded simulator."""
+    return STAND_CONFIG if STAND_CONFIG.is_file() else REPO_CONFIG
 
 
 def config_path(args: argparse.Namespace) -> Path:
