@@ -226,6 +226,7 @@ __all__ = [
     "MAV_CMD_STAND_STATUS",
     "MAV_CMD_STAND_STEP",
     "MAV_CMD_STAND_WEIGHT_RATE",
+    "MAX_TEXT_BYTES",
     "MODE_NUMBERS",
     "NAMED_VALUES",
     "PROGRAMME_NAMES",
@@ -517,6 +518,8 @@ _STATUSTEXT_LEN: Final = 50
 #: chunk_seq is a uint8: 256 chunks, the last shorter than 50 bytes. Only a text longer than
 #: that (12.8 kB) is cut; refusals and status are far shorter and arrive whole.
 _MAX_TEXT_BYTES: Final = 255 * _STATUSTEXT_LEN + _STATUSTEXT_LEN - 1
+MAX_TEXT_BYTES: Final = _MAX_TEXT_BYTES
+"""The longest text a chunked STATUSTEXT carries whole (ASCII bytes); longer ones are cut."""
 _UINT16_MAX: Final = 65535
 _SIGNATURE_LEN: Final = 13  # link id (1) + timestamp (6) + signature (6)
 _NEW_STREAM_SLACK: Final = 6000 * 1000  # 60 s in 10 µs units, as pymavlink

@@ -536,3 +536,28 @@ def test_an_installed_stand_config_wins_over_the_repository_simulator(
     assert cli.default_config() == cli.REPO_CONFIG  # a development checkout: the simulator
     stand.write_text("base: langley.yaml\n")
     assert cli.default_config() == stand
+
+
+def test_a_status_too_large_for_one_text_is_shortened_never_cut() -> None:
+    """Every row tripped with long values: the status still parses (a cut text read as an
+    unreachable daemon, exit 3); what was left out is named."""
+    from airspring_rt.app.status import fit_status
+
+    trip = {
+        "name": "x", "action": "vent", "reason": "r" * 200, "clear_text": "c" * 200,
+        "values_now": [[f"value_{k}", 1.0] for k in range(12)], "condition_holds": True,
+    }  # fmt: skip
+    st = {
+        "stand_id": "s", "state": "fault", "mode": "type1", "fault_cause": ["x: vent"],
+        "trips_active": [dict(trip, name=f"row_{k}") for k in range(30)], "trips_latched": [],
+        "messages": [{"kind": "trip", "detail": "d" * 300}] * 12,
+        "ready_to_arm": {"ready": False, "why_not": ["a: " + "w" * 300] * 20},
+    }  # fmt: skip
+    assert len(json.dumps(st)) > 12_800
+    text = fit_status(st, "STATUS ", 12_799)
+    assert text.startswith("STATUS ") and len(text) <= 12_799
+    got = json.loads(text.removeprefix("STATUS "))
+    assert got["shortened"] and got["state"] == "fault"
+    assert [t["name"] for t in got["trips_active"]] == [f"row_{k}" for k in range(30)]
+    small = {"state": "disarmed", "trips_active": []}
+    assert json.loads(fit_status(small, "STATUS ", 12_799)[7:]) == small  # untouched

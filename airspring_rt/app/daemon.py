@@ -59,11 +59,12 @@ from airspring_rt.app.resolved import resolved_values, source_chain
 from airspring_rt.app.rt import RealtimeStatus
 from airspring_rt.app.sdnotify import SdNotifier
 from airspring_rt.app.shmring import Ring
-from airspring_rt.app.status import StatusDesk, build_status
+from airspring_rt.app.status import StatusDesk, build_status, fit_status
 from airspring_rt.config import StandConfig
 from airspring_rt.cycle import CycleReport
 from airspring_rt.errors import AirspringError, ConfigError
 from drivers.mavlink_link import (
+    MAX_TEXT_BYTES,
     PROGRAMME_ACTIONS,
     PROGRAMME_NAMES,
     SIM_FAULT_NAMES,
@@ -709,7 +710,7 @@ class Daemon:
             design_height_m=self.cfg.spring.design_height_m,
         )
         status["programme"] = self.programmes.status()
-        return STATUS_PREFIX + json.dumps(status, separators=(",", ":"), default=str)
+        return fit_status(status, STATUS_PREFIX, MAX_TEXT_BYTES)
 
     def _inbound(self, inb: Inbound) -> None:
         if inb.kind is InboundKind.STATUS:

@@ -14,8 +14,9 @@ in display units (:mod:`airspring_rt.app.display`). The daemon sends it to whoev
 
 from __future__ import annotations
 
+import json
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from airspring_rt.safety.actions import Action, ClearRule
@@ -249,6 +250,52 @@ def build_status(
         if not snap or r.get("t_ns") is None
         else max(0.0, (int(r["t_ns"]) - int(snap["t_ns"])) * 1e-6),
     }
+
+
+def fit_status(status: dict[str, Any], prefix: str, max_bytes: int) -> str:
+    """``prefix`` + the status as JSON, never longer than ``max_bytes`` (what one chunked
+    STATUSTEXT carries whole): when it would be, the bulkiest parts go first — the messages,
+    then each trip's live values and clear text — and ``"shortened"`` says what went, so the
+    client always gets valid JSON (a cut text would read as an unreachable daemon)."""
+
+    def dump(st: dict[str, Any]) -> str:
+        return prefix + json.dumps(st, separators=(",", ":"), default=str)
+
+    text = dump(status)
+    if len(text.encode("ascii", "replace")) <= max_bytes:
+        return text
+    st = dict(status)
+    dropped: list[str] = []
+    steps: list[tuple[str, Callable[[dict[str, Any]], None]]] = [
+        ("messages", lambda s: s.update(messages=s.get("messages", [])[-3:])),
+        ("trip values", lambda s: _strip_trips(s, ("values_now",))),
+        ("trip clear texts", lambda s: _strip_trips(s, ("clear_text", "values_now", "advice"))),
+        ("loop details", lambda s: s.update(loop={k: v for k, v in (s.get("loop") or {}).items()
+                                                  if not isinstance(v, dict)})),
+        ("pre-arm details", lambda s: s.update(ready_to_arm={
+            "ready": (s.get("ready_to_arm") or {}).get("ready"),
+            "why_not": [check_name(str(w)) for w in
+                        (s.get("ready_to_arm") or {}).get("why_not", [])]})),
+        ("trip reasons", lambda s: _strip_trips(s, ("reason", "tripped_detail", "clear_text",
+                                                    "values_now", "advice"))),
+    ]  # fmt: skip
+    for what, step in steps:
+        step(st)
+        dropped.append(what)
+        st["shortened"] = list(dropped)
+        text = dump(st)
+        if len(text.encode("ascii", "replace")) <= max_bytes:
+            return text
+    minimal = {k: st.get(k) for k in ("stand_id", "config", "state", "mode", "fault_cause")}
+    minimal["trips_active"] = [t.get("name") for t in st.get("trips_active", [])]
+    minimal["trips_latched"] = [t.get("name") for t in st.get("trips_latched", [])]
+    minimal["shortened"] = [*dropped, "everything but state and trip names"]
+    return dump(minimal)
+
+
+def _strip_trips(st: dict[str, Any], keys: tuple[str, ...]) -> None:
+    for group in ("trips_active", "trips_latched"):
+        st[group] = [{k: v for k, v in t.items() if k not in keys} for t in st.get(group, [])]
 
 
 class StatusDesk:
