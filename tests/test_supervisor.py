@@ -230,3 +230,25 @@ def test_boot_is_disarmed_until_the_io_reports(sim_cfg: StandConfig) -> None:
     c.run(2 * p)
     r = c.run(3 * p, [Command(CommandKind.ARM)])
     assert r.results[0].accepted and r.state is State.ARMED
+
+
+def test_a_sensor_quieter_than_half_a_count_turns_the_stuck_rule_off_and_says_so(
+    langley: StandConfig,
+) -> None:
+    """The stuck-reading rule needs the reading to dither; a config whose noise is below half
+    an ADC count gets an advisory design check naming it (it used to be silent)."""
+    import dataclasses
+
+    from airspring_rt.safety.design import design_checks
+
+    by = {c.name: c for c in design_checks(langley)}
+    assert by["height_stuck_detection"].ok and not by["height_stuck_detection"].blocking
+    sens = langley.sensors
+    quiet = dataclasses.replace(
+        langley,
+        sensors=dataclasses.replace(
+            sens, potentiometer=dataclasses.replace(sens.potentiometer, noise_rms_v=0.0)
+        ),
+    )
+    c = {c.name: c for c in design_checks(quiet)}["height_stuck_detection"]
+    assert not c.ok and "is OFF" in c.detail and not c.blocking

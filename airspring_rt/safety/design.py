@@ -203,6 +203,30 @@ def design_checks(cfg: StandConfig) -> list[Check]:
             blocking=False,
         )
     )
+    # a stuck reading is told from a live one by its noise: a reading that never repeats for
+    # stuck_cycles is alive. With less noise than half an ADC count the readings repeat
+    # honestly, so the stuck-reading rule is off and a frozen sensor is caught only by the
+    # slower rules (the gas balance, a lift that does not move).
+    sens = cfg.sensors
+    pot, sp = sens.potentiometer, sens.spring_pressure
+    for name, noise, lsb, unit, scale in (
+        ("height", pot.noise_rms_v, pot.adc_full_scale_v / (1 << pot.adc_bits), "V", 1.0),
+        ("spring pressure", sp.noise_rms_pa, sp.range_gauge_pa / (1 << sp.adc_bits), "psi",
+         1.0 / PSI_PA),
+    ):  # fmt: skip
+        live = noise >= 0.5 * lsb
+        checks.append(
+            Check(
+                f"{name.replace(' ', '_')}_stuck_detection",
+                live,
+                f"{name} noise {noise * scale:.3g} {unit} rms "
+                + (">=" if live else "<")
+                + f" half an ADC count ({0.5 * lsb * scale:.3g} {unit}): the stuck-reading rule "
+                + ("is on" if live else "is OFF; a frozen sensor is found only by the slower "
+                   "gas-balance and lift rules — measure the noise (commissioning) and set it"),
+                blocking=False,
+            )
+        )  # fmt: skip
     return checks
 
 
