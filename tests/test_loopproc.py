@@ -3,6 +3,7 @@ cycle between two cycles, and what each process does when the other is killed wi
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -200,21 +201,38 @@ def test_sigkill_of_the_loop_ends_the_io_process_non_zero(tmp_path: Path) -> Non
 
 
 def test_sigkill_of_the_io_process_makes_the_loop_vent_and_exit(tmp_path: Path) -> None:
-    proc, loop_pid, _ = _start(tmp_path)
+    """This test process becomes a child subreaper, so the orphaned loop process is reparented
+    to it and its exit status can be read: 3 = it saw the I/O process gone, wrote the safe
+    outputs and the nodes confirmed them (4 if they never did)."""
+    import ctypes
+
+    from airspring_rt.app.loopproc import EXIT_IO_GONE
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    pr_set_child_subreaper = 36
+    assert libc.prctl(pr_set_child_subreaper, 1, 0, 0, 0) == 0, ctypes.get_errno()
+    loop_pid = -1
     try:
+        proc, loop_pid, _ = _start(tmp_path)
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=10)
-        deadline = time.monotonic() + 10
-        while time.monotonic() < deadline and Path(f"/proc/{loop_pid}").exists():
-            st = Path(f"/proc/{loop_pid}/stat").read_text().split()
-            if st[2] == "Z":  # exited; its new parent has not reaped it yet
+        deadline = time.monotonic() + 15
+        status = None
+        while time.monotonic() < deadline:
+            pid, st = os.waitpid(loop_pid, os.WNOHANG)  # ours now: reparented to us
+            if pid == loop_pid:
+                status = st
                 break
             time.sleep(0.05)
-        gone = not Path(f"/proc/{loop_pid}").exists() or st[2] == "Z"
-        assert gone, "the loop process outlived the I/O process by 10 s"
+        assert status is not None, "the loop process outlived the I/O process by 15 s"
+        assert os.waitstatus_to_exitcode(status) == EXIT_IO_GONE  # vented, confirmed
+        loop_pid = -1
     finally:
-        if Path(f"/proc/{loop_pid}").exists():
+        libc.prctl(pr_set_child_subreaper, 0, 0, 0, 0)
+        if loop_pid > 0 and Path(f"/proc/{loop_pid}").exists():
             os.kill(loop_pid, signal.SIGKILL)
+            with contextlib.suppress(ChildProcessError):
+                os.waitpid(loop_pid, 0)
 
 
 def test_simulator_requests_are_applied_by_the_loop_between_cycles(loop: Loop) -> None:

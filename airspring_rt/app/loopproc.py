@@ -44,7 +44,8 @@ from airspring_rt.errors import AirspringError
 from airspring_rt.io import Measurements, Outputs
 from airspring_rt.supervisor import State
 
-EXIT_IO_GONE = 3  # the loop ended because the I/O process died
+EXIT_IO_GONE = 3  # the loop ended because the I/O process died; safe outputs confirmed
+EXIT_IO_GONE_UNCONFIRMED = 4  # ... and the nodes never confirmed the safe outputs
 BACKLOG_MAX = 4096  # reports with events/results and messages kept while the ring is full
 MAX_INPUTS_PER_CYCLE = 32
 
@@ -397,7 +398,9 @@ class Loop:
             )
             _drain_backlog(self, 2.0 if os.getppid() == parent else 0.0)
             self.port.close()
-        return EXIT_IO_GONE if self.stop_reason == "the I/O process is gone" else 0
+        if self.stop_reason == "the I/O process is gone":  # nobody reads the ring: say it here
+            return EXIT_IO_GONE if confirmed else EXIT_IO_GONE_UNCONFIRMED
+        return 0
 
 
 def _drain_backlog(loop: Loop, timeout_s: float) -> None:
