@@ -295,7 +295,7 @@ SIM_FAULT_NAMES: Final = (
     "height_sensor_stuck", "height_sensor_drift", "height_sensor_jump", "pressure_sensor_stuck",
     "supply_valve_stuck_open", "bleed_stuck_closed", "isolation_stuck_open",
     "pressure_switch_stuck_low", "rogue_adc", "rogue_adc_replay", "rogue_valve_command",
-    "pressure_sensor_drift", "rogue_adc_tracking",
+    "pressure_sensor_drift", "rogue_adc_tracking", "exciter_stuck_on",
 )  # fmt: skip
 SIM_INPUT_NAMES: Final = ("estop", "personnel_zone")
 

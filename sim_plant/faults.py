@@ -50,6 +50,8 @@ rogue_adc_replay           a rogue sender records the real ``ADC_Measurement`` f
 rogue_adc_tracking         as ``rogue_adc``, but each forged frame carries the real node's alive
                            counter + 1, so the forgery is in sequence and the real frame repeats;
                            value: m relative to H (``io: can`` only)
+exciter_stuck_on           the exciter amplifier stays enabled whatever commanded (a welded
+                           contactor); its feedback tells the truth (reads on)
 rogue_valve_command        a rogue sender forges ``Valve_Command`` frames every period (good CRC,
                            ValveEnable = 1, its own alive counter); value: opening 0..1
                            (``io: can`` only)
@@ -94,6 +96,7 @@ FAULTS: dict[str, str | None] = {
     "rogue_valve_command": "",
     "pressure_sensor_drift": "Pa/s",
     "rogue_adc_tracking": "m",
+    "exciter_stuck_on": None,
 }
 ROGUE_FAULTS = frozenset(
     {"rogue_adc", "rogue_adc_replay", "rogue_valve_command", "rogue_adc_tracking"}

@@ -159,7 +159,7 @@ class SimulatedStand:
         """What the I/O node drives: de-energised solenoid = bleed open; de-energised supply
         isolation valve = closed."""
         self._bleed_open = not bleed_energised
-        self.exciter_enabled = exciter_enable
+        self.exciter_enabled = exciter_enable or "exciter_stuck_on" in self.faults.active
         self._isolation_open = supply_isolation_open
 
     def _apply_faults(self) -> None:
@@ -195,8 +195,10 @@ class SimulatedStand:
         isolation_open = False if io_dead else self._isolation_open
         if f.on("isolation_stuck_open"):
             isolation_open = True
-        if io_dead:
+        if io_dead and not f.on("exciter_stuck_on"):
             self.exciter_enabled = False
+        if f.on("exciter_stuck_on"):
+            self.exciter_enabled = True
         supply = 0.0 if f.on("supply_lost") else self._supply_set_gauge_pa
         # (PlantInputs in field order: dataclasses.replace's values, without its introspection)
         self.inputs = pm.PlantInputs(
