@@ -282,14 +282,22 @@ def config_value(cfg: StandConfig, key: str) -> float:
     return attr[key]
 
 
+class PrerequisiteMissingError(ValueError):
+    """A fit skipped because the programme it builds on has no result yet (named in
+    ``fit_failures``: e.g. "needs bleed_nozzle first")."""
+
+
 def identify(
     cfg: StandConfig,
     programmes: dict[str, Programme],
     failures: dict[str, str] | None = None,
 ) -> dict[str, fits.Identified]:
-    """Every fit the completed programmes allow (an aborted or missing programme's fit, and
-    the fits that need it, are left out). A fit that fails (too little data, no oscillation,
-    a non-finite result) is left out too and named in ``failures``."""
+    """Every fit the completed programmes allow, over all of them together (the valve's
+    capacity needs K_N, the area constant uses the effective-area test's pressure offset).
+    A missing or aborted programme's own fit is left out; a fit whose programme completed but
+    whose prerequisite did not is left out and named in ``failures`` ("needs bleed_nozzle
+    first"), as is a fit that fails (too little data, no oscillation, a non-finite result).
+    A fit that had to assume something says so in ``extra["caveat"]`` (:func:`caveats`)."""
     out: dict[str, fits.Identified] = {}
     fails = failures if failures is not None else {}
     for name, fit in _FITS:
@@ -298,6 +306,8 @@ def identify(
                 if not (math.isfinite(it.value) and math.isfinite(it.u95) and it.u95 >= 0):
                     raise ValueError(f"{it.key}: non-finite result {it.value} ± {it.u95}")
                 out[it.key] = it
+        except PrerequisiteMissingError as exc:
+            fails[name] = str(exc)
         except (
             ValueError,
             KeyError,
@@ -307,6 +317,25 @@ def identify(
         ) as exc:
             fails[name] = f"{type(exc).__name__}: {exc}"
     return out
+
+
+def caveats(ident: dict[str, fits.Identified]) -> dict[str, str]:
+    """What the fits assumed (key -> text), e.g. the area constant without a pressure offset."""
+    return {k: str(it.extra["caveat"]) for k, it in ident.items() if it.extra.get("caveat")}
+
+
+#: The programme whose result each fit of :data:`_FITS` reads.
+FIT_PROGRAMME = {
+    "effective_area": "effective_area",
+    "effective_area_drain": "effective_area_drain",
+    "area_slope": "area_slope",
+    "sealed_bounce": "sealed_bounce",
+    "bleed_nozzle": "bleed_nozzle",
+    "valve_gain": "valve_gain",
+    "valve_lag": "valve_gain",
+    "step_type0": "step_type0",
+    "step_type1": "step_type1",
+}
 
 
 def _done(programmes: dict[str, Programme], name: str) -> Programme | None:
@@ -320,14 +349,37 @@ def _fit_area(cfg: StandConfig, progs: dict[str, Programme], got: dict[str, fits
     return list(fits.fit_effective_area(p.traces, p.end_t_s)) if p is not None else []
 
 
+def _fit_drain(cfg: StandConfig, progs: dict[str, Programme], got: dict[str, fits.Identified]
+               ) -> list[fits.Identified]:  # fmt: skip
+    """A_H from a drain of known rate; with both methods done, the smaller U95 is kept and
+    the other named in its caveat."""
+    p = _done(progs, "effective_area_drain")
+    if p is None:
+        return []
+    it = fits.fit_effective_area_drain(next(t for t in p.traces if t.tag == "drain"), cfg,
+                                       p.end_t_s)  # fmt: skip
+    other = got.get("spring.effective_area")
+    if other is None:
+        return [it]
+    keep, drop = (it, other) if it.u95 < other.u95 else (other, it)
+    per = IN_M**2
+    why = (f"{drop.test} gave {drop.value / per:.3f} ± {drop.u95 / per:.3f} in^2 "
+           f"(not used: the larger U95)")  # fmt: skip
+    return [dataclasses.replace(keep, extra={**keep.extra, "caveat": why})]
+
+
 def _fit_slope(cfg: StandConfig, progs: dict[str, Programme], got: dict[str, fits.Identified]
                ) -> list[fits.Identified]:  # fmt: skip
     p = _done(progs, "area_slope")
     if p is None:
         return []
     off = got.get("pressure_offset")
-    o, u = (off.value, off.u95) if off is not None else (0.0, 0.0)
-    return [fits.fit_area_slope(p.traces, cfg, o, u, p.end_t_s)]
+    if off is not None:
+        return [fits.fit_area_slope(p.traces, cfg, off.value, off.u95, p.end_t_s)]
+    it = fits.fit_area_slope(p.traces, cfg, 0.0, 0.0, p.end_t_s)
+    why = ("pressure offset assumed 0 (no effective_area result to take it from; run "
+           "effective_area and fit again)")  # fmt: skip
+    return [dataclasses.replace(it, note=f"{it.note}; {why}", extra={**it.extra, "caveat": why})]
 
 
 def _fit_bounce(cfg: StandConfig, progs: dict[str, Programme], got: dict[str, fits.Identified]
@@ -351,8 +403,14 @@ def _fit_nozzle(cfg: StandConfig, progs: dict[str, Programme], got: dict[str, fi
 def _fit_valve(cfg: StandConfig, progs: dict[str, Programme], got: dict[str, fits.Identified]
                ) -> list[fits.Identified]:  # fmt: skip
     p = _done(progs, "valve_gain")
-    if p is None or "bleed.nozzle_coefficient" not in got:
+    if p is None:
         return []
+    if "bleed.nozzle_coefficient" not in got:
+        if _done(progs, "bleed_nozzle") is None:
+            raise PrerequisiteMissingError(
+                "needs bleed_nozzle first (the capacity is measured against K_N)"
+            )
+        raise PrerequisiteMissingError("needs K_N, and the bleed_nozzle fit failed")
     bal = next(t for t in p.traces if t.tag == "balance")
     return [fits.fit_valve_capacity(bal, cfg, got["bleed.nozzle_coefficient"], p.end_t_s)]
 
@@ -363,13 +421,59 @@ def _fit_lag(cfg: StandConfig, progs: dict[str, Programme], got: dict[str, fits.
     return [fits.fit_lag(p.traces, cfg, p.end_t_s)] if p is not None else []
 
 
+#: The paper's design targets for the figure-10 step (:meth:`StepCheck.meets`), per mode.
+STEP_TARGET = {"type0": "type0_damping_0.6_0.8", "type1": "type1_overshoot_below_2pct"}
+
+
+def step_identified(sr: fits.StepResult, cfg: StandConfig, test: str, t_s: float
+                    ) -> list[fits.Identified]:  # fmt: skip
+    """Overshoot, damping and settling of one figure-10 step, checked against the design
+    target of its mode (type 0: ζ 0.6–0.8; type 1: overshoot under 2 %)."""
+    check = StepCheck(test, sr if sr.mode == "type0" else None, sr if sr.mode == "type1" else None)
+    target = STEP_TARGET[sr.mode]
+    meets = check.meets()[target]
+    y = np.asarray(sr.response, float)
+    tail = y[-max(2, len(y) // 10) :]
+    # overshoot: a peak less the tail's mean, each with the height noise (normalised)
+    u_os = 1.96 * math.sqrt(2.0) * float(np.std(tail, ddof=1))
+    period = cfg.control.period_ns * 1e-9
+    extra = {"target": target, "meets": meets, "step": sr.as_dict()}
+    pre = f"step_{sr.mode}"
+    return [
+        fits.Identified(f"{pre}.damping_ratio", sr.damping_ratio, sr.damping_u95, "", test, t_s,
+                        "ζ of the dominant pair (third-order fit; U95 widened by the residuals' "
+                        "correlation, i.e. by the model's misfit); the paper's design target "
+                        "0.6–0.8 (type 0)", extra),
+        fits.Identified(f"{pre}.overshoot", sr.overshoot_fraction, u_os, "", test, t_s,
+                        "peak over the final value, fraction of the step (U95: height noise "
+                        "only)", extra),
+        fits.Identified(f"{pre}.settling_5pct", sr.settling_5pct_s, period, "s", test, t_s,
+                        "last exit from the ±5 % band (U95: one control period)", extra),
+    ]  # fmt: skip
+
+
+def _fit_step(mode: str) -> Callable[..., list[fits.Identified]]:
+    def fit(cfg: StandConfig, progs: dict[str, Programme], got: dict[str, fits.Identified]
+            ) -> list[fits.Identified]:  # fmt: skip
+        p = _done(progs, f"step_{mode}")
+        if p is None:
+            return []
+        sr = fits.fit_step(next(t for t in p.traces if t.tag == "step"), cfg, mode)
+        return step_identified(sr, cfg, p.name, p.end_t_s)
+
+    return fit
+
+
 _FITS = (
     ("effective_area", _fit_area),
+    ("effective_area_drain", _fit_drain),
     ("area_slope", _fit_slope),
     ("sealed_bounce", _fit_bounce),
     ("bleed_nozzle", _fit_nozzle),
     ("valve_gain", _fit_valve),
     ("valve_lag", _fit_lag),
+    ("step_type0", _fit_step("type0")),
+    ("step_type1", _fit_step("type1")),
 )
 
 
@@ -614,6 +718,15 @@ _DISPLAY: dict[str, tuple[float, str, str]] = {
     "natural_frequency": (1.0, "Hz", "{:.5f}"),
     "damping_ratio_sealed": (1.0, "", "{:.5f}"),
     "pressure_offset": (6894.757293168, "psi", "{:.4f}"),
+    **{
+        f"step_{m}.{q}": d
+        for m in ("type0", "type1")
+        for q, d in (
+            ("damping_ratio", (1.0, "", "{:.3f}")),
+            ("overshoot", (0.01, "%", "{:.2f}")),
+            ("settling_5pct", (1.0, "s", "{:.2f}")),
+        )
+    },
 }
 
 
@@ -761,6 +874,9 @@ def report_markdown(reh: Rehearsal, figures: list[str]) -> str:
     if reh.fit_failures:
         lines += ["", "**Fits that failed (their constants keep the config's value):** "
                   + "; ".join(f"{k}: {v}" for k, v in reh.fit_failures.items())]  # fmt: skip
+    if cav := caveats(reh.ident):
+        lines += ["", "**Assumed by the fits:** "
+                  + "; ".join(f"`{k}`: {v}" for k, v in cav.items())]  # fmt: skip
     lines += ["", "## Identified constants", "",
               "| constant | config | measured | U95 | moved | truth (sim) | error | test |",
               "|---|---|---|---|---|---|---|---|"]  # fmt: skip

@@ -264,7 +264,14 @@ def _write_result(c: Any, out: Path, timeout_s: float) -> int:
     for k, v in (summary.get("fits") or {}).items():
         cfg_v = v.get("config")
         vs = f" (config {cfg_v:.6g}, {100 * (v['value'] / cfg_v - 1):+.2f} %)" if cfg_v else ""
-        print(f"  {k} = {v['value']:.6g} ± {v['u95']:.2g} {v['unit']}{vs}")
+        meets = ""
+        if "meets" in v:
+            meets = f" [{v['target']}: {'yes' if v['meets'] else 'NO'}]"
+        print(f"  {k} = {v['value']:.6g} ± {v['u95']:.2g} {v['unit']}{vs}{meets}")
+    for k, why in (summary.get("fit_caveats") or {}).items():
+        print(f"  note, {k}: {why}")
+    for k, why in (summary.get("fit_failures") or {}).items():
+        print(f"  not fitted, {k}: {why}")
     print(f"written: {out / 'summary.json'}" + (f", {fig}" if fig else ""))
     return EXIT_OK if res["status"] == "done" else EXIT_REFUSED
 

@@ -175,6 +175,10 @@ class ProgrammeHost:
         self._lock = threading.Lock()
         self.result: dict[str, Any] | None = None  # the last ended programme's result
         self._workers: list[threading.Thread] = []
+        # the last completed result of each programme this session (under the config in
+        # force when it ran): identification uses all of them together
+        self.session: dict[str, Programme] = {}
+        self._session_cfg: StandConfig | None = None
 
     @property
     def cfg(self) -> StandConfig:
@@ -245,14 +249,22 @@ class ProgrammeHost:
             with self._lock:
                 self.result["state"] = "refused"
             return
-        w = threading.Thread(target=self._finish, args=(prog,), name="programme-result")
+        cfg = self.cfg
+        with self._lock:
+            if self._session_cfg is not cfg:  # a reload: results under another config
+                self.session = {}
+                self._session_cfg = cfg
+            if prog.status == "done":
+                self.session[prog.name] = prog
+            session = dict(self.session)
+        w = threading.Thread(target=self._finish, args=(prog, session), name="programme-result")
         w.daemon = True
         self._workers = [x for x in self._workers if x.is_alive()] + [w]
         w.start()
 
-    def _finish(self, prog: Programme) -> None:
+    def _finish(self, prog: Programme, session: dict[str, Programme]) -> None:
         try:
-            res = self._result(prog)
+            res = self._result(prog, session)
         except Exception as exc:  # a result that cannot be written must not end the daemon
             self.log.warning("programme result", name=prog.name, error=f"{exc}")
             res = {"state": f"failed: {type(exc).__name__}: {exc}"}
@@ -260,30 +272,52 @@ class ProgrammeHost:
             if self.result is not None and self.result.get("programme") == prog.name:
                 self.result.update(res)
 
-    def _result(self, prog: Programme) -> dict[str, Any]:
+    def _result(self, prog: Programme, session: dict[str, Programme]) -> dict[str, Any]:
         from airspring_rt import physics as ph
-        from airspring_rt.app.commission import WRITTEN, config_value, identify
+        from airspring_rt.app.commission import (
+            FIT_PROGRAMME,
+            WRITTEN,
+            caveats,
+            config_value,
+            identify,
+        )
 
         failures: dict[str, str] = {}
-        ident = identify(self.cfg, {prog.name: prog}, failures) if prog.status == "done" else {}
+        ident = identify(self.cfg, session, failures) if prog.status == "done" else {}
         fits_out: dict[str, Any] = {}
         for key, it in ident.items():
-            entry: dict[str, Any] = {"value": it.value, "u95": it.u95, "unit": it.unit}
+            entry: dict[str, Any] = {"value": it.value, "u95": it.u95, "unit": it.unit,
+                                     "test": it.test, "note": it.note}  # fmt: skip
             if key in WRITTEN:
                 entry["config"] = config_value(self.cfg, key)
             if key == "natural_frequency":
-                w = prog.traces[0].meta.get("weight_n") if prog.traces else None
+                w = it.extra.get("weight_n")
                 if w:
                     entry["config"] = ph.operating_point(self.cfg, w).f_n_hz
+            if "meets" in it.extra:
+                entry["target"] = it.extra["target"]
+                entry["meets"] = it.extra["meets"]
             fits_out[key] = entry
+        # this programme's fits (and those it completed, e.g. the valve capacity once K_N is
+        # known); the others of the session under session_fits
+        mine = {k: v for k, v in fits_out.items() if v["test"] == prog.name}
+        failures = {k: v for k, v in failures.items() if FIT_PROGRAMME.get(k) == prog.name}
         summary = prog.summary()
-        summary["fits"] = fits_out
+        summary["fits"] = mine
         summary["fit_failures"] = failures
+        summary["fit_caveats"] = {k: v for k, v in caveats(ident).items() if k in mine}
+        summary["session_fits"] = {k: v for k, v in fits_out.items() if k not in mine}
+        summary["session_programmes"] = sorted(session)
+        summary["ended_utc"] = time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())
         summary["stand_id"] = self.cfg.stand_id
         summary["config"] = str(self.cfg.source)
         stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
         out = self._result_root() / f"{stamp}-{prog.name}"
-        out.mkdir(parents=True, exist_ok=True)
+        n = 1
+        while out.exists():  # the same programme twice in one second (lockstep)
+            n += 1
+            out = self._result_root() / f"{stamp}-{prog.name}-{n}"
+        out.mkdir(parents=True)
         (out / "summary.json").write_text(
             json.dumps(_jsonable(summary), indent=2) + "\n", encoding="utf-8"
         )
@@ -294,5 +328,6 @@ class ProgrammeHost:
         if halves:  # the lists are in summary.json; status stays short (one STATUSTEXT)
             extra["half_period_s"] = {"n": len(halves), "min": min(halves), "max": max(halves),
                                       "mean": math.fsum(halves) / len(halves)}  # fmt: skip
-        return {"fits": fits_out, "fit_failures": failures, "dir": str(out), "state": "written",
-                "notes": summary["notes"], **extra}  # fmt: skip
+        return {"fits": mine, "fit_failures": failures, "fit_caveats": summary["fit_caveats"],
+                "dir": str(out), "state": "written", "notes": summary["notes"],
+                **extra}  # fmt: skip

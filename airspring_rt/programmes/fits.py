@@ -462,6 +462,7 @@ class StepResult:
     lag_s: float
     t_s: list[float]
     response: list[float]  # normalised: 1 = the step
+    damping_u95: float = math.nan  # of damping_ratio (the fit's, residual correlation allowed)
 
     def as_dict(self) -> dict[str, Any]:
         d = dict(self.__dict__)
@@ -501,9 +502,13 @@ def fit_step(trace: Trace, cfg: StandConfig, mode: str) -> StepResult:
     overshoot = max(0.0, float(np.max(y)) - final) / final if final > 0 else math.nan
     outside = np.nonzero(np.abs(y - final) > 0.05 * final)[0]
     settle = float(tt[outside[-1] + 1]) if len(outside) and outside[-1] + 1 < len(tt) else 0.0
-    x, *_ = _gauss_newton(
-        lambda x: third_order_step(tt, abs(x[0]) + 1e-4, abs(x[1]), abs(x[2]), x[3]) - y,
-        np.array([0.3, 3.0, 0.7, 1.0]),
-    )
+
+    def resid(x: np.ndarray) -> np.ndarray:
+        r: np.ndarray = third_order_step(tt, abs(x[0]) + 1e-4, abs(x[1]), abs(x[2]), x[3]) - y
+        return r
+
+    x, cov, _, dof = _gauss_newton(resid, np.array([0.3, 3.0, 0.7, 1.0]))
+    rho = _lag1(resid(x))
+    u_zeta = t95(dof) * math.sqrt(max(float(cov[2, 2]), 0.0)) * math.sqrt((1 + rho) / (1 - rho))
     return StepResult(mode, size, overshoot, settle, abs(float(x[2])), abs(float(x[1])),
-                      abs(float(x[0])), tt.tolist(), y.tolist())  # fmt: skip
+                      abs(float(x[0])), tt.tolist(), y.tolist(), u_zeta)  # fmt: skip
