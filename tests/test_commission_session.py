@@ -10,6 +10,7 @@ same code path as ``airspringctl commission run`` on ``airspringd``, in virtual 
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -50,8 +51,8 @@ class HostSession:
         self.h._queue.append(c)
         return True
 
-    def run(self, name: str, args: list[float] | None = None, max_s: float = 400.0
-            ) -> dict[str, Any]:  # fmt: skip
+    def run(self, name: str, args: list[float] | None = None, max_s: float = 400.0,
+            operator: Any = weight_operator) -> dict[str, Any]:  # fmt: skip
         ok, why = self.host.request("start", name, args or [])
         assert ok, why
         t_end = self.h.t_ns + round(max_s * 1e9)
@@ -59,7 +60,7 @@ class HostSession:
             self.h.cycle_once()
             prog = self.host.runner.active
             if prog is not None and prog.prompt is not None:
-                v = weight_operator(self.h, prog)
+                v = operator(self.h, prog)
                 if v is not None:
                     assert self.host.request("input", "", [v])[0]
             assert self.h.t_ns < t_end, name
@@ -68,6 +69,7 @@ class HostSession:
         res = self.host.result
         assert res is not None and res["state"] == "written", res
         out: dict[str, Any] = json.loads((Path(res["dir"]) / "summary.json").read_text())
+        out["_dir"] = res["dir"]
         return out
 
 
@@ -147,3 +149,144 @@ def test_step_programmes_report_overshoot_damping_settling(
     assert 0.0 <= f[f"step_{mode}.overshoot"]["value"] < 0.3
     assert 0.0 < f[f"step_{mode}.settling_5pct"]["value"] < 8.0
     assert not s["fit_failures"]
+
+
+# -- commission build (G13-1) -------------------------------------------------------------------
+
+TOLERANCE = {
+    "spring.effective_area": 0.03,
+    "spring.area_slope": 0.03,
+    "bleed.nozzle_coefficient": 0.03,
+    "spring.sidewall_damping": 0.10,
+    "supply.valve.flow_capacity": 0.10,
+}
+
+
+@pytest.fixture(scope="module")
+def built(session: tuple[dict[str, Any], Path], tmp_path_factory: pytest.TempPathFactory
+          ) -> tuple[int, Path, str]:  # fmt: skip
+    from airspring_rt.app.cli import main
+
+    _, d = session
+    out = tmp_path_factory.mktemp("built")
+    code = main(["commission", "build", "--from", str(d / "programmes"), "--out", str(out),
+                 "--quiet"])  # fmt: skip
+    return code, out, (out / "calibrated.yaml").read_text()
+
+
+def test_build_writes_an_overlay_that_recovers_the_true_stand(
+    session: tuple[dict[str, Any], Path], built: tuple[int, Path, str]
+) -> None:
+    from airspring_rt.app.commission import config_value, truth_values
+
+    got, _ = session
+    code, out, text = built
+    assert code == 0
+    cfg = got["cfg"]
+    assert "base: ../" in text and text.splitlines()[5].endswith("stand.yaml")
+    assert "never applied automatically" in text
+    cal = load_config(out / "calibrated.yaml")  # the loader accepts it, base and all
+    truth = truth_values(cfg, cfg.sim.true_plant, WEIGHT_N)
+    for key, tol in TOLERANCE.items():
+        leaf = key.rpartition(".")[2]
+        line = next(ln for ln in text.splitlines() if ln.strip().startswith(leaf + ":"))
+        assert "±" in line and "95 %" in line and "UTC (t = " in line, line
+        assert config_value(cal, key) == pytest.approx(truth[key], rel=tol), key
+    assert cal.spring.volume_design_m3 == cfg.spring.volume_design_m3  # not identifiable
+    assert cal.control == cfg.control
+
+
+def test_build_report_figures_and_raw_data(built: tuple[int, Path, str]) -> None:
+    _, out, _ = built
+    md = (out / "report.md").read_text()
+    for needle in ("built from 7 programme results", "## Identified constants",
+                   "## Re-tuned gains", "## Design checks on the calibrated config",
+                   "## Step identification", "| stand config |", "`step_type0.damping_ratio`",
+                   "run `step_type0` and `step_type1` again"):  # fmt: skip
+        assert needle in md, needle
+    assert "truth (sim)" not in md  # a live stand has no truth column
+    assert "**+" in md or "**-" in md  # a value that moved beyond 2 % is called out
+    assert "Assumed by the fits" not in md  # l used the measured offset
+    assert "Fits that failed" not in md
+    used = sorted(p.name.split("-", 2)[2] for p in (out / "results").iterdir())
+    assert used == sorted(["area_slope", "bleed_nozzle", "valve_gain", "sealed_bounce",
+                           "step_type0", "step_type1", "effective_area"])  # fmt: skip
+    pytest.importorskip("matplotlib")
+    for f in ("figure7.png", "figure8.png", "figure9.png", "figure10.png"):
+        assert (out / f).stat().st_size > 5000, f
+
+
+def test_build_from_a_partial_session_names_what_is_missing(
+    session: tuple[dict[str, Any], Path], tmp_path: Path
+) -> None:
+    """Only the first valve_gain and an aborted copy of the area test: the valve capacity is
+    named as needing bleed_nozzle, the abort is reported, exit 1."""
+    from airspring_rt.app.cli import main
+
+    got, _ = session
+    first = Path(got["valve_first"]["_dir"])
+    area = Path(got["area"]["_dir"])
+    aborted = tmp_path / "in" / "zz-effective_area"
+    shutil.copytree(area, aborted)
+    s = json.loads((aborted / "summary.json").read_text())
+    s.update(status="aborted", reason="interlock trip (vent): height_sensor")
+    (aborted / "summary.json").write_text(json.dumps(s))
+    out = tmp_path / "out"
+    assert main(["commission", "build", "--from", str(first), str(tmp_path / "in"),
+                 "--out", str(out), "--quiet"]) == 1  # fmt: skip
+    md = (out / "report.md").read_text()
+    assert "valve_gain: needs bleed_nozzle first" in md
+    assert "**ABORTED:** effective_area: interlock trip (vent): height_sensor" in md
+    text = (out / "calibrated.yaml").read_text()
+    assert "actuator_time_constant:" in text and "flow_capacity:" not in text
+
+
+def test_build_refuses_bad_input(session: tuple[dict[str, Any], Path], tmp_path: Path) -> None:
+    from airspring_rt.app.cli import main
+
+    _, d = session
+    out = str(tmp_path / "out")
+    assert main(["commission", "build", "--from", str(tmp_path / "nonesuch"), "--out", out]) == 2
+    (tmp_path / "empty").mkdir()
+    assert main(["commission", "build", "--from", str(tmp_path / "empty"), "--out", out]) == 2
+    assert (
+        main(
+            [
+                "commission",
+                "build",
+                "--from",
+                str(d / "programmes"),
+                "--out",
+                out,
+                "--stand",
+                str(ROOT / "config" / "langley.yaml"),
+            ]
+        )
+        == 2
+    )  # another stand
+    with pytest.raises(SystemExit):
+        main(["commission", "build", "--out", out])  # --from is required
+
+
+def test_build_after_checks_the_overlay_against_the_design_targets(
+    session: tuple[dict[str, Any], Path], built: tuple[int, Path, str], tmp_path: Path
+) -> None:
+    """The operator loads the overlay, runs the two steps again on the daemon, and builds
+    with ``--after``: the overlay's steps meet the targets the stand config missed."""
+    from airspring_rt.app.cli import main
+
+    _, d = session
+    _, out, _ = built
+    cal = load_config(out / "calibrated.yaml")
+    s = HostSession(cal, tmp_path / "after")
+    s.run("step_type0")
+    s.run("step_type1")
+    out2 = tmp_path / "out"
+    assert main(["commission", "build", "--from", str(d / "programmes"), "--out", str(out2),
+                 "--after", str(tmp_path / "after"), "--quiet"]) == 0  # fmt: skip
+    summary = json.loads((out2 / "summary.json").read_text())
+    steps = summary["steps"]
+    assert all(steps["calibrated overlay"]["meets"].values()), steps
+    assert not all(steps["stand config"]["meets"].values()), steps
+    assert "| calibrated overlay |" in (out2 / "report.md").read_text()
+    assert len(list((out2 / "results" / "after").iterdir())) == 2

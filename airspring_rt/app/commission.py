@@ -504,6 +504,7 @@ def overlay_text(
     ident: dict[str, fits.Identified],
     when: str,
     stamp: str,
+    test_times: dict[str, str] | None = None,
 ) -> str:
     """The calibrated overlay: ``base:`` the stand's config, every identified constant in the
     config's own key with its unit; a comment with the uncertainty, the test and its time."""
@@ -526,9 +527,12 @@ def overlay_text(
         u = wr.fmt.format(it.u95 / wr.per_unit)
         was = wr.fmt.format(old / wr.per_unit)
         sec, _, leaf = key.rpartition(".")
+        at = f"t = {it.t_s:.1f} s"
+        if test_times and it.test in test_times:  # the wall time the test ended
+            at = f"{test_times[it.test]} ({at})"
         sections.setdefault(sec, []).append(
             f'{leaf}: "{val} {wr.unit}"  # ± {u} {wr.unit} (95 %), test {it.test} at '
-            f"t = {it.t_s:.1f} s; was {was} ({moved:+.1%})"
+            f"{at}; was {was} ({moved:+.1%})"
         )
     tree: dict[str, Any] = {}
     for sec, rows in sections.items():
@@ -602,6 +606,9 @@ class Rehearsal:
     log: list[dict[str, Any]]
     wall_s: float
     fit_failures: dict[str, str] = field(default_factory=dict)
+    #: where the programmes ran ("" the lockstep rehearsal) and where their raw data are
+    origin: str = ""
+    raw_data: str = ""
 
     def scores(self) -> dict[str, dict[str, float]]:
         out = {}
@@ -850,9 +857,9 @@ def report_markdown(reh: Rehearsal, figures: list[str]) -> str:
 
     cfg = reh.cfg
     lines = [f"# Commissioning report: {cfg.stand_id}", ""]
+    origin = reh.origin or f"lockstep rehearsal ({reh.wall_s:.1f} s wall)"
     lines.append(f"Stand config: `{cfg.source}`; commissioning weight "
-                 f"{reh.weight_n / LB_N:,.0f} lb; lockstep rehearsal "
-                 f"({reh.wall_s:.1f} s wall).")  # fmt: skip
+                 f"{reh.weight_n / LB_N:,.0f} lb; {origin}.")  # fmt: skip
     if cfg.sim is not None and cfg.sim.true_plant_overrides:
         lines.append("")
         lines.append("Simulated stand (`sim.true_plant`, unknown to the fits): " + ", ".join(
@@ -869,7 +876,7 @@ def report_markdown(reh: Rehearsal, figures: list[str]) -> str:
             "",
             "**ABORTED:** "
             + "; ".join(f"{p.name}: {p.reason}" for p in aborted)
-            + ". The data taken before the abort are in the MCAP; no fit uses them.",
+            + ". The data taken before the abort are in the raw data; no fit uses them.",
         ]
     if reh.fit_failures:
         lines += ["", "**Fits that failed (their constants keep the config's value):** "
@@ -877,9 +884,12 @@ def report_markdown(reh: Rehearsal, figures: list[str]) -> str:
     if cav := caveats(reh.ident):
         lines += ["", "**Assumed by the fits:** "
                   + "; ".join(f"`{k}`: {v}" for k, v in cav.items())]  # fmt: skip
+    has_truth = bool(reh.truth)
     lines += ["", "## Identified constants", "",
-              "| constant | config | measured | U95 | moved | truth (sim) | error | test |",
-              "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+              "| constant | config | measured | U95 | moved | truth (sim) | error | test |"
+              if has_truth else "| constant | config | measured | U95 | moved | test |",
+              "|---|---|---|---|---|---|---|---|" if has_truth else "|---|---|---|---|---|---|"
+              ]  # fmt: skip
     scores = reh.scores()
     for key, it in reh.ident.items():
         if key == "pressure_offset":
@@ -899,8 +909,9 @@ def report_markdown(reh: Rehearsal, figures: list[str]) -> str:
         sc = scores.get(key)
         truth = _fmt(key, sc["truth"]) if sc else ""
         err = f"{sc['rel_error']:+.3%} ({abs(sc['error']) / it.u95:.2f} U95)" if sc else ""
+        cells = f"{truth} | {err} | " if has_truth else ""
         lines.append(f"| `{key}` | {cfgv} | {_fmt(key, it.value)} | ± {_fmt(key, it.u95)} | "
-                     f"{moved} | {truth} | {err} | {it.test} |")  # fmt: skip
+                     f"{moved} | {cells}{it.test} |")  # fmt: skip
     lines += [
         "",
         f"Values that moved more than {MOVED_TOLERANCE:.0%} from the config are bold. "
@@ -934,7 +945,12 @@ def report_markdown(reh: Rehearsal, figures: list[str]) -> str:
                           ("tau_i_s", "τ_i [ms]")):  # fmt: skip
             scale = 1e3 if gk.endswith("_s") else 1.0
             lines.append(f"| {label} | {t_old[gk] * scale:.4g} | {t_new[gk] * scale:.4g} |")
-        lines += ["", "The overlay keeps `control.gains: auto`, so loading it applies these."]
+        if reh.calibrated.control.gains == "auto":
+            lines += ["", "The overlay keeps `control.gains: auto`, so loading it applies these."]
+        else:
+            lines += ["", "**The stand config sets `control.gains: explicit`: loading the overlay "
+                      "does not apply these; enter them in `control.explicit_gains` (or set "
+                      "`gains: auto`).**"]  # fmt: skip
         lines += ["", "## Design checks on the calibrated config", ""]
         blockers = []
         for chk in design_checks(reh.calibrated):
@@ -972,10 +988,14 @@ def report_markdown(reh: Rehearsal, figures: list[str]) -> str:
                 if t0 is not None and t1 is not None
                 else f"| {c.label} | not run: {c.refused or 'aborted'} |||||"
             )  # fmt: skip
+        if reh.after is None and reh.origin:
+            lines += ["", "To check the calibration: load the overlay (the operator's step), "
+                      "run `step_type0` and `step_type1` again and build once more with "
+                      "`--after` their results."]  # fmt: skip
     if figures:
         lines += ["", "## Figures", ""] + [f"![{f}]({f})" for f in figures]
-    lines += ["", "Raw data: `commissioning.mcap` (`/airspring/cycle`, `/sim/plant`, "
-              "`/airspring/events`, `/commission/programme`).", ""]  # fmt: skip
+    lines += ["", reh.raw_data or "Raw data: `commissioning.mcap` (`/airspring/cycle`, "
+              "`/sim/plant`, `/airspring/events`, `/commission/programme`).", ""]  # fmt: skip
     return "\n".join(lines)
 
 
@@ -994,6 +1014,9 @@ def write_outputs(reh: Rehearsal, out_dir: Path) -> Path:
         "steps": {c.label: {"type0": c.type0.as_dict() if c.type0 else None,
                             "type1": c.type1.as_dict() if c.type1 else None, "meets": c.meets()}
                   for c in (reh.before, reh.after) if c is not None},
+        "fit_failures": reh.fit_failures,
+        "fit_caveats": caveats(reh.ident),
+        "overlay": str(reh.overlay_path) if reh.overlay_path else None,
         "log": reh.log,
     }  # fmt: skip
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=1, default=str))

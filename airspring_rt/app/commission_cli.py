@@ -11,6 +11,18 @@ analogues (PNG), ``summary.json`` and ``commissioning.mcap`` (the raw data of ev
 Exit status: 0 every programme completed and the calibrated step meets the design targets;
 1 a programme was aborted or refused, or the targets are missed; 2 bad input.
 
+``airspringctl commission build --from DIR [DIR ...] --out OUT [--stand CONFIG]`` does the
+same for a live stand (:mod:`airspring_rt.app.commission_build`): it reads the daemon's
+programme results (each DIR a result directory or one holding them, e.g.
+``RECORD_DIR/programmes``), identifies over the last completed result of each programme
+together, and writes ``calibrated.yaml`` (``base:`` the stand's config), ``report.md`` with
+its figures, ``summary.json`` and ``results/`` (a copy of every result used). Exit status 0
+an overlay written from completed programmes only; 1 a result used was aborted, or no
+overlay (with ``--after DIR``: also the overlay's steps miss a design target); 2 bad input
+(a missing directory, no results, configs that disagree). ``--after DIR`` takes the
+``step_type0``/``step_type1`` results run with the overlay loaded and reports them against the
+stand config's (the figure-10 table and figure).
+
 On the running daemon (the live stand, or the embedded simulator of ``config/sim.yaml``),
 one programme at a time (:mod:`airspring_rt.app.programme_host`):
 
@@ -103,6 +115,27 @@ def rehearse_command(args: argparse.Namespace) -> int:
     return EXIT_OK if ok else EXIT_REFUSED
 
 
+def build_command(args: argparse.Namespace) -> int:
+    from airspring_rt.app.commission_build import BuildError, build
+
+    try:
+        reh, used = build([Path(d) for d in args.from_dirs], Path(args.out),
+                          Path(args.stand) if args.stand else None,
+                          [Path(d) for d in args.after or []])  # fmt: skip
+    except BuildError as exc:
+        print(f"airspringctl commission build: {exc}")
+        return EXIT_BAD_INPUT
+    report = Path(args.out) / "report.md"
+    print(report.read_text(encoding="utf-8") if not args.quiet else str(report))
+    if reh.overlay_path is not None:
+        print(f"overlay: {reh.overlay_path} (not applied: load it with airspringd --config)")
+    not_done = [r.name for r in used if r.status != "done"]
+    ok = reh.calibrated is not None and not not_done
+    if args.after:  # the calibration checked: the steps with the overlay meet the targets
+        ok = ok and reh.after is not None and all(reh.after.meets().values())
+    return EXIT_OK if ok else EXIT_REFUSED
+
+
 def add_parser(sub: Any, common: Any = None) -> None:
     c = sub.add_parser("commission", help="commission a stand: the paper's TESTS as programmes")
     csub = c.add_subparsers(dest="commission_command", required=True)
@@ -121,6 +154,19 @@ def add_parser(sub: Any, common: Any = None) -> None:
     )
     r.add_argument("--quiet", action="store_true", help="print only the report's path")
     r.set_defaults(func=rehearse_command)
+    b = csub.add_parser(
+        "build", help="the overlay, gains and report from the daemon's programme results"
+    )
+    b.add_argument("--from", dest="from_dirs", nargs="+", required=True, metavar="DIR",
+                   help="result directories, or directories holding them "
+                   "(RECORD_DIR/programmes)")  # fmt: skip
+    b.add_argument("--out", required=True, help="output directory")
+    b.add_argument("--stand", default=None, metavar="CONFIG",
+                   help="the stand's config (default: the one the results name)")  # fmt: skip
+    b.add_argument("--after", nargs="+", default=None, metavar="DIR",
+                   help="step_type0/step_type1 results run with the overlay loaded")  # fmt: skip
+    b.add_argument("--quiet", action="store_true", help="print only the report's path")
+    b.set_defaults(func=build_command)
     if common is not None:
         add_live_parsers(csub, common)
 

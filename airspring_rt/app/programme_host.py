@@ -310,7 +310,8 @@ class ProgrammeHost:
         summary["session_programmes"] = sorted(session)
         summary["ended_utc"] = time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())
         summary["stand_id"] = self.cfg.stand_id
-        summary["config"] = str(self.cfg.source)
+        src = Path(self.cfg.source)
+        summary["config"] = str(src.resolve()) if src.is_file() else str(src)
         stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
         out = self._result_root() / f"{stamp}-{prog.name}"
         n = 1
