@@ -282,7 +282,7 @@ MAV_CMD_STAND_PROGRAMME: Final = 31010
 #: tests/test_programme_host.py checks that the two agree).
 PROGRAMME_NAMES: Final = (
     "sealed_bounce", "bleed_nozzle", "valve_gain", "area_slope", "effective_area",
-    "step_type0", "step_type1", "square_step",
+    "step_type0", "step_type1", "square_step", "effective_area_drain",
 )  # fmt: skip
 PROGRAMME_ACTIONS: Final = {0.0: "abort", 1.0: "start", 2.0: "input"}
 #: Fault names of the simulator, in the order of STAND_SIM_FAULT's p1 (sim_plant.faults.FAULTS;

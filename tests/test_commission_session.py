@@ -290,3 +290,24 @@ def test_build_after_checks_the_overlay_against_the_design_targets(
     assert not all(steps["stand config"]["meets"].values()), steps
     assert "| calibrated overlay |" in (out2 / "report.md").read_text()
     assert len(list((out2 / "results" / "after").iterdir())) == 2
+
+
+def test_drain_method_runs_on_the_daemon_host(tmp_path: Path) -> None:
+    """G13-3: effective_area_drain is a daemon programme (``commission run
+    effective_area_drain --rate '300 lb/s' --duration '15 s'``) and its fit is identified:
+    A_H within 3 % and its U95 of the true 625.4 in² where the config says 552."""
+    from airspring_rt.app.commission import drain_operator
+    from airspring_rt.app.commission_cli import _rate
+
+    cfg = load_config(_stand_file(SIM, tmp_path, perturbed_overrides(load_config(SIM), 4)))
+    rate = _rate("300 lb/s", "--rate")
+    assert rate == pytest.approx(300 * LB_N, rel=1e-3)
+    s = HostSession(cfg, tmp_path / "programmes")
+    got = s.run("effective_area_drain", [rate, 15.0], operator=drain_operator)
+    assert got["status"] == "done", got["reason"]
+    a = got["fits"]["spring.effective_area"]
+    truth = cfg.sim.true_plant.spring.effective_area_m2
+    assert a["test"] == "effective_area_drain"
+    assert abs(a["value"] - truth) <= a["u95"] and a["value"] == pytest.approx(truth, rel=0.03)
+    assert not got["fit_failures"]
+    assert "give the drain rate" in str(s.host.request("start", "effective_area_drain", [])[1])

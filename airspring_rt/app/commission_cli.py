@@ -27,7 +27,7 @@ On the running daemon (the live stand, or the embedded simulator of ``config/sim
 one programme at a time (:mod:`airspring_rt.app.programme_host`):
 
 ``airspringctl commission run NAME [--weight W] [--size S] [--decay S] [--weights W ...]
-[--out DIR] [--no-follow]`` starts it (refused, with the reason, when its preconditions fail),
+[--rate R --duration S] [--out DIR] [--no-follow]`` starts it (refused, with the reason, when its preconditions fail),
 shows its progress until it ends (Ctrl-C aborts it) and, with ``--out``, writes its result;
 ``commission abort``; ``commission input VALUE`` answers its prompt (e.g. a weight);
 ``commission result --out DIR`` writes the last programme's ``summary.json`` (fits, config
@@ -175,7 +175,7 @@ def add_parser(sub: Any, common: Any = None) -> None:
 
 #: ``commission run`` options -> the programme argument (p3..p7 position) they fill
 _RUN_OPTIONS = {"weight_n": 0, "amplitude_m": 1, "size_m": 1, "step_m": 1, "from_m": 1,
-                "decay_s": 2, "to_m": 2}  # fmt: skip
+                "decay_s": 2, "to_m": 2, "rate_n_s": 0, "duration_s": 1}  # fmt: skip
 
 
 def _weight(text: str, what: str) -> float:
@@ -187,6 +187,17 @@ def _weight(text: str, what: str) -> float:
         return parse_quantity(text, "N", weight=True)
     except QuantityError as exc:
         raise BadInputError(f"{what}: cannot use {text!r}: {exc}; write e.g. '41500 lb'") from exc
+
+
+def _rate(text: str, what: str) -> float:
+    """A drain rate: '300 lb/s' (as the paper writes it) or '1334 N/s'."""
+    from airspring_rt.app.ctl_ops import BadInputError
+    from airspring_rt.app.units import QuantityError, parse_quantity
+
+    try:
+        return parse_quantity(text, "N/s", weight=True)
+    except QuantityError as exc:
+        raise BadInputError(f"{what}: cannot use {text!r}: {exc}; write e.g. '300 lb/s'") from exc
 
 
 def _programme_args(name: str, args: argparse.Namespace, d: Any) -> list[float]:
@@ -208,6 +219,8 @@ def _programme_args(name: str, args: argparse.Namespace, d: Any) -> list[float]:
         ("decay_s",): (args.decay, "s", "--decay"),
         ("from_m",): (args.from_height, "m", "--from-height"),
         ("to_m",): (args.to_height, "m", "--to-height"),
+        ("rate_n_s",): (args.rate, "N/s", "--rate"),
+        ("duration_s",): (args.duration, "s", "--duration"),
     }
     for keys, (text, unit, opt) in given.items():
         if text is None:
@@ -215,7 +228,10 @@ def _programme_args(name: str, args: argparse.Namespace, d: Any) -> list[float]:
         slot = next((i for i, m in enumerate(meaning) if m.split(" ")[0] in keys), None)
         if slot is None:
             raise BadInputError(f"commission run {name}: takes no {opt}")
-        out[slot] = _weight(text, opt) if unit == "N" else quantity(text, unit, opt, d)
+        if unit == "N/s":  # a drain rate: a weight (or mass) per second
+            out[slot] = _rate(text, opt)
+        else:
+            out[slot] = _weight(text, opt) if unit == "N" else quantity(text, unit, opt, d)
     return out
 
 
@@ -378,6 +394,8 @@ def add_live_parsers(csub: Any, common: Any) -> None:
     r.add_argument("--from-height", default=None, help="bleed_nozzle: start above H ('0 in')")
     r.add_argument("--to-height", default=None, help="bleed_nozzle: end below H ('0.22 in')")
     r.add_argument("--weights", nargs="+", default=None, help="effective_area: 3..5 weights")
+    r.add_argument("--rate", default=None, help="effective_area_drain: drain rate ('300 lb/s')")
+    r.add_argument("--duration", default=None, help="effective_area_drain: recorded ('15 s')")
     r.add_argument("--out", default=None, help="write the result here when it ends")
     r.add_argument("--no-follow", action="store_true", help="start it and return")
     r.set_defaults(func=_live(cmd_run))

@@ -40,6 +40,7 @@ from airspring_rt.programmes import (
     AreaSlope,
     BleedNozzle,
     EffectiveArea,
+    EffectiveAreaDrain,
     Programme,
     ProgrammeRunner,
     SealedBounce,
@@ -90,6 +91,12 @@ def _area(cfg: StandConfig, a: Args) -> Programme:
     return EffectiveArea(cfg, weights_n=[w for w in a if w != 0.0])
 
 
+def _drain(cfg: StandConfig, a: Args) -> Programme:
+    if a[0] == 0.0:
+        raise ValueError("give the drain rate (weight per second)")
+    return EffectiveAreaDrain(cfg, rate_n_s=-abs(a[0]), duration_s=_dur(a[1], 15.0, "drain"))
+
+
 def _step(mode: Mode) -> Callable[[StandConfig, Args], Programme]:
     def build(cfg: StandConfig, a: Args) -> Programme:
         return StepResponse(cfg, mode=mode, size_m=a[1] or 0.1 * 0.0254)
@@ -114,6 +121,7 @@ BUILDERS: dict[str, Callable[[StandConfig, Args], Programme]] = {
     "step_type0": _step(Mode.TYPE0),
     "step_type1": _step(Mode.TYPE1),
     "square_step": _square,
+    "effective_area_drain": _drain,
 }
 
 #: What p3..p7 mean for each programme (SI; 0 = the default), for the docs and the CLI.
@@ -126,6 +134,7 @@ ARGUMENTS: dict[str, tuple[str, ...]] = {
     "step_type0": ("-", "size_m"),
     "step_type1": ("-", "size_m"),
     "square_step": ("period_s", "cycles", "size_m"),
+    "effective_area_drain": ("rate_n_s (drain, N/s)", "duration_s"),
 }
 
 
