@@ -154,6 +154,18 @@ def test_sealed_bounce_and_bleed_nozzle_on_the_daemon(daemon: _Daemon) -> None:
     k_n = fits["bleed.nozzle_coefficient"]["value"]
     assert k_n == pytest.approx(cfg.bleed.nozzle_coefficient_m2_s, rel=0.03)
 
+    # G13-2: valve_gain after bleed_nozzle reports the valve capacity (measured against K_N)
+    out = daemon.tmp / "valve"
+    r = daemon.ctl("commission", "run", "valve_gain", "--out", str(out), timeout=120)
+    assert r.returncode == 0, (r.stdout, r.stderr)
+    s = _summary(daemon, out)
+    fits = s["fits"]
+    assert isinstance(fits, dict), s
+    cap = fits["supply.valve.flow_capacity"]
+    assert cap["value"] == pytest.approx(cfg.supply.valve.flow_capacity_kg_s, rel=0.03), cap
+    assert not s["fit_failures"]
+    assert "supply.valve.flow_capacity = " in str(s["_printed"])
+
 
 def test_square_wave_edges_on_the_loop_clock(daemon: _Daemon) -> None:
     """Issue 12 item 8: the half-periods between the recorded set-point edges are the
@@ -237,3 +249,48 @@ def test_square_step_in_lockstep_exact_edges_and_abort_restores() -> None:
         cmds = runner.on_report(h.cycle_once(cmds))
     assert prog.status == "aborted" and prog.traces[0].cols["t_s"]
     assert h.last.height_target_m == pytest.approx(cfg.spring.design_height_m)
+
+
+def test_trip_mid_commissioning_programme_aborts_keeping_the_data(daemon: _Daemon) -> None:
+    """G13-5: the height sensor opens during the sealed bounce's free decay: the programme
+    ends aborted with the trip named, the decay recorded so far is kept, the stand is safe."""
+    daemon.armed()
+    r = daemon.ctl("commission", "run", "sealed_bounce", "--weight", "41500 lb",
+                   "--decay", "20 s", "--no-follow")  # fmt: skip
+    assert r.returncode == 0, (r.stdout, r.stderr)
+    deadline = time.monotonic() + 60
+    while True:
+        pg = daemon.status()["programme"]
+        assert isinstance(pg, dict)
+        if pg["status"] == "running" and str(pg["phase"]).startswith("sealed"):
+            break
+        assert pg["status"] == "running" and time.monotonic() < deadline, pg
+        time.sleep(0.2)
+    time.sleep(2.0)  # into the decay
+    try:
+        assert daemon.ctl("sim", "fault", "height_sensor_open").returncode == 0
+        deadline = time.monotonic() + 30
+        while True:
+            st = daemon.status()
+            pg = st["programme"]
+            assert isinstance(pg, dict)
+            if pg["status"] != "running" and (pg.get("result") or {}).get("state") != "fitting":
+                break
+            assert time.monotonic() < deadline, pg
+            time.sleep(0.3)
+        trips = {t["name"] for t in st["trips_active"]}  # type: ignore[attr-defined]
+        assert trips and st["state"] != "armed", st
+        out = daemon.tmp / "tripped"
+        s = _summary(daemon, out)
+        assert s["status"] == "aborted", s
+        reason = str(s["reason"])
+        assert "interlock trip" in reason and any(t in reason for t in trips), (reason, trips)
+        assert not s["fits"]  # no fit uses an aborted programme's data
+        decay = next(t for t in s["traces"] if t["tag"] == "decay")  # type: ignore[attr-defined]
+        assert decay["samples"] > 200  # ≥ 0.8 s of the decay, kept
+        cols = json.loads((out / "traces.json").read_text())[-1]["cols"]
+        assert len(cols["t_s"]) == decay["samples"]
+        assert f"sealed_bounce: aborted: {reason}" in str(s["_printed"])
+    finally:
+        daemon.ctl("sim", "fault", "height_sensor_open", "--clear")
+        daemon.ctl("reset")

@@ -113,7 +113,7 @@ def test_trip_mid_programme_aborts(armed: Harness) -> None:
     armed.observers.append(fault)
     armed.run_programme(p)
     assert p.status == "aborted"
-    assert "fault" in p.reason or "trip" in p.reason
+    assert "interlock trip" in p.reason and "height_sensor" in p.reason, p.reason  # named
     r = armed.run_for(0.1)
     assert r.mode is Mode.TYPE1  # the step programme had switched to type 0: restored
     assert p.traces and len(p.traces[0]) > 0

@@ -214,7 +214,10 @@ class Programme:
         if self._pending_abort:
             return self._abort_now(self._pending_abort)
         if r.state is not State.ARMED:
-            return self._abort_now(f"the stand left armed (state {r.state.value})")
+            why = f"the stand left armed (state {r.state.value})"
+            if r.trips:  # a trip that faulted the stand: name it, as below
+                why += f": interlock trip ({r.safety_action}): " + ", ".join(r.trips)
+            return self._abort_now(why)
         if r.safety_action not in _BENIGN_ACTIONS:
             return self._abort_now(
                 f"interlock trip ({r.safety_action}): " + (", ".join(r.trips) or "?")
