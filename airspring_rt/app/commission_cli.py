@@ -27,8 +27,9 @@ On the running daemon (the live stand, or the embedded simulator of ``config/sim
 one programme at a time (:mod:`airspring_rt.app.programme_host`):
 
 ``airspringctl commission run NAME [--weight W] [--size S] [--decay S] [--weights W ...]
-[--rate R --duration S] [--out DIR] [--no-follow]`` starts it (refused, with the reason, when its preconditions fail),
-shows its progress until it ends (Ctrl-C aborts it) and, with ``--out``, writes its result;
+[--rate R --duration S] [--out DIR] [--no-follow]`` starts it (refused, with the reason,
+when its preconditions fail), shows its progress until it ends (Ctrl-C aborts it) and,
+with ``--out``, writes its result;
 ``commission abort``; ``commission input VALUE`` answers its prompt (e.g. a weight);
 ``commission result --out DIR`` writes the last programme's ``summary.json`` (fits, config
 values, status: done or aborted and why), ``traces.json`` (the raw data) and ``NAME.png``.
