@@ -22,6 +22,7 @@ from airspring_rt.app.config_loader import load_config
 from airspring_rt.app.programme_host import ProgrammeHost
 from airspring_rt.commands import Command
 from airspring_rt.config import LB_N, StandConfig
+from drivers.recorder import McapRecorder, read_messages
 from sim_plant.true_plant import perturbed_overrides
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -41,8 +42,8 @@ class HostSession:
     """The daemon's programme host on a lockstep harness: the host's commands go into the
     next cycle, every report goes to ``host.on_report`` (as :meth:`Daemon.subscribe` does)."""
 
-    def __init__(self, cfg: StandConfig, root: Path) -> None:
-        self.h = Harness(cfg, WEIGHT_N)
+    def __init__(self, cfg: StandConfig, root: Path, recorder: Any = None) -> None:
+        self.h = Harness(cfg, WEIGHT_N, recorder=recorder)
         self.host = ProgrammeHost(lambda: cfg, self._send, lambda: root, _Log())
         self.h.observers.append(lambda hh, r: self.host.on_report(r))
         self.h.arm()
@@ -79,7 +80,8 @@ def session(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], P
     after bleed_nozzle, area_slope before effective_area."""
     d = tmp_path_factory.mktemp("session")
     cfg = load_config(_stand_file(SIM, d, perturbed_overrides(load_config(SIM), 4)))
-    s = HostSession(cfg, d / "programmes")
+    rec = McapRecorder(d / "recording.mcap", flush_interval_s=None, fsync=False)
+    s = HostSession(cfg, d / "programmes", rec)  # the recording the daemon would make
     got: dict[str, Any] = {"cfg": cfg}
     got["valve_first"] = s.run("valve_gain")
     got["slope"] = s.run("area_slope", [WEIGHT_N])
@@ -89,6 +91,7 @@ def session(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], P
     got["step0"] = s.run("step_type0")
     got["step1"] = s.run("step_type1")
     got["area"] = s.run("effective_area", WEIGHTS)
+    rec.close()
     return got, d
 
 
@@ -170,7 +173,7 @@ def built(session: tuple[dict[str, Any], Path], tmp_path_factory: pytest.TempPat
     _, d = session
     out = tmp_path_factory.mktemp("built")
     code = main(["commission", "build", "--from", str(d / "programmes"), "--out", str(out),
-                 "--quiet"])  # fmt: skip
+                 "--recording", str(d / "recording.mcap"), "--quiet"])  # fmt: skip
     return code, out, (out / "calibrated.yaml").read_text()
 
 
@@ -264,6 +267,8 @@ def test_build_refuses_bad_input(session: tuple[dict[str, Any], Path], tmp_path:
         )
         == 2
     )  # another stand
+    assert main(["commission", "build", "--from", str(d / "programmes"), "--out", out,
+                 "--recording", str(tmp_path / "nonesuch.mcap")]) == 2  # fmt: skip
     with pytest.raises(SystemExit):
         main(["commission", "build", "--out", out])  # --from is required
 
@@ -311,3 +316,37 @@ def test_drain_method_runs_on_the_daemon_host(tmp_path: Path) -> None:
     assert abs(a["value"] - truth) <= a["u95"] and a["value"] == pytest.approx(truth, rel=0.03)
     assert not got["fit_failures"]
     assert "give the drain rate" in str(s.host.request("start", "effective_area_drain", [])[1])
+
+
+def test_build_cuts_each_programmes_span_out_of_the_recording(
+    session: tuple[dict[str, Any], Path], built: tuple[int, Path, str], tmp_path: Path
+) -> None:
+    """commissioning.mcap: each used programme's cycle reports from start to end and a start
+    and an end event each; a recording of another run holds none of them and the report says
+    so."""
+    from airspring_rt.app.cli import main
+
+    got, d = session
+    _, out, _ = built
+    topics: dict[str, int] = {}
+    kinds: list[str] = []
+    for topic, _, data in read_messages(out / "commissioning.mcap"):
+        topics[topic] = topics.get(topic, 0) + 1
+        if topic == "/commission/programme":
+            kinds.append(f"{data['programme']}:{data['kind']}")
+    used = ("slope", "nozzle", "valve", "bounce", "step0", "step1", "area")
+    want = sum(round((got[k]["end_t_s"] - got[k]["start_t_s"]) / 0.004) + 1 for k in used)
+    assert topics["/airspring/cycle"] == want, (topics, want)
+    assert len(kinds) == 14 and "effective_area:start" in kinds and "valve_gain:done" in kinds
+    md = (out / "report.md").read_text()
+    assert "`commissioning.mcap`: each programme's span" in md and "Not in the recording" not in md
+    # another run's recording (same stand, same clock origin): no span matches
+    other = tmp_path / "other.mcap"
+    rec = McapRecorder(other, flush_interval_s=None, fsync=False)
+    h = Harness(got["cfg"], 30_000 * LB_N, recorder=rec)
+    h.run_for(30.0)
+    rec.close()
+    out2 = tmp_path / "out"
+    assert main(["commission", "build", "--from", str(d / "programmes"), "--out", str(out2),
+                 "--recording", str(other), "--quiet"]) == 0  # fmt: skip
+    assert "**Not in the recording given:**" in (out2 / "report.md").read_text()

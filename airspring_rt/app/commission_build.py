@@ -8,7 +8,8 @@ last *completed* result of each programme (the last aborted one when none comple
 report says so), runs :func:`~airspring_rt.app.commission.identify` over all of them together
 and writes, as ``commission rehearse`` does, ``calibrated.yaml`` (``base:`` the stand's config;
 never applied: loading it is the operator's step), ``report.md`` with ``figure7..10.png``,
-``summary.json``, and a copy of every result used under ``results/``.
+``summary.json``, a copy of every result used under ``results/`` and, given the daemon's
+recordings, each programme's span of them in ``commissioning.mcap`` (:func:`copy_spans`).
 """
 
 from __future__ import annotations
@@ -173,11 +174,99 @@ def _steps(cfg: StandConfig, used: dict[str, LoadedResult], label: str) -> StepC
     return StepCheck(label, sr["type0"], sr["type1"])
 
 
+def _samples(r: LoadedResult) -> dict[int, float]:
+    """The recorded samples of ``r`` (loop time ns -> height): the recording must hold cycle
+    reports with exactly these, or its span is not this programme's."""
+    out: dict[int, float] = {}
+    for t in r.traces:
+        for t_s, h in zip(t.cols.get("t_s") or [], t.cols.get("height_m") or [], strict=False):
+            if math.isfinite(t_s) and math.isfinite(h):
+                out[round(t_s * 1e9)] = h
+    return out
+
+
+#: Share of a programme's recorded samples the recording must hold (the recorder may drop).
+SPAN_MATCH = 0.9
+
+
+def copy_spans(
+    recordings: Sequence[Path], results: Sequence[LoadedResult], dst: Path
+) -> tuple[dict[str, int], list[str]]:
+    """Cut each programme's span (its start to end on the loop clock) out of the daemon's
+    recordings (MCAP files, or directories of them) into ``dst``: the cycle reports, the
+    events in between, and a start and an end event per programme on ``/commission/programme``.
+    A span counts only where the recording holds 90 % of the programme's recorded samples
+    exactly (another run's recording does not). Keys: the result directories' names.
+    (messages per result, results not found)."""
+    from airspring_rt.app.commission import _PROGRAMME_SCHEMA, PROGRAMME_TOPIC
+    from airspring_rt.app.lockstep import _EVENT_SCHEMA, CYCLE_TOPIC, EVENTS_TOPIC, _report_schema
+    from drivers.recorder import McapRecorder, read_messages
+
+    files: list[Path] = []
+    for p in recordings:
+        if p.is_dir():
+            files += sorted(p.glob("*.mcap"))
+        elif p.is_file():
+            files.append(p)
+        else:
+            raise BuildError(f"--recording {p}: no such file or directory")
+    if not files:
+        raise BuildError("--recording: no .mcap file in " + ", ".join(map(str, recordings)))
+    spans = [(r, round(r.start_t_s * 1e9), round(r.end_t_s * 1e9), _samples(r)) for r in results
+             if math.isfinite(r.start_t_s) and math.isfinite(r.end_t_s)]  # fmt: skip
+    cycles: dict[str, list[tuple[int, str, Any]]] = {r.path.name: [] for r, *_ in spans}
+    matched = dict.fromkeys(cycles, 0)
+    try:
+        for f in files:
+            for _, log_ns, data in read_messages(f, CYCLE_TOPIC):
+                t = data.get("t_ns") if isinstance(data, dict) else None
+                if not isinstance(t, int):
+                    continue
+                for r, a, b, samples in spans:
+                    if a <= t <= b:
+                        cycles[r.path.name].append((log_ns, CYCLE_TOPIC, data))
+                        if t in samples and samples[t] == data.get("height_m"):
+                            matched[r.path.name] += 1
+    except (OSError, ValueError) as exc:
+        raise BuildError(f"--recording: cannot read it: {exc}") from exc
+    found = {r.path.name for r, _, _, smp in spans
+             if smp and matched[r.path.name] >= SPAN_MATCH * len(smp)}  # fmt: skip
+    windows = {n: (c[0][0], c[-1][0]) for n, c in cycles.items() if n in found and c}
+    events: dict[str, list[tuple[int, str, Any]]] = {n: [] for n in windows}
+    for f in files:
+        for _, log_ns, data in read_messages(f, EVENTS_TOPIC):
+            for n, (lo, hi) in windows.items():
+                if lo <= log_ns <= hi:
+                    events[n].append((log_ns, EVENTS_TOPIC, data))
+    rec = McapRecorder(dst, overwrite=True, flush_interval_s=None, fsync=False)
+    counts: dict[str, int] = {}
+    try:
+        rec.register(CYCLE_TOPIC, "airspring.CycleReport", _report_schema())
+        rec.register(EVENTS_TOPIC, "airspring.Event", _EVENT_SCHEMA)
+        rec.register(PROGRAMME_TOPIC, "airspring.commission.Event", _PROGRAMME_SCHEMA)
+        for n, (lo, hi) in sorted(windows.items(), key=lambda kv: kv[1]):
+            r = next(x for x, *_ in spans if x.path.name == n)
+            rows = sorted(cycles[n] + events[n], key=lambda m: m[0])
+            start = {"t_s": r.start_t_s, "programme": r.name, "kind": "start",
+                     "detail": f"{r.title} ({n})"}  # fmt: skip
+            rec.write(PROGRAMME_TOPIC, lo, start)
+            for log_ns, topic, data in rows:
+                rec.write(topic, log_ns, data)
+            end = {"t_s": r.end_t_s, "programme": r.name, "kind": r.status,
+                   "detail": r.reason or "completed"}  # fmt: skip
+            rec.write(PROGRAMME_TOPIC, hi, end)
+            counts[n] = len(rows)
+    finally:
+        rec.close()
+    return counts, sorted(r.path.name for r, *_ in spans if r.path.name not in found)
+
+
 def build(
     paths: Sequence[Path],
     out_dir: Path,
     config: Path | None = None,
     after: Sequence[Path] = (),
+    recordings: Sequence[Path] = (),
 ) -> tuple[Rehearsal, list[LoadedResult]]:
     """Identify over every result in ``paths`` and write the deliverables into ``out_dir``.
     ``after``: results of ``step_type0``/``step_type1`` run with the overlay loaded (a
@@ -240,12 +329,23 @@ def build(
         except (ValueError, np.linalg.LinAlgError) as exc:
             failures["after"] = f"{type(exc).__name__}: {exc}"
     listing = ", ".join(f"`results/{r.path.name}`" for r in used.values())
+    raw = f"Raw data: each test's `summary.json` and `traces.json`, copied into {listing}."
+    if recordings:
+        spans, missing = copy_spans(recordings, list(used.values()) + list(after_used.values()),
+                                    out_dir / "commissioning.mcap")  # fmt: skip
+        raw += (" `commissioning.mcap`: each programme's span of the daemon's recording ("
+                + ", ".join(f"{n} {k:,} messages" for n, k in spans.items()) + "; "
+                "`/airspring/cycle`, `/airspring/events`, `/commission/programme`).")  # fmt: skip
+        if missing:
+            failures["recording"] = ("no span of the recording holds "
+                                     + ", ".join(missing))  # fmt: skip
+            raw += f" **Not in the recording given:** {', '.join(missing)}."
     reh = Rehearsal(
         cfg, cfg, _weight(cfg, used), progs, ident, {}, overlay_path, calibrated, before,
         after_check,
         [], time.perf_counter() - wall0, failures,
         origin=f"built from {len(used)} programme results of the stand",
-        raw_data=f"Raw data: each test's `summary.json` and `traces.json`, copied into {listing}.",
+        raw_data=raw,
     )  # fmt: skip
     write_outputs(reh, out_dir)
     return reh, list(used.values())

@@ -11,7 +11,8 @@ analogues (PNG), ``summary.json`` and ``commissioning.mcap`` (the raw data of ev
 Exit status: 0 every programme completed and the calibrated step meets the design targets;
 1 a programme was aborted or refused, or the targets are missed; 2 bad input.
 
-``airspringctl commission build --from DIR [DIR ...] --out OUT [--stand CONFIG]`` does the
+``airspringctl commission build --from DIR [DIR ...] --out OUT [--stand CONFIG] [--after DIR
+...] [--recording MCAP ...]`` does the
 same for a live stand (:mod:`airspring_rt.app.commission_build`): it reads the daemon's
 programme results (each DIR a result directory or one holding them, e.g.
 ``RECORD_DIR/programmes``), identifies over the last completed result of each programme
@@ -21,7 +22,8 @@ an overlay written from completed programmes only; 1 a result used was aborted, 
 overlay (with ``--after DIR``: also the overlay's steps miss a design target); 2 bad input
 (a missing directory, no results, configs that disagree). ``--after DIR`` takes the
 ``step_type0``/``step_type1`` results run with the overlay loaded and reports them against the
-stand config's (the figure-10 table and figure).
+stand config's (the figure-10 table and figure); ``--recording`` cuts each programme's span
+out of the daemon's recordings into ``commissioning.mcap``.
 
 On the running daemon (the live stand, or the embedded simulator of ``config/sim.yaml``),
 one programme at a time (:mod:`airspring_rt.app.programme_host`):
@@ -122,7 +124,8 @@ def build_command(args: argparse.Namespace) -> int:
     try:
         reh, used = build([Path(d) for d in args.from_dirs], Path(args.out),
                           Path(args.stand) if args.stand else None,
-                          [Path(d) for d in args.after or []])  # fmt: skip
+                          [Path(d) for d in args.after or []],
+                          [Path(d) for d in args.recording or []])  # fmt: skip
     except BuildError as exc:
         print(f"airspringctl commission build: {exc}")
         return EXIT_BAD_INPUT
@@ -166,6 +169,9 @@ def add_parser(sub: Any, common: Any = None) -> None:
                    help="the stand's config (default: the one the results name)")  # fmt: skip
     b.add_argument("--after", nargs="+", default=None, metavar="DIR",
                    help="step_type0/step_type1 results run with the overlay loaded")  # fmt: skip
+    b.add_argument("--recording", nargs="+", default=None, metavar="MCAP",
+                   help="the daemon's recordings (files or RECORD_DIR): each programme's "
+                   "span into commissioning.mcap")  # fmt: skip
     b.add_argument("--quiet", action="store_true", help="print only the report's path")
     b.set_defaults(func=build_command)
     if common is not None:
