@@ -1,26 +1,30 @@
 """The CANopen stand in two processes: ``airspring-sim --protocol canopen`` (the simulated CiA
-401 devices around the plant) and the controller (``tests/rig/controller_process.py`` with
-``config/sim-canopen.yaml``: the real cycle and the CANopen port in real time), over python-can's
+401 devices around the plant) and ``airspringd`` on the CANopen node table
+(``tests/rig/test-host-canopen.yaml``: ``config/sim-canopen.yaml`` without its embedded
+simulator, so the daemon's loop builds the hardware CANopen port), over python-can's
 ``udp_multicast`` inside a network namespace this test creates and deletes. Killing the
-controller leaves the devices' outputs at their configured error values, each within its RPDO
-deadline of the last command (and well inside the 300 ms heartbeat consumer time)."""
+controller (its loop process, then its I/O process) while armed and energised leaves the
+devices' outputs at their configured error values, each within its RPDO deadline of the last
+command (and well inside the 300 ms heartbeat consumer time)."""
 
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
 import threading
 import time
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 from tests.conftest import ROOT, canopen_cfg
 from tests.test_two_process import netns, pytestmark  # noqa: F401  (the fixture, the skip)
 
 GROUP = "239.74.163.3"
 CFG = ROOT / "config" / "sim-canopen.yaml"
+BIN = Path(sys.executable).parent
 
 
 def _sim(ns: str, status: Path, duration_s: float) -> subprocess.Popen[str]:
@@ -47,33 +51,89 @@ def _wait_for(stream: IO[str] | None, word: str, timeout_s: float) -> bool:
     return found.wait(timeout_s)
 
 
+def _energised(st: dict[str, Any]) -> bool:
+    """Armed and controlling with the outputs that differ from the devices' error values
+    energised: the valve commanded open and enabled (the positioner's stem reads open) and the
+    supply isolation valve open (the discrete module's feedback contact). The bleed is no
+    such output: the stand controls against its constant bleed (``ControlCycle`` commands it
+    open, de-energised, whenever it controls), as the error value also leaves it."""
+    m = st.get("measurements") or {}
+    return bool(
+        st.get("state") == "armed"
+        and (st.get("values") or {}).get("valve_cmd", 0.0) > 0.0
+        and (m.get("valve_position") or 0.0) > 0.01
+        and m.get("isolation_open") is True
+    )
+
+
 def test_sigkill_of_the_controller_leaves_the_devices_at_their_error_values(
     netns: str,  # noqa: F811
     tmp_path: Path,
 ) -> None:
+    port = 14_601
+    cfg = tmp_path / "stand.yaml"
+    cfg.write_text(
+        f"base: {ROOT / 'tests' / 'rig' / 'test-host-canopen.yaml'}\n"
+        "sim: null\n"
+        f"can:\n  interface: udp_multicast\n  channel: {GROUP}\n"
+        f'daemon:\n  mavlink:\n    address: "127.0.0.1:{port}"\n'
+    )
     status = tmp_path / "sim.json"
-    sim = _sim(netns, status, 60.0)
-    ctrl = None
+    ns = ["ip", "netns", "exec", netns]
+    sim = _sim(netns, status, 90.0)
+    d = None
+
+    def ctl(*args: str) -> subprocess.CompletedProcess[str]:
+        cmd = [*ns, str(BIN / "airspringctl"), args[0], "--config", str(cfg), *args[1:]]
+        return subprocess.run(cmd, capture_output=True, text=True, timeout=15, check=False)
+
     try:
         assert _wait_for(sim.stderr, "simulating", 60.0)  # the devices boot
-        ctrl = subprocess.Popen(
-            ["ip", "netns", "exec", netns, sys.executable,
-             str(ROOT / "tests" / "rig" / "controller_process.py"),
-             str(CFG), "udp_multicast", GROUP, "30", str(tmp_path / "ctrl.json")],
-            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        d = subprocess.Popen(
+            [*ns, str(BIN / "airspringd"), "--config", str(cfg), "--no-record"],
+            cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         )  # fmt: skip
-        # configured, started, armed (on a loaded machine the loop may trip loop_overrun
-        # first and never arm: the devices were commanded either way, which is what counts)
-        armed = _wait_for(ctrl.stdout, "armed", 45.0)
-        time.sleep(1.0)  # holding
-        assert ctrl.poll() is None, ctrl.communicate()[1][-2000:]
-        ctrl.send_signal(signal.SIGKILL)  # `ip netns exec` execs: the same PID
-        ctrl.wait(timeout=10)
+        # Armed and energised before the kill. The simulated devices' process runs at normal
+        # priority: a host stall longer than their 20 ms RPDO deadline makes them take their
+        # error values (as it should) and the controller trips; that is the host, not what
+        # this test is about, so it resets and arms again (each retry printed), at most three
+        # times (tests/test_two_process.py does the same on the DBC path).
+        st: dict[str, Any] = {}
+        r = None
+        for attempt in range(3):
+            deadline = time.monotonic() + 30
+            armed = False
+            while time.monotonic() < deadline and not armed:
+                assert d.poll() is None, d.communicate()[1][-2000:]
+                ctl("reset")
+                ctl("mode", "type1")
+                r = ctl("arm")
+                armed = r.returncode == 0
+                time.sleep(0.3)
+            assert armed, (r.stdout + r.stderr)[-2000:] if r is not None else "no arm"
+            time.sleep(1.5)  # holding
+            st = json.loads(ctl("status", "--json").stdout)
+            if _energised(st):
+                break
+            print(f"retry {attempt + 1}: {st.get('state')} {st.get('fault_cause')}")
+        assert _energised(st), (
+            st.get("state"), st.get("measurements"), st.get("fault_cause"),
+            st.get("trips_active"), st.get("trips_latched"),
+        )  # fmt: skip
+        m = st["measurements"]
+        print(f"armed before the kill: valve {m['valve_position']:.3f} open, isolation open")
+        loop_pid = int(st["loop"]["loop_pid"])
+        # No software of ours runs any more: the loop process (the only one on the bus) first,
+        # then the I/O process (left alone it would notice the loop ended and exit; it never
+        # writes to the bus). `ip netns exec` execs the daemon: the same PID.
+        os.kill(loop_pid, signal.SIGKILL)
+        os.kill(d.pid, signal.SIGKILL)
+        d.wait(timeout=10)
         time.sleep(1.0)  # more than the 300 ms consumer time
-        sim.send_signal(signal.SIGTERM)
+        sim.send_signal(signal.SIGTERM)  # `ip netns exec` execs it: same PID; it writes status
         assert sim.wait(timeout=30) == 0
     finally:
-        for p in (ctrl, sim):
+        for p in (d, sim):
             if p is not None and p.poll() is None:
                 p.kill()
                 p.wait()
@@ -85,6 +145,7 @@ def test_sigkill_of_the_controller_leaves_the_devices_at_their_error_values(
     assert rec["outputs"] == errors  # valve closed, bleed open, isolation shut, beacon on
     truth = rec["truth"]
     assert truth["bleed_open"] and not truth["supply_isolation_open"]
+    assert truth["valve_command"] == 0.0  # the positioner's 4-20 mA output at its error value
     for n in co.nodes:
         if not n.outputs:
             continue
@@ -94,5 +155,5 @@ def test_sigkill_of_the_controller_leaves_the_devices_at_their_error_values(
         # the deadline plus the device's own period and lateness (it checks once per period;
         # on a loaded machine the simulator's loop runs late too)
         slack_ms = 4.0 + rec["counters"]["realtime"]["max_late_ns"] / 1e6
-        print(f"{n.name}: error values {late_ms:.1f} ms after the last command (armed: {armed})")
+        print(f"{n.name}: error values {late_ms:.1f} ms after the last command")
         assert n.rpdo_deadline_s * 1e3 <= late_ms <= n.rpdo_deadline_s * 1e3 + slack_ms
