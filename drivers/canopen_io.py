@@ -795,6 +795,28 @@ class CanopenIo:
             )
         return out
 
+    def node_health(self, now_ns: int) -> dict[str, dict[str, Any]]:
+        """Each node's health for ``airspringctl status`` (plain data, not for the loop): NMT
+        state from its heartbeat, the heartbeat's age against the consumer time, the
+        configuration phase (and why it failed), active EMCY codes and received EMCYs."""
+        out: dict[str, dict[str, Any]] = {}
+        for n in self._nodes:
+            p = n.plan
+            age = None if n.hb_t_ns is None else (now_ns - n.hb_t_ns) * 1e-6
+            out[p.name] = {
+                "node_id": p.node_id,
+                "phase": n.phase,
+                "nmt": NMT_STATES.get(n.nmt, str(n.nmt)) if n.nmt is not None else None,
+                "heartbeat_age_ms": age,
+                "heartbeat_timeout_ms": p.heartbeat_timeout_ns * 1e-6,
+                "failure": n.failure,
+                "emcy_active": sorted(
+                    f"0x{c:04X} {p.emcy.get(c, _emcy_text(c))}" for c in n.emcy_active
+                ),
+                "emcy_count": n.emcy_count,
+            }
+        return out
+
     def close(self) -> None:
         self._health.bus.shutdown()
 

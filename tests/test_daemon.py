@@ -63,18 +63,20 @@ class Daemon:
         raise AssertionError(f"state never became {state}: {st['state']}; events: {events[-8:]}")
 
 
-def _write_config(tmp: Path, port: int, extra: str = "") -> Path:
+TEST_HOST = ROOT / "tests" / "rig" / "test-host.yaml"  # sim.yaml with a CI host's gaps allowed
+TEST_HOST_CANOPEN = ROOT / "tests" / "rig" / "test-host-canopen.yaml"  # sim-canopen.yaml, same
+
+
+def _write_config(tmp: Path, port: int, extra: str = "", base: Path = TEST_HOST) -> Path:
     cfg = tmp / "stand.yaml"
-    cfg.write_text(
-        f"base: {ROOT / 'tests' / 'rig' / 'test-host.yaml'}\n"
-        f'daemon:\n  mavlink:\n    address: "127.0.0.1:{port}"\n{extra}'
-    )
+    mav = f'daemon:\n  mavlink:\n    address: "127.0.0.1:{port}"\n'
+    cfg.write_text(f"base: {base}\n{mav}{extra}")
     return cfg
 
 
-def _start(tmp: Path, extra: str = "") -> Daemon:
+def _start(tmp: Path, extra: str = "", base: Path = TEST_HOST) -> Daemon:
     port = _free_port()
-    cfg = _write_config(tmp, port, extra)
+    cfg = _write_config(tmp, port, extra, base)
     rec = tmp / "runs"
     proc = subprocess.Popen(
         [str(BIN / "airspringd"), "--config", str(cfg), "--record-dir", str(rec)],
@@ -139,6 +141,55 @@ def test_operator_session_through_airspringctl(daemon: Daemon) -> None:
     stopped = [json.loads(ln) for ln in err.splitlines() if '"stopped"' in ln]
     assert stopped and stopped[-1]["safe_outputs_confirmed"] is True
     assert list(daemon.record_dir.glob("*.mcap"))
+
+
+def test_canopen_daemon_session(tmp_path: Path) -> None:
+    """airspringd on config/sim-canopen.yaml (its test-host overlay): the embedded simulated
+    CiA 401 modules behind the CANopen port. Status shows each node operational with a fresh
+    heartbeat and no EMCY; arm, a 0.02 in step, disarm; SIGTERM exits 0 with the de-energised
+    outputs confirmed by the devices."""
+    from tests.conftest import IN_M, canopen_cfg
+
+    co = canopen_cfg().can.canopen
+    assert co is not None
+    d = _start(tmp_path, base=TEST_HOST_CANOPEN)
+    try:
+        st = d.wait_state("disarmed", timeout_s=15)
+        assert st["stand_id"] == "langley-canopen-sim"
+        nodes = st["nodes"]
+        assert isinstance(nodes, dict) and set(nodes) == {n.name for n in co.nodes}, nodes
+        for name, nd in nodes.items():
+            assert nd["nmt"] == "operational" and nd["phase"] == "operational", (name, nd)
+            assert nd["heartbeat_age_ms"] < nd["heartbeat_timeout_ms"], (name, nd)
+            assert nd["emcy_active"] == [] and nd["failure"] == "", (name, nd)
+        text = d.ctl("status")
+        assert text.returncode == 0
+        for n in co.nodes:
+            assert f"node       {n.name} (id {n.node_id}) operational" in text.stdout, text.stdout
+        assert d.ctl("mode", "type1").returncode == 0
+        r = d.ctl("arm")
+        assert r.returncode == 0, r.stdout + r.stderr
+        st = d.wait_state("armed")
+        assert st["mode"] == "type1"
+        assert d.ctl("step", "0.02 in").returncode == 0
+        time.sleep(1.5)
+        st = d.status()
+        assert st["state"] == "armed", st["fault_cause"]
+        sp = st["setpoint"]
+        assert abs(sp["target_m"] - 0.02 * IN_M) < 1e-9, sp  # type: ignore[index]
+        assert abs(sp["error_m"]) < 0.005 * IN_M, sp  # type: ignore[index]  (it followed)
+        assert d.ctl("disarm").returncode == 0
+        st = d.wait_state("disarmed")
+        assert all(nd["nmt"] == "operational" for nd in st["nodes"].values())  # type: ignore[attr-defined]
+        d.proc.send_signal(signal.SIGTERM)
+        _, err = d.proc.communicate(timeout=15)
+        assert d.proc.returncode == 0, err[-2000:]
+    finally:
+        if d.proc.poll() is None:
+            d.proc.kill()
+            d.proc.wait()
+    stopped = [json.loads(ln) for ln in err.splitlines() if '"stopped"' in ln]
+    assert stopped and stopped[-1]["safe_outputs_confirmed"] is True
 
 
 def test_refusals_have_reasons_and_exit_codes(daemon: Daemon, tmp_path: Path) -> None:

@@ -259,6 +259,17 @@ def format_status(st: dict[str, Any], d: Display) -> str:
         f"{d.text('force_rate', w.get('estimated_rate_n_s'))}")  # fmt: skip
     add(f"gas        leak {d.text('leak', me.get('leak_m2_s'))}, bounce "
         f"{d.text('small_length', me.get('bounce_amplitude_m'))}")  # fmt: skip
+    for name, nd in (st.get("nodes") or {}).items():
+        if not isinstance(nd, dict):
+            add(f"nodes      {name}: {nd}")
+            continue
+        age = nd.get("heartbeat_age_ms")
+        hb = "no heartbeat" if age is None else f"heartbeat {age:.0f} ms old"
+        emcy = ", ".join(nd.get("emcy_active") or []) or "none"
+        why = f" ({nd['failure']})" if nd.get("failure") else ""
+        add(f"node       {name} (id {nd.get('node_id')}) {nd.get('nmt') or 'silent'}, "
+            f"{nd.get('phase')}{why}; {hb} (limit {nd.get('heartbeat_timeout_ms', 0):.0f} ms); "
+            f"EMCY active: {emcy}")  # fmt: skip
     sim = st.get("sim")
     if sim is not None:
         from sim_plant.faults import FAULTS

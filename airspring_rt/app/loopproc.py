@@ -308,7 +308,8 @@ class Loop:
     def _snapshot(self, now_ns: int, st: Any) -> dict[str, Any]:
         """What only the loop knows, for ``airspringctl status``: the supervisor's and the
         bank's view (:func:`airspring_rt.app.status.safe_loop_snapshot`), the runner's counts,
-        the cycle's write failures and the embedded simulator's faults and inputs."""
+        the cycle's write failures, the CANopen nodes' health (where the port has nodes of
+        its own) and the embedded simulator's faults and inputs."""
         from airspring_rt.app.status import safe_loop_snapshot
 
         snap = safe_loop_snapshot(self.cycle, now_ns)
@@ -321,6 +322,12 @@ class Loop:
             "backlog_lost": self.backlog_lost,
         }
         snap["write_failures"] = self.cycle.write_failures
+        health = getattr(self.port.io, "node_health", None)  # the CANopen port's nodes
+        if health is not None:
+            try:
+                snap["nodes"] = health(now_ns)
+            except Exception as exc:  # status must never take the loop down
+                snap["nodes"] = {"error": f"{type(exc).__name__}: {exc}"}
         snap["sim"] = self.port.sim_state()
         return snap
 

@@ -5,7 +5,8 @@
    would be refused, and each active trip with its condition, values now and clear rule.
 2. :func:`build_status` (the I/O side) joins that snapshot with the latest cycle report, the
    trip events seen (the values at the moment of the trip), loop health, the simulator's
-   faults and recent messages.
+   faults and recent messages. On the CANopen path the loop process adds each node's health
+   (``nodes``: NMT state, heartbeat age, configuration phase, active EMCY codes).
 
 Everything in the result is SI (keys carry units) and JSON-ready; ``airspringctl`` renders it
 in display units (:mod:`airspring_rt.app.display`). The daemon sends it to whoever asks with
@@ -238,6 +239,7 @@ def build_status(
         "weight": weight,
         "measurements": measurements,
         "personnel": snap.get("personnel"),
+        "nodes": snap.get("nodes"),
         "lift_phase": val("lift_phase"),
         "saturated": val("saturated"),
         "sim": None
