@@ -11,7 +11,8 @@ Prints (figures, not a test):
   height difference, lockstep speed), which CI runs for 30 s only;
 * with ``--safety``: every safety scenario (``tests/scenarios/safety``) through direct, the DBC
   path and CANopen: whether each meets its ``expect`` (the safety suite's own check), its final
-  state, its trips and max |Δh| against direct. CI runs 8 of them through CANopen.
+  state, its trips and max |Δh| against direct and against the DBC path (``--no-dbc``: direct
+  only). CI runs 8 of them through CANopen.
 
 Run: ``.venv/bin/python benchmarks/bench_canopen.py [--drain] [--safety]``
 """
@@ -183,20 +184,31 @@ def bench_safety(with_dbc: bool = True) -> None:
         trips = [e["name"] for e in c.events if e["kind"] == "trip"]
         dbc_trips = [e["name"] for e in b.events if e["kind"] == "trip"]
         direct_trips = [e["name"] for e in d.events if e["kind"] == "trip"]
-        dh = float(np.max(np.abs(c.columns["true_height_m"] - d.columns["true_height_m"])))
-        rows.append((name, ok, c.final == d.final, trips == dbc_trips, trips == direct_trips, dh))
+        h = c.columns["true_height_m"]
+        dh = float(np.max(np.abs(h - d.columns["true_height_m"])))
+        dh_b = float(np.max(np.abs(h - b.columns["true_height_m"])))
+        rows.append(
+            (name, ok, c.final == d.final, trips == dbc_trips, trips == direct_trips, dh, dh_b)
+        )
         print(
             f"{name:40s} canopen {ok:8s} final==direct {c.final == d.final!s:5s} "
-            f"trips==dbc {trips == dbc_trips!s:5s} trips==direct {trips == direct_trips!s:5s} "
-            f"max|dh| {dh / 0.0254:.1e} in",
+            + (f"trips==dbc {trips == dbc_trips!s:5s} " if with_dbc else "")
+            + f"trips==direct {trips == direct_trips!s:5s} max|dh| {dh / 0.0254:.1e} in"
+            + (f" (DBC path {dh_b / 0.0254:.1e} in)" if with_dbc else ""),
             flush=True,
         )
     n = len(rows)
     print(
         f"{n} scenarios through CANopen: {sum(r[1] == 'meets' for r in rows)} meet their "
-        f"expectations, {sum(r[2] for r in rows)} end as direct, {sum(r[3] for r in rows)} "
-        f"trip as the DBC path, {sum(r[4] for r in rows)} as direct, "
+        f"expectations, {sum(r[2] for r in rows)} end as direct, "
+        + (f"{sum(r[3] for r in rows)} trip as the DBC path, " if with_dbc else "")
+        + f"{sum(r[4] for r in rows)} as direct, "
         f"{sum(r[5] < 1e-4 * 0.0254 for r in rows)} within 1e-4 in of direct"
+        + (
+            f", {sum(r[6] < 1e-4 * 0.0254 for r in rows)} within 1e-4 in of the DBC path"
+            if with_dbc
+            else ""
+        )
     )
 
 
