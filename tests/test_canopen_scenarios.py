@@ -5,7 +5,9 @@ Tolerances as ``tests/test_can_scenarios.py``: the CANopen path adds no latency 
 (SYNC after the commands; the devices apply the synchronous RPDOs at it and sample the TPDOs
 it asks for at their next sampling instant, the next period, as the DBC nodes report), and
 quantises less than the DBC frame map (the wiper on a 24-bit channel), so trajectories agree
-to a few micro-inches; the tests allow 1e-4 in.
+to a few micro-inches (2.2-3.4e-6 in measured, ``benchmarks/bench_canopen.py --drain``): the
+steps and the drain are held to 1e-5 in of direct; the safety subset to 1e-4 in of the DBC
+path (both are buses), with the named exceptions of ``TRAJECTORY_EXCEPTIONS``.
 
 The safety subset (CI cost, 8 of the 43): scenarios of 16 s or less, one per kind of input
 (arming, a switch, the height sensor, the loop, the valve, E-stop, zone, overpressure), whose
@@ -45,6 +47,11 @@ the devices' 20 ms RPDO deadline expires and they take their error values (the D
 command watchdog does the same), so the resuming loop sees them not operational at once."""
 
 
+TRAJECTORY_EXCEPTIONS: dict[str, tuple[float, str]] = {}
+"""Scenarios whose CANopen height trajectory parts from the DBC path's by more than 1e-4 in:
+name -> (bound in inches, why)."""
+
+
 def through_canopen(scn: Scenario) -> Scenario:
     """The same scenario, its config's bus replaced by the CANopen node table."""
     return dataclasses.replace(
@@ -70,7 +77,8 @@ def test_canopen_matches_direct(name: str, duration_s: float | None) -> None:
     assert c.final == d.final
     assert all(x["accepted"] for x in c.commands)
     diff = np.max(np.abs(c.columns["true_height_m"] - d.columns["true_height_m"]))
-    assert diff < 1e-4 * IN_M, diff / IN_M
+    print(f"{name}: max |dh| {diff / IN_M:.1e} in against direct")
+    assert diff < 1e-5 * IN_M, diff / IN_M
     assert np.max(np.abs(c.columns["valve_command"] - d.columns["valve_command"])) < 1e-3
     assert c.columns["io_errors"].max() == 0
 
@@ -93,3 +101,12 @@ def test_safety_scenario_through_canopen(name: str) -> None:
     assert (trips[0] if trips else None) == first, (trips, direct_trips)
     assert set(direct_trips) <= set(trips) | {"node_lost"}, (trips, direct_trips)
     assert r.final == d.final
+    # the trajectory: the CANopen and the DBC path are both a bus (the same staleness and
+    # command deadlines), so their height trajectories agree within 1e-4 in
+    b, _ = safety._run(name, "can")  # shared with the safety suite's own DBC-path run
+    h = r.columns["true_height_m"]
+    dh_dbc = float(np.max(np.abs(h - b.columns["true_height_m"])))
+    dh_direct = float(np.max(np.abs(h - d.columns["true_height_m"])))
+    print(f"{name}: max |dh| {dh_dbc / IN_M:.1e} in against DBC, {dh_direct / IN_M:.1e} in direct")
+    bound = TRAJECTORY_EXCEPTIONS.get(name, (1e-4, ""))[0]
+    assert dh_dbc < bound * IN_M, (dh_dbc / IN_M, bound)
