@@ -1,7 +1,7 @@
 """Checks and resolution of the CANopen node table (``can.canopen``), part of loading a config.
 
-What a table must satisfy (each refusal names file, line and key; each has a test in
-``tests/test_canopen_config.py``):
+What a table must satisfy (each refusal names file, line and key; the refusals are tested in
+``tests/test_canopen.py``):
 
 * ``can.protocol: canopen`` needs ``can.canopen`` with at least one node; node ids are unique
   and differ from ``controller_node_id``;
