@@ -356,6 +356,48 @@ def test_a_node_that_went_silent_is_named_with_its_ages(rig: SimCanopenRig) -> N
     assert "(limit 300 ms)" in why and "TPDO1 (0x182)" in why and "(limit 20 ms)" in why
 
 
+@pytest.mark.parametrize(
+    ("case", "needle"),
+    [
+        ("missing", "canopen node analog_in (id 2): waiting"),
+        ("not_started", "canopen node discrete (id 4): starting"),
+    ],
+)
+def test_a_missing_or_unstarted_node_is_refused_at_arming(case: str, needle: str) -> None:
+    """Through an ARM command, as the mismatch: a module absent from the bus from power-up
+    (never a heartbeat: 'waiting') and one that ignores the NMT start (configured, stays
+    pre-operational: 'starting') are each refused, the node named with its phase."""
+    r = _rig(boot=False)
+    if case == "missing":
+        r.stand.faults.set("adc_node_silent")
+    else:
+        from sim_plant.canopen_nodes import NMT_CMD_START
+
+        dev = r.ecus.devices[2]
+        original = dev._nmt_command
+        dev._nmt_command = lambda cmd: None if cmd == NMT_CMD_START else original(cmd)  # type: ignore[method-assign]
+    r.boot()
+    clock = Clock()
+    cycle = ControlCycle(r.stand.cfg, r.io, time.perf_counter_ns)
+    try:
+        for _ in range(100):
+            t = clock.t_ns
+            r.before_cycle(t)
+            rep = cycle.run(t, ())
+            r.after_cycle(t, rep.state.value, rep.mode.value)
+            r.stand.advance(PERIOD_NS * 1e-9)
+            clock.t_ns += PERIOD_NS
+        t = clock.t_ns
+        r.before_cycle(t)
+        rep = cycle.run(t, (Command(CommandKind.ARM, source="test", seq=1),))
+        r.after_cycle(t, rep.state.value, rep.mode.value)
+    finally:
+        r.close()
+    res = rep.results[0]
+    assert not res.accepted and needle in res.reason, res.reason
+    assert rep.state.value == "disarmed"
+
+
 def test_emcy_codes_become_named_measurement_faults(rig: SimCanopenRig) -> None:
     clock = Clock()
     out = Outputs(valve_enable=True, bleed_energised=True)
