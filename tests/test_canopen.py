@@ -258,9 +258,15 @@ def test_nodes_named_otherwise_work_the_same() -> None:
         assert not m.valve_node_ok and m.adc_node_ok and m.io_node_ok
     finally:
         r.close()
-    for path in ("drivers/canopen_io.py", "sim_plant/canopen_nodes.py", "airspring_rt/cycle.py"):
-        text = (ROOT / path).read_text()
-        for name in (n.name for n in co.nodes):  # as a string literal ("discrete" is a word)
+    # every module of the core, the drivers and the simulator (not only cycle.py and the two
+    # CANopen modules): no shipped node name as a string literal ("discrete" is a word)
+    paths = sorted(
+        p for d in ("airspring_rt", "drivers", "sim_plant") for p in (ROOT / d).rglob("*.py")
+    )
+    assert len(paths) > 40
+    for path in paths:
+        text = path.read_text()
+        for name in (n.name for n in co.nodes):
             assert f'"{name}"' not in text and f"'{name}'" not in text, (path, name)
 
 
