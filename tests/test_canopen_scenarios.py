@@ -48,8 +48,14 @@ command watchdog does the same), so the resuming loop sees them not operational 
 
 
 TRAJECTORY_EXCEPTIONS: dict[str, tuple[float, str]] = {}
-"""Scenarios whose CANopen height trajectory parts from the DBC path's by more than 1e-4 in:
-name -> (bound in inches, why)."""
+"""Scenarios of the subset whose CANopen height trajectory parts from the DBC path's by more
+than 1e-4 in: name -> (bound in inches, why). None: measured 0 to 2.2e-5 in, loop_overrun
+1.1e-5 in (against direct 1.7e-2 in: both buses vent on the 20 ms deadline). Over the full
+sweep (``benchmarks/bench_canopen.py --safety``, docs/PERFORMANCE.md) 40 of 46 stay within
+1e-4 in of the DBC path; of the 6 that do not, 3 are lift-offs from the stops (each bus path
+parts from direct too) and in 3 (height_sensor_frozen, pressure_sensor_stuck, exciter_window)
+the DBC path parts from direct by 0.6-2.1e-3 in while CANopen stays within 1.3e-5 in of it (not
+investigated further; the DBC frame map's 16-bit wiper is the likely cause)."""
 
 
 def through_canopen(scn: Scenario) -> Scenario:
@@ -110,3 +116,5 @@ def test_safety_scenario_through_canopen(name: str) -> None:
     print(f"{name}: max |dh| {dh_dbc / IN_M:.1e} in against DBC, {dh_direct / IN_M:.1e} in direct")
     bound = TRAJECTORY_EXCEPTIONS.get(name, (1e-4, ""))[0]
     assert dh_dbc < bound * IN_M, (dh_dbc / IN_M, bound)
+    if name not in BUS_FIRST_TRIP:  # and, where no bus deadline decides, within 1e-4 in of direct
+        assert dh_direct < 1e-4 * IN_M, dh_direct / IN_M
