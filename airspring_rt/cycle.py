@@ -62,6 +62,12 @@ __all__ = [
 FEEDFORWARD_MARGIN_M = 0.05 * IN_M
 #: The set-point must have stood still this long before the bounce damper may act.
 DAMPER_SETTLE_NS = 2_000_000_000
+#: A landing ends (in the vent) only once the vehicle has been still for one bounce period:
+#: no bounce envelope (``moving``) and a height rate below this. The envelope rings up within
+#: a fraction of a period, so a disarm in the cycle right after a kick once saw "still", vented
+#: and let the undamped bounce strike the lower stop at 42 mm/s (100,000 lb); the bleed's own
+#: descent is 2.2 mm/s.
+LAND_STILL_RATE_M_S = 0.005
 
 
 def _ctl_mode(mode: Mode) -> ctl.ControlMode:
@@ -161,6 +167,7 @@ class ControlCycle:
     _cmd_dh_m: float = field(init=False, default=0.0)
     _io_up: bool = field(init=False, default=False)
     _landing: bool = field(init=False, default=False)  # disarmed while airborne: land it
+    _still_since_ns: int = field(init=False, default=-1)  # a landing's vehicle still since
     _reaction: Reaction = field(init=False, default=Reaction.VENT)
     _last_m: Measurements | None = field(init=False, default=None)
     _steady_since_ns: int = field(init=False, default=0)  # the set-point last moved
@@ -481,8 +488,10 @@ class ControlCycle:
                 reaction = Reaction.LAND
             else:
                 reaction = Reaction.VENT
-        if reaction is Reaction.LAND and not d.moving:
-            reaction = Reaction.VENT  # nothing to damp: the bleed lands it
+        if reaction is not Reaction.LAND:
+            self._still_since_ns = -1
+        if reaction is Reaction.LAND and self._landed(now_ns):
+            reaction = Reaction.VENT  # nothing (left) to damp: the bleed lands it
             self._landing = False
         elif state is State.ARMED and not self._controlling_mode(self._mode):
             reaction = Reaction.HOLD if self._mode is Mode.SEALED else Reaction.VENT
@@ -504,6 +513,19 @@ class ControlCycle:
         self._last_outputs = outputs
         self._last_out = out
         return self._report(now_ns, dt_ns, m, out, outputs, faults, results, t0, events, action)
+
+    def _landed(self, now_ns: int) -> bool:
+        """A landing has nothing left to damp: the vehicle still (no bounce envelope, height
+        rate under LAND_STILL_RATE_M_S) for one bounce period at the measured ω_n."""
+        e = self._est.d
+        if e.moving or not abs(e.rate_m_s) <= LAND_STILL_RATE_M_S:
+            self._still_since_ns = -1
+            return False
+        if self._still_since_ns < 0:
+            self._still_since_ns = now_ns
+        w = e.omega_n_rad_s
+        period_ns = int(2.0 * math.pi / w * 1e9) if w > 0.0 else 1_000_000_000
+        return now_ns - self._still_since_ns >= period_ns
 
     def _check_feedforward(self, d: object, events: list[SafetyEvent]) -> None:
         """The announced weight rate drives the feed-forward; if the vehicle moves more than a

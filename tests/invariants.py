@@ -8,7 +8,8 @@ Used by the safety scenarios (tests/test_safety_scenarios.py) and the random-seq
    pressure; and, on the plant's side, no air admitted then (the stem open with the isolation
    valve truly open) for longer than :data:`AIR_GRACE_S` (the time the commands take to reach
    the valve through a node, and the stem to close);
-2. while armed (in the cycle before the contact or the cycle of it), no contact with a stop
+2. while armed (in the cycle before the contact or the cycle of it), and through the landing
+   that follows a disarm from armed (until the next arm or trip), no contact with a stop
    faster than ``contact_speed_max`` (20 mm/s). The stops are stiff (the contact mode is
    ≈ 50 Hz), so the speed sampled at the first cycle in contact can be a third of the speed of
    the impact; the speed checked is the larger of that sample and the touch-down speed
@@ -63,6 +64,7 @@ class Invariants:
     _was_state: State | None = None
     _free: tuple[float, float] | None = None  # last free sample: (Δh, velocity)
     _free_before: float | None = None  # the velocity one period before it
+    _landing: bool = False  # disarmed from armed: the landing reaction (then the bleed) lands it
     _latched: Action = Action.NONE  # highest latching action tripped in this fault
     _air_since_s: float | None = None  # when air began to be admitted under a hazard
 
@@ -106,6 +108,10 @@ class Invariants:
         else:
             self._air_since_s = None
         # 2. stop contacts
+        if r.state is not State.DISARMED:
+            self._landing = False
+        elif self._was_state is State.ARMED:
+            self._landing = True
         dh = st.height_m - cfg.spring.design_height_m
         stop = cfg.limits.stop_travel_m
         contact = dh <= -stop or dh >= stop
@@ -122,8 +128,9 @@ class Invariants:
                     v = max(v, math.sqrt(u2))
             armed = r.state is State.ARMED or self._was_state is State.ARMED
             self.contacts.append((t, v, armed))
-            if armed and v > self.contact_speed_max_m_s:
-                self._bad(t, f"stop contact at {v * 1e3:.1f} mm/s while armed")
+            if (armed or self._landing) and v > self.contact_speed_max_m_s:
+                why = "while armed" if armed else "landing after a disarm"
+                self._bad(t, f"stop contact at {v * 1e3:.1f} mm/s {why}")
         if contact:
             self._free = None
             self._free_before = None

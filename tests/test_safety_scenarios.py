@@ -387,3 +387,24 @@ def test_stuck_noisy_height_during_lift_off_vents_before_the_vehicle_gets_far() 
         dh = (r.columns["true_height_m"] - r.scenario.cfg.spring.design_height_m) / IN_M
         assert dh.max() < -0.3, (name, dh.max())
         assert _first(r, "trip", "height_sensor")
+
+
+@pytest.mark.parametrize("io", IO_PATHS)
+@pytest.mark.parametrize("name", ["disarm_bouncing_8k.yaml", "disarm_bouncing_41k.yaml",
+                                  "disarm_bouncing_100k.yaml"])  # fmt: skip
+def test_disarming_a_bouncing_vehicle_lands_it_slowly(name: str, io: str) -> None:
+    """Issue 15 (controlled landing): a disarm from armed while the vehicle bounces is the
+    landing reaction (damper, then the bleed), which ends only once the vehicle has been still
+    for a bounce period; every stop contact of the descent at most 20 mm/s (the invariant
+    checks it too). Measured: 5.6 / 1.8 / 4.7 mm/s at 8,000 / 41,500 / 100,000 lb."""
+    r, inv = _run(name, io)
+    reactions = [(float(e["t_s"]), e["name"]) for e in r.events if e["kind"] == "reaction"]
+    t_disarm = float(next(c["t_s"] for c in r.commands if c["do"] == "disarm"))
+    after = [n for t, n in reactions if t >= t_disarm - 1e-9]
+    assert after[:2] == ["land", "vent"], reactions
+    assert inv.contacts, "the vehicle never reached the lower stop"
+    worst = max(v for _, v, _ in inv.contacts)
+    print(f"\n{name} {io}: {len(inv.contacts)} contacts, worst {worst * 1e3:.1f} mm/s")
+    assert worst <= 0.020
+    dh = (r.columns["true_height_m"] - r.scenario.cfg.spring.design_height_m) / IN_M
+    assert dh[-1] < -0.45  # landed
