@@ -35,10 +35,12 @@ from airspring_rt.safety.actions import (
     BASE_REACTION,
     CONTEXT_RULES,
     HOLD_OUTPUTS,
+    LAND_OUTPUTS,
     Action,
     Context,
     Reaction,
     choose_reaction,
+    isolation_open,
 )
 from airspring_rt.safety.bank import InterlockBank
 from airspring_rt.safety.design import design_blockers
@@ -590,22 +592,30 @@ class ControlCycle:
                 and sup.exciter_requested
                 and not self._ctl.lifting
             )
-            return self._valve_outputs(out.flow_command_kg_s, m, exciter), out
+            iso = isolation_open(reaction, armed=state is State.ARMED,
+                                 trusted=self._bank.control_trusted, damping=False)  # fmt: skip
+            return self._valve_outputs(out.flow_command_kg_s, m, exciter, iso), out
         self._ctl = None
         if reaction is Reaction.HOLD:
             return HOLD_OUTPUTS, _IDLE
         if reaction is Reaction.LAND:
             d = self._est.d
-            if d.dh_m - d.oscillation_m + d.amplitude_m > self.safety.travel_limit_m:
-                # the bounce reaches toward the upper stop: no air at all, the bleed lands it
-                return replace(HOLD_OUTPUTS, bleed_energised=False), _IDLE
+            # the bounce reaching toward the upper stop: no air at all, the bleed lands it
+            damping = d.moving and (
+                d.dh_m - d.oscillation_m + d.amplitude_m <= self.safety.travel_limit_m
+            )
+            if not isolation_open(reaction, armed=False, trusted=self._bank.control_trusted,
+                                  damping=damping):  # fmt: skip
+                return LAND_OUTPUTS, _IDLE
             cin = self._control_input(m, damping=True)
             w = min(max(ctl.damper_flow_kg_s(self.params, cin), 0.0), cin.flow_limit_kg_s)
             out = replace(_IDLE, flow_command_kg_s=w)
-            return replace(self._valve_outputs(w, m, False), bleed_energised=False), out
+            return self._valve_outputs(w, m, False, True), out
         return Outputs.safe(), _IDLE
 
-    def _valve_outputs(self, flow_kg_s: float, m: Measurements, exciter: bool) -> Outputs:
+    def _valve_outputs(
+        self, flow_kg_s: float, m: Measurements, exciter: bool, isolation: bool
+    ) -> Outputs:
         # ValveModel.opening_for_flow at this cycle's pressures, with the full-open flow it
         # would compute (the same arguments) taken from the cycle
         if flow_kg_s <= 0.0:
@@ -619,7 +629,7 @@ class ControlCycle:
             bleed_energised=False,
             exciter_enable=exciter,
             beacon=True,
-            supply_isolation_open=True,
+            supply_isolation_open=isolation,
         )
 
     def _report(

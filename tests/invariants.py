@@ -27,7 +27,14 @@ Used by the safety scenarios (tests/test_safety_scenarios.py) and the random-seq
 6. no command beyond its bound is in force: the height target inside the set-point bound, the
    announced weight rate inside ``max_weight_rate_factor × max_drain_rate`` (both derived here
    from the config, not from the controller's bounds table), and neither a weight rate nor an
-   exciter request outside the armed state (they are cleared on trip, disarm and reset).
+   exciter request outside the armed state (they are cleared on trip, disarm and reset);
+7. the supply isolation valve (the command) open only while a loop commands the control valve
+   (``actions.ISOLATION_RULE``, checked here from the state, the reaction and the truth): armed
+   in a controlling reaction; in fault only the hold that keeps controlling through a drain
+   (``control_no_exciter``); a landing only while the vehicle truly bounces (its true speed
+   above :data:`LAND_MOVING_M_S` within the last :data:`LAND_MOVING_HOLD_S` — the damper's
+   envelope decays and the landing waits a bounce period still before it closes). Never while
+   disarmed otherwise, held or vented.
 """
 
 from __future__ import annotations
@@ -42,6 +49,11 @@ from airspring_rt.io import Outputs
 from airspring_rt.safety.actions import HOLD_OUTPUTS, Action
 
 CONTACT_SPEED_MAX_M_S = 0.020
+#: A landing's vehicle that moves slower than this (the bleed's descent is 2.2 mm/s) for this
+#: long has no bounce for the damper: the isolation valve must be closed by then.
+LAND_MOVING_M_S = 0.003
+LAND_MOVING_HOLD_S = 2.0
+CONTROLLING = frozenset({"control", "control_no_exciter", "damp"})
 AIR_GRACE_S = 0.1
 PSI_PA = 6894.757293168
 
@@ -67,6 +79,9 @@ class Invariants:
     _landing: bool = False  # disarmed from armed: the landing reaction (then the bleed) lands it
     _latched: Action = Action.NONE  # highest latching action tripped in this fault
     _air_since_s: float | None = None  # when air began to be admitted under a hazard
+    _fast_at_s: float = -math.inf  # the vehicle last moved faster than LAND_MOVING_M_S
+    isolation_land_s: float = 0.0  # the longest a landing kept the isolation valve open
+    _land_iso_since_s: float | None = None
 
     _kinds: dict[str, int] = field(default_factory=dict)  # violations kept, by kind
 
@@ -194,4 +209,26 @@ class Invariants:
             self._bad(t, f"weight rate {r.weight_rate_n_s:.6g} N/s in force while {r.state.value}")
         if r.state is not State.ARMED and r.exciter_requested:
             self._bad(t, f"exciter request standing while {r.state.value}")
+        # 7. the supply isolation valve
+        if abs(st.velocity_m_s) > LAND_MOVING_M_S:
+            self._fast_at_s = t
+        if out.supply_isolation_open:
+            if r.reaction == "land":
+                if self._land_iso_since_s is None:
+                    self._land_iso_since_s = t
+                self.isolation_land_s = max(self.isolation_land_s, t - self._land_iso_since_s)
+            else:
+                self._land_iso_since_s = None
+            if r.reaction in CONTROLLING:
+                ok = r.state is State.ARMED or (
+                    r.state is State.FAULT and r.reaction == "control_no_exciter"
+                )
+            elif r.reaction == "land":
+                ok = t - self._fast_at_s <= LAND_MOVING_HOLD_S
+            else:
+                ok = False
+            if not ok:
+                self._bad(t, f"isolation valve open in {r.state.value} ({r.reaction})")
+        else:
+            self._land_iso_since_s = None
         self._was_state = r.state

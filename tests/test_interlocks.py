@@ -25,6 +25,7 @@ from airspring_rt.safety.actions import (
     Context,
     Reaction,
     choose_reaction,
+    isolation_open,
 )
 from airspring_rt.safety.bank import InterlockBank
 from airspring_rt.safety.estimators import Derived, Estimators
@@ -282,6 +283,23 @@ def test_hold_during_a_drain_keeps_controlling() -> None:
     assert r is Reaction.VENT
     assert choose_reaction(Action.LAND, Context(control_trusted=False))[0] is Reaction.VENT
     assert choose_reaction(Action.VENT, Context(control_trusted=True))[0] is Reaction.VENT
+    # a drain does not keep a blind loop running: an untrusted hold vents, drain or not
+    r, _ = choose_reaction(Action.HOLD, Context(weight_falling=True, control_trusted=False))
+    assert r is Reaction.VENT
+
+
+def test_the_isolation_valve_is_open_only_while_a_trusted_loop_commands_the_valve() -> None:
+    """Issue 15 (supply isolation valve), review item 6: the one rule."""
+    for armed in (False, True):
+        for trusted in (False, True):
+            for damping in (False, True):
+                k = {"armed": armed, "trusted": trusted, "damping": damping}
+                assert not isolation_open(Reaction.VENT, **k)
+                assert not isolation_open(Reaction.HOLD, **k)
+                assert isolation_open(Reaction.CONTROL, **k) is armed
+                assert isolation_open(Reaction.DAMP, **k) is armed
+                assert isolation_open(Reaction.CONTROL_NO_EXCITER, **k) is (armed or trusted)
+                assert isolation_open(Reaction.LAND, **k) is (trusted and damping)
 
 
 def _cycle(cfg: StandConfig) -> tuple[ControlCycle, EchoIo]:

@@ -35,7 +35,7 @@ class Action(enum.IntEnum):
     WITHDRAW_EXCITER = 2  # exciter permission withdrawn (the request is cancelled)
     DAMP = 3  # exciter withdrawn and the bounce damper engaged; control continues
     HOLD = 4  # spring sealed: supply and isolation closed, bleed closed; latched fault
-    LAND = 5  # bleed open, exciter off, damper until still, then isolation closed; latched
+    LAND = 5  # bleed open, exciter off, damper (isolation open) while it bounces; latched
     VENT = 6  # de-energised: isolation and valve closed, bleed open, exciter off; latched
 
     @property
@@ -85,7 +85,7 @@ class Reaction(enum.StrEnum):
 
 
 #: The outputs of the reactions that do not run the controller (LAND adds the damper's valve
-#: opening and the isolation valve while it damps).
+#: opening and the isolation valve while it damps: :func:`isolation_open`).
 HOLD_OUTPUTS = Outputs(
     valve_opening=0.0, valve_enable=False, bleed_energised=True, exciter_enable=False,
     beacon=True, supply_isolation_open=False,
@@ -139,14 +139,15 @@ CONTEXT_RULES: tuple[ContextRule, ...] = (
         "would keep it there; venting lets it down",
     ),
     ContextRule(
+        Action.HOLD, "!control_trusted", Reaction.VENT,
+        "a hold needs a trusted valve and sensors to be a hold (and a drain a trusted loop to "
+        "follow it); without them vent",
+    ),
+    ContextRule(
         Action.HOLD, "weight_falling", Reaction.CONTROL_NO_EXCITER,
         "a sealed spring rises as the weight drains (same air, less load) and pins the vehicle "
         "on the upper stop; during a drain the valve is only asked to shut, so control goes on "
         "(exciter off) and the spring is sealed once the weight stops falling",
-    ),
-    ContextRule(
-        Action.HOLD, "!control_trusted", Reaction.VENT,
-        "a hold needs a trusted valve and sensors to be a hold; without them vent",
     ),
     ContextRule(
         Action.LAND, "!control_trusted", Reaction.VENT,
@@ -166,3 +167,37 @@ def choose_reaction(action: Action, ctx: Context) -> tuple[Reaction, str]:
         if rule.action is action and rule.applies(ctx):
             return rule.reaction, rule.why
     return BASE_REACTION[action], ""
+
+
+#: When the supply isolation valve (the second barrier, upstream of the control valve) may be
+#: open: only while a trusted loop commands the control valve — the loop running on an armed
+#: stand, the loop a hold keeps running through a drain, or the landing's damper while the
+#: vehicle still bounces. Closed in every other case: disarmed, held, vented, a landing once
+#: the vehicle is still, a landing near the upper stop. The only statement of the rule:
+#: ``cycle._shape`` applies it, ``docs/SAFETY.md`` prints it, ``tests/invariants.py`` checks it.
+ISOLATION_RULE: dict[Reaction, str] = {
+    Reaction.CONTROL: "open while armed (the loop runs)",
+    Reaction.CONTROL_NO_EXCITER: (
+        "open while armed; in fault only while the running loop is trusted (a hold during a drain)"
+    ),
+    Reaction.DAMP: "open while armed (the loop runs)",
+    Reaction.HOLD: "closed",
+    Reaction.LAND: (
+        "open only while the damper acts: a trusted loop, the vehicle bouncing (moving), away "
+        "from the upper stop; closed once it is still"
+    ),
+    Reaction.VENT: "closed",
+}
+
+
+def isolation_open(reaction: Reaction, *, armed: bool, trusted: bool, damping: bool) -> bool:
+    """:data:`ISOLATION_RULE`: may the supply isolation valve be open in ``reaction``?
+    ``armed``: the stand is armed; ``trusted``: no trip blinds the loop; ``damping``: the
+    landing's damper acts (the vehicle bounces, away from the upper stop)."""
+    if reaction in (Reaction.CONTROL, Reaction.DAMP):
+        return armed
+    if reaction is Reaction.CONTROL_NO_EXCITER:
+        return armed or trusted
+    if reaction is Reaction.LAND:
+        return trusted and damping
+    return False

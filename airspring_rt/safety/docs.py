@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from airspring_rt.commands import CommandBounds
 from airspring_rt.config import StandConfig
-from airspring_rt.safety.actions import BASE_REACTION, CONTEXT_RULES, Action
+from airspring_rt.safety.actions import BASE_REACTION, CONTEXT_RULES, ISOLATION_RULE, Action
 from airspring_rt.safety.design import design_checks
 from airspring_rt.safety.guidance import INTERLOCK_GUIDANCE, PREARM_GUIDANCE
 from airspring_rt.safety.params import SafetyParams
@@ -72,6 +72,13 @@ def context_table() -> str:
     return "\n".join(rows)
 
 
+def isolation_table() -> str:
+    rows = ["| reaction | supply isolation valve (`actions.ISOLATION_RULE`) |", "|---|---|"]
+    for reaction, rule in ISOLATION_RULE.items():
+        rows.append(f"| {reaction.value} | {_esc(rule)} |")
+    return "\n".join(rows)
+
+
 def bounds_table(cfg: StandConfig) -> str:
     rows = ["| command | value | bound |", "|---|---|---|"]
     for b in CommandBounds.from_config(cfg).table():
@@ -116,6 +123,7 @@ def generated_blocks(cfg: StandConfig) -> dict[str, str]:
         "interlocks": interlock_table(cfg),
         "reactions": reaction_table(cfg),
         "context": context_table(),
+        "isolation": isolation_table(),
         "bounds": bounds_table(cfg),
         "design": design_table(cfg),
     }
