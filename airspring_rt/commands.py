@@ -134,7 +134,9 @@ class CommandBounds:
     def check_weight_rate(self, rate_n_s: float) -> str:
         if not math.isfinite(rate_n_s):
             return "weight rate must be finite"
-        if abs(rate_n_s) > self.weight_rate_max_n_s:
+        # the bound itself is accepted: 1,005 lb/s typed in lb/s and 1.5 × 670 lb/s converted to
+        # N/s differ in the last bit (one part in 1e9 covers that; the invariant allows the same)
+        if abs(rate_n_s) > self.weight_rate_max_n_s * (1.0 + 1e-9):
             return (
                 f"weight rate {self._w(rate_n_s)} refused: beyond the bound "
                 f"±{self._w(self.weight_rate_max_n_s)} (safety.max_weight_rate_factor × "

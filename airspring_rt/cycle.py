@@ -62,6 +62,10 @@ __all__ = [
 
 #: How far the feed-forward may move the vehicle before the measurements decide it is wrong.
 FEEDFORWARD_MARGIN_M = 0.05 * IN_M
+#: ... measured FEEDFORWARD_LEAD_S ahead at the height rate: a false +1,005 lb/s fill on 8,000 lb
+#: crossed the margin at 0.1 in/s and overshot to +0.100 in after a drop on the error alone;
+#: with the lead it is dropped at +0.015 in and peaks at +0.072 in (docs/SAFETY.md).
+FEEDFORWARD_LEAD_S = 0.2
 #: The set-point must have stood still this long before the bounce damper may act.
 DAMPER_SETTLE_NS = 2_000_000_000
 #: A landing ends (in the vent) only once the vehicle has been still for one bounce period:
@@ -538,12 +542,17 @@ class ControlCycle:
             return
         e = self._est.d
         err = e.height_error_m
-        pushed = (rate < 0.0 and err < -FEEDFORWARD_MARGIN_M) or (
-            rate > 0.0 and err > FEEDFORWARD_MARGIN_M
+        # where the vehicle is heading: the error FEEDFORWARD_LEAD_S ahead at the height rate
+        lead = err + e.rate_m_s * FEEDFORWARD_LEAD_S
+        pushed = (rate < 0.0 and lead < -FEEDFORWARD_MARGIN_M) or (
+            rate > 0.0 and lead > FEEDFORWARD_MARGIN_M
         )
         measured = e.weight_rate_est_n_s
         if pushed and abs(measured - rate) > 0.5 * abs(rate):
             self._weight_rate_n_s = 0.0
+            # the pressure offset the feed-forward integrated from the announcement (its bleed
+            # term stays in the flow command) belongs to a weight change that did not happen
+            self._ctl = replace(self._ctl, ff_pressure_offset_pa=0.0)
             us = self.safety.us_units
             txt = (
                 f"announced {rate / LB_N:.0f} lb/s, measured {measured / LB_N:.0f} lb/s, height "

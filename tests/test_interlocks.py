@@ -432,3 +432,16 @@ def test_a_distrusted_pressure_is_bounded_from_the_relief_down_by_the_nozzle(
     assert not est.d.pressure_unproven
     est.reset()
     assert math.isnan(est.d.pressure_bound_pa)
+
+
+def test_the_weight_rate_bound_itself_is_accepted(sim_cfg: StandConfig) -> None:
+    """1,005 lb/s typed (sim.yaml: 1.5 × 670 lb/s) was refused 'beyond the bound ±1005 lb/s':
+    the two conversions to N/s differ in the last bit."""
+    from airspring_rt.app.units import parse_quantity
+    from airspring_rt.commands import CommandBounds
+
+    b = CommandBounds.from_config(sim_cfg)
+    for txt in ("1005 lb/s", "-1005 lb/s"):
+        assert b.check_weight_rate(parse_quantity(txt, "N/s", weight=True)) == "", txt
+    over = parse_quantity("1005.1 lb/s", "N/s", weight=True)
+    assert "beyond the bound" in b.check_weight_rate(over)

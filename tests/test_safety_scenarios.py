@@ -408,3 +408,65 @@ def test_disarming_a_bouncing_vehicle_lands_it_slowly(name: str, io: str) -> Non
     assert worst <= 0.020
     dh = (r.columns["true_height_m"] - r.scenario.cfg.spring.design_height_m) / IN_M
     assert dh[-1] < -0.45  # landed
+
+
+#: A false announcement is dropped before the height error (measured) exceeds the feed-forward
+#: margin, and the vehicle (truth) overshoots the margin by at most this before the loop has
+#: it back (the air the feed-forward put in before the drop).
+FF_OVERSHOOT_IN = 0.03
+FALSE_RATES = [
+    "weight_rate_false_8k_type0_plus.yaml", "weight_rate_false_8k_type0_minus.yaml",
+    "weight_rate_false_8k_type1_plus.yaml", "weight_rate_false_8k_type1_minus.yaml",
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("io", IO_PATHS)
+@pytest.mark.parametrize("name", FALSE_RATES)
+def test_a_false_weight_rate_is_dropped_inside_its_margin(name: str, io: str) -> None:
+    """Issue 10 B, review item 4: ±1,005 lb/s announced at 8,000 lb, nothing drains or fills.
+    Measured (both paths): dropped at +0.015 / −0.022 in, peaks +0.072 / −0.031 in."""
+    from airspring_rt.cycle import FEEDFORWARD_MARGIN_M
+
+    r, _ = _run(name, io)
+    drops = _events(r, "dropped", "weight_rate")
+    assert len(drops) == 1, [e for e in r.events if e["kind"] != "plant"]
+    t_drop = float(drops[0]["t_s"])
+    h0 = r.scenario.cfg.spring.design_height_m
+    margin = FEEDFORWARD_MARGIN_M / IN_M
+    dh_meas = (r.columns["height_m"] - h0) / IN_M
+    dh = (r.columns["true_height_m"] - h0) / IN_M
+    t = r.columns["t_s"]
+    before = t <= t_drop
+    assert np.abs(dh_meas[before]).max() <= margin, np.abs(dh_meas[before]).max()
+    assert np.abs(dh).max() <= margin + FF_OVERSHOOT_IN, np.abs(dh).max()
+    assert r.columns["weight_rate_n_s"][t > t_drop + 1e-3].max() == 0.0
+    assert r.columns["weight_rate_n_s"][t > t_drop + 1e-3].min() == 0.0
+    assert abs(float(dh[t > t[-1] - 2.0].mean())) < 0.0005  # back at height, no offset left
+    print(
+        f"\n{name} {io}: dropped at {t_drop:.3f} s, measured "
+        f"{(_at(r, 'height_m', t_drop) - h0) / IN_M:+.4f} in, true peak "
+        f"{dh[np.argmax(np.abs(dh))]:+.4f} in"
+    )
+
+
+@pytest.mark.parametrize("name", ["weight_rate_false_8k_type0_minus.yaml",
+                                  "weight_rate_false_8k_type1_plus.yaml"])  # fmt: skip
+def test_a_dropped_weight_rate_takes_its_pressure_offset_with_it(name: str) -> None:
+    """The feed-forward's integrated pressure offset (ff_pressure_offset_pa: its bleed term is
+    in the flow command) belonged to a weight change that did not happen: zero from the drop
+    on (before the fix it stayed, a steady −0.0023 in in type 0 without the 0.2 s lead)."""
+    from airspring_rt.app.lockstep import LockstepRunner
+    from airspring_rt.cycle import CycleReport
+
+    seen: list[tuple[float, float, bool]] = []
+
+    def watch(run: LockstepRunner, rep: CycleReport) -> None:
+        cs = run.cycle._ctl
+        dropped = any(e.kind == "dropped" for e in rep.safety_events)
+        if cs is not None:
+            seen.append((rep.t_ns * 1e-9, cs.ff_pressure_offset_pa, dropped))
+
+    run_scenario(load_scenario(SAFETY / name), observers=(watch,))
+    t_drop = next(t for t, _, d in seen if d)
+    assert any(abs(off) > 1.0 for t, off, _ in seen if t < t_drop)  # it had integrated
+    assert all(off == 0.0 for t, off, _ in seen if t >= t_drop)
