@@ -297,6 +297,19 @@ def test_weight_rate_is_bounded_and_cleared() -> None:
     rate = r.columns["weight_rate_n_s"]
     assert _at(r, "weight_rate_n_s", 2.5) < 0.0
     assert rate[r.window(3.01, 12.0)].max() == 0.0 == rate[r.window(3.01, 12.0)].min()
+    # "a re-arm opens nothing": after the re-arm at 6 s the valve does what it does in the same
+    # run with no weight-rate command at all (issue 10 case 2: it opened fully again). Measured:
+    # peak 0.1167 against 0.1166, at most 0.011 apart (the vehicle was 0.02 in lower at 6 s)
+    scn = r.scenario
+    clean = run_scenario(
+        dataclasses.replace(scn, timeline=tuple(a for a in scn.timeline if a.do != "weight_rate"))
+    )
+    assert _cmd(r, "arm", 6.0)["accepted"] is True
+    v, v0 = r.columns["valve_command"][r.window(6.0, 12.0)], clean.columns["valve_command"]
+    v0 = v0[clean.window(6.0, 12.0)]
+    assert v.size == v0.size
+    assert v.max() <= v0.max() + 0.005, (v.max(), v0.max())
+    assert np.abs(v - v0).max() <= 0.02, np.abs(v - v0).max()
 
 
 def test_setpoints_are_refused_in_fault_and_bounded_alike() -> None:
@@ -348,7 +361,13 @@ def test_supply_low_during_a_drain_keeps_controlling_then_seals() -> None:
     names = [e["name"] for e in reactions]
     assert "control_no_exciter" in names and names[-1] == "hold"
     t_hold = float(reactions[-1]["t_s"])
-    assert t_hold > 15.2 + 10.0  # the drain ends at 5 + 20000/670 = 34.9 s
+    # the drain ends at 5 + 20000/670 = 34.85 s; sealed once the weight has stopped falling
+    # (the estimated rate settles): measured 1.53 s after the end
+    t_end = 5.0 + 20000.0 / 670.0
+    assert _first(r, "command", "weight_ramp_end") == pytest.approx(t_end, abs=0.01)
+    assert t_end <= t_hold <= t_end + 2.0, (t_hold, t_end)
+    late = [e["name"] for e in reactions if float(e["t_s"]) > 15.0]
+    assert late == ["control_no_exciter", "hold"], late
     dh = (r.columns["true_height_m"] - r.scenario.cfg.spring.design_height_m) / IN_M
     assert np.abs(dh).max() < 0.1
 
@@ -372,10 +391,14 @@ def test_frozen_height_on_the_stops_is_refused_or_tripped_before_lift() -> None:
          "frozen_height_on_stops_41k.yaml", "frozen_height_on_stops_41k_type0.yaml"), IO_PATHS
     ):  # fmt: skip
         r, inv = _run(name, io)
-        # refused at arming (the reading was already stuck for 0.5 s) or tripped before
+        # refused at arming: the reading had been bit-identical for 0.5 s (all 8 cases)
         arm = _cmd(r, "arm", 1.0)
-        assert not arm["accepted"] or _first(r, "trip", "height_sensor") <= 1.0 + 0.1, name
-        assert r.columns["valve_command"].max() == 0.0 or arm["accepted"], name
+        assert arm["accepted"] is False, name
+        assert "height_sensor" in str(arm["reason"]) and "identical_samples" in str(arm["reason"])
+        assert _first(r, "trip", "height_sensor") <= 1.0 + 0.1, name
+        # so nothing ever armed, and the valve never opened
+        assert r.columns["armed"].max() == 0.0, name
+        assert r.columns["valve_command"].max() == 0.0, name
         dh = (r.columns["true_height_m"] - r.scenario.cfg.spring.design_height_m) / IN_M
         assert dh.max() < -0.45, name  # still on (or at) the lower stop
         assert inv.contacts == [] or max(v for _, v, _ in inv.contacts) < 0.02
