@@ -99,3 +99,58 @@ def test_entering_control_at_the_top_of_a_bounce_never_increases_the_excursion(
     assert [e["name"] for e in entered.events if e["kind"] == "trip"] == []
     # and the loop then brings it home
     assert abs(entered.columns["true_height_m"][-1] - h0) < 0.01 * IN_M
+
+
+def _entry_at(weight_lb: int, mode: str | None, t_switch_s: float) -> RunResult:
+    """The entry scenario at ``weight_lb``, pulsed by 12 % of the weight for 50 ms (5,000 lbf
+    at 41,500 lb), sealed throughout (``mode`` None) or switched to ``mode`` at t_switch_s."""
+    scn: Scenario = load_scenario(
+        ROOT / "tests" / "scenarios" / "safety" / "entry_top_of_bounce.yaml"
+    )
+    tl = [a for a in scn.timeline if a.do != "mode" or a.t_ns == 0]
+    tl = [
+        dataclasses.replace(a, args={**a.args, "force": 0.12 * weight_lb * LB_N})
+        if a.do == "force_pulse"
+        else a
+        for a in tl
+    ]
+    if mode is not None:
+        tl.append(Action(round(t_switch_s * 1e9), "mode", {"value": mode}, None))
+    scn = dataclasses.replace(
+        scn, weight_n=weight_lb * LB_N, timeline=tuple(sorted(tl, key=lambda a: a.t_ns))
+    )
+    return run_scenario(scn)
+
+
+@pytest.mark.parametrize("mode", ["type0", "type1"])
+@pytest.mark.parametrize("weight_lb", [8000, 41500, 100000])
+def test_entering_control_at_the_top_of_a_bounce_over_mode_and_weight(
+    weight_lb: int, mode: str
+) -> None:
+    """Review item 9: entry at the top of the first bounce (found on the sealed run), type 0
+    and type 1, the lightest, the reference and the heaviest vehicle: never more excursion than
+    staying sealed, no trip, home within 0.01 in. ``pytest -s`` prints the excursions."""
+    sealed = _entry_at(weight_lb, None, 0.0)
+    h0 = sealed.scenario.cfg.spring.design_height_m
+    t = sealed.columns["t_s"]
+    dh0 = sealed.columns["true_height_m"] - h0
+    after = t >= 2.05
+    t_top = float(t[after][int(np.argmax(dh0[after]))])  # the first bounce's top (decays)
+    entered = _entry_at(weight_lb, mode, t_top)
+    sel = sealed.window(t_top, 12.0)
+    dh1 = entered.columns["true_height_m"] - h0
+    stay = float(np.abs(dh0[sel]).max())
+    went = float(np.abs(dh1[sel]).max())
+    # the swings after the first top (from its first crossing of H on): what entry changes
+    down = t_top + float(np.argmax(dh0[t >= t_top] < 0.0)) * (t[1] - t[0])
+    later = sealed.window(down, 12.0)
+    stay2, went2 = float(np.abs(dh0[later]).max()), float(np.abs(dh1[later]).max())
+    print(
+        f"\nentry {weight_lb} lb sealed -> {mode} at {t_top:.3f} s: excursion {went / IN_M:.4f} in"
+        f" (sealed {stay / IN_M:.4f} in); after {down:.3f} s {went2 / IN_M:.4f} in (sealed "
+        f"{stay2 / IN_M:.4f} in)"
+    )
+    assert went <= stay + 0.002 * IN_M, (went / IN_M, stay / IN_M)
+    assert went2 <= stay2 + 0.002 * IN_M, (went2 / IN_M, stay2 / IN_M)
+    assert [e["name"] for e in entered.events if e["kind"] == "trip"] == []
+    assert abs(entered.columns["true_height_m"][-1] - h0) < 0.01 * IN_M
