@@ -711,6 +711,12 @@ class DaemonConfig:
     record: RecordConfig = section("record")
     realtime: RealtimeConfig = section("realtime")
     log_level: Literal["debug", "info", "warning", "error"] = plain("log_level", "", "info")
+    io_stall_s: float = q(
+        "io_stall", "s", "1 s", "60 s",
+        "the loop vents and ends when the I/O process (MAVLink: the operator's disarm) has "
+        "been silent this long: hung, not dead",
+        default=5.0,
+    )  # fmt: skip
 
 
 @dataclass(frozen=True, kw_only=True)

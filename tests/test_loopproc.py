@@ -164,8 +164,8 @@ def _children(pid: int) -> list[int]:
     return [int(p) for p in path.read_text().split()] if path.exists() else []
 
 
-def _start(tmp: Path) -> tuple[subprocess.Popen[str], int, Path]:
-    cfg = _write_config(tmp, _free_port())
+def _start(tmp: Path, extra: str = "") -> tuple[subprocess.Popen[str], int, Path]:
+    cfg = _write_config(tmp, _free_port(), extra)
     err = tmp / "err.txt"
     proc = subprocess.Popen(
         [str(BIN / "airspringd"), "--config", str(cfg), "--no-record"],
@@ -233,6 +233,49 @@ def test_sigkill_of_the_io_process_makes_the_loop_vent_and_exit(tmp_path: Path) 
             os.kill(loop_pid, signal.SIGKILL)
             with contextlib.suppress(ChildProcessError):
                 os.waitpid(loop_pid, 0)
+
+
+def test_a_hung_io_process_makes_the_loop_vent_and_end(tmp_path: Path) -> None:
+    """SIGSTOP the I/O process (hung, not dead: nobody can disarm, record or see the stand):
+    after daemon.io_stall of silence the loop writes the safe outputs, has them confirmed and
+    exits 3; woken, the I/O process finds its loop gone and exits 1 saying why."""
+    from airspring_rt.app.loopproc import EXIT_IO_GONE
+
+    proc, loop_pid, err = _start(tmp_path, '  io_stall: "1 s"\n')
+    try:
+        time.sleep(1.5)  # the loop runs well past io_stall while the I/O process answers
+        assert proc.poll() is None and Path(f"/proc/{loop_pid}").exists()
+        os.kill(proc.pid, signal.SIGSTOP)
+        t0 = time.monotonic()
+        deadline = t0 + 20
+        state = ""
+        while time.monotonic() < deadline:
+            try:
+                state = Path(f"/proc/{loop_pid}/stat").read_text().split()[2]
+            except FileNotFoundError:
+                state = "gone"
+            if state in ("Z", "gone"):  # exited; its stopped parent cannot reap it yet
+                break
+            time.sleep(0.05)
+        ended_s = time.monotonic() - t0
+        assert state in ("Z", "gone"), "the loop kept running under a hung I/O process"
+        assert 1.0 <= ended_s < 10.0, ended_s
+        os.kill(proc.pid, signal.SIGCONT)
+        assert proc.wait(timeout=30) == 1
+        ev = [e for e in _events(err) if e.get("event") == "loop process ended"]
+        assert ev and ev[-1]["exit"] == EXIT_IO_GONE, ev
+        assert "silent longer than daemon.io_stall (1 s)" in str(ev[-1]["reason"])
+        stopped = [e for e in _events(err) if e.get("event") == "stopped"]
+        assert not stopped or stopped[-1].get("safe_outputs_confirmed") is not False
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(proc.pid, signal.SIGCONT)
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        if Path(f"/proc/{loop_pid}").exists():
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(loop_pid, signal.SIGKILL)
 
 
 def test_simulator_requests_are_applied_by_the_loop_between_cycles(loop: Loop) -> None:

@@ -573,6 +573,11 @@ class Daemon:
         self._drain_loop()
         code = self._proc.returncode
         why = self._fatal[1] if self._fatal is not None else f"exit status {code}"
+        if self._stopped is not None and self._stopped.get("reason") == "the I/O process is hung":
+            why = (
+                f"this I/O process was silent longer than daemon.io_stall "
+                f"({self.cfg.daemon.io_stall_s:g} s): the loop vented and ended"
+            )
         if self._stopped is not None and self._stopped.get("reason") == "duration":
             return EXIT_OK
         if self._stopped is not None and self._stopped.get("reason") == "SIGTERM":
@@ -589,7 +594,13 @@ class Daemon:
         next_rec_check = 0
         dropped_seen = 0
         sock = self.mav.fileno()
+        next_alive = 0
         while not sh.stop.is_set():
+            now_alive = time.monotonic_ns()
+            if now_alive >= next_alive:  # the loop vents and ends after daemon.io_stall of
+                next_alive = now_alive + 100_000_000  # silence; any message will do, so
+                if self.to_loop.pending() == 0:  # "alive" never crowds out a command
+                    self._send_to_loop("alive")
             got = self._drain_loop()
             if self._proc.poll() is not None:
                 return self._loop_ended()

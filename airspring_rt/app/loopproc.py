@@ -19,8 +19,12 @@ Between the two, two :class:`~airspring_rt.app.shmring.Ring` s:
   the simulator is never mutated from another thread), ``("stop",)``.
 
 READY and WATCHDOG come from here, from completed cycles. If the I/O process dies (its pid is
-no longer our parent) the loop writes the de-energised outputs until the nodes confirm them and
-exits; the nodes' own watchdogs then hold them there. SIGTERM to this process does the same.
+no longer our parent) or hangs (no message from it for ``daemon.io_stall``, 5 s by default; it
+sends ``("alive",)`` every 100 ms when it has nothing else to send — a hung I/O process means
+nobody can disarm, record or see the stand, and systemd's watchdog, fed from here, would not
+notice) the loop writes the de-energised outputs until the nodes confirm them and exits 3 (4 if
+they never confirmed); the nodes' own watchdogs then hold them there. SIGTERM to this process
+does the same.
 """
 
 from __future__ import annotations
@@ -44,7 +48,7 @@ from airspring_rt.errors import AirspringError
 from airspring_rt.io import Measurements, Outputs
 from airspring_rt.supervisor import State
 
-EXIT_IO_GONE = 3  # the loop ended because the I/O process died; safe outputs confirmed
+EXIT_IO_GONE = 3  # the loop ended because the I/O process died or hung; safe outputs confirmed
 EXIT_IO_GONE_UNCONFIRMED = 4  # ... and the nodes never confirmed the safe outputs
 BACKLOG_MAX = 4096  # reports with events/results and messages kept while the ring is full
 MAX_INPUTS_PER_CYCLE = 32
@@ -223,6 +227,7 @@ class Loop:
         self._last_state = ""
         self._next_ping = 0
         self.snapshot_wanted = False  # status: a snapshot on request only, never every cycle
+        self.io_alive_ns = time.monotonic_ns()  # the I/O process's last "alive"
 
     # -- messages to the I/O process (never waiting) ---------------------------------------
 
@@ -254,7 +259,10 @@ class Loop:
 
     def _inputs(self) -> list[Command]:
         cmds: list[Command] = []
-        for msg in self.to_loop.drain(MAX_INPUTS_PER_CYCLE):
+        msgs = self.to_loop.drain(MAX_INPUTS_PER_CYCLE)
+        if msgs:  # any message shows the I/O process alive
+            self.io_alive_ns = time.monotonic_ns()
+        for msg in msgs:
             tag = msg[0]
             if tag == "cmd":
                 cmds.append(msg[1])
@@ -269,6 +277,7 @@ class Loop:
             elif tag == "stop":
                 self.stop_requested = True
                 self.stop_reason = "stop requested"
+            # ("alive",): nothing more to do
         return cmds
 
     def _swap(self, cmds: list[Command]) -> None:
@@ -369,6 +378,7 @@ class Loop:
             None if spec.duration_s is None else time.monotonic_ns() + int(spec.duration_s * 1e9)
         )
         parent = spec.parent_pid
+        stall_ns = round(self.cfg.daemon.io_stall_s * 1e9)
 
         def should_stop() -> bool:
             if self.stop_requested:
@@ -376,12 +386,17 @@ class Loop:
             if os.getppid() != parent:
                 self.stop_reason = "the I/O process is gone"
                 return True
+            if time.monotonic_ns() - self.io_alive_ns > stall_ns:
+                # hung, not dead: nobody can disarm, record or see the stand; end as if dead
+                self.stop_reason = "the I/O process is hung"
+                return True
             if t_end is not None and time.monotonic_ns() >= t_end:
                 self.stop_reason = "duration"
                 return True
             return False
 
         nodes = self.wait_for_nodes()
+        self.io_alive_ns = time.monotonic_ns()  # the I/O process's silence counts from here
         self.send("log", "info", "nodes", {"operational": nodes})
         self.notifier.ready("disarmed")
         try:
@@ -405,7 +420,8 @@ class Loop:
             )
             _drain_backlog(self, 2.0 if os.getppid() == parent else 0.0)
             self.port.close()
-        if self.stop_reason == "the I/O process is gone":  # nobody reads the ring: say it here
+        if self.stop_reason in ("the I/O process is gone", "the I/O process is hung"):
+            # nobody reads the ring: the exit status says it
             return EXIT_IO_GONE if confirmed else EXIT_IO_GONE_UNCONFIRMED
         return 0
 
