@@ -172,12 +172,18 @@ def test_canopen_daemon_session(tmp_path: Path) -> None:
         st = d.wait_state("armed")
         assert st["mode"] == "type1"
         assert d.ctl("step", "0.02 in").returncode == 0
-        time.sleep(1.5)
-        st = d.status()
-        assert st["state"] == "armed", st["fault_cause"]
-        sp = st["setpoint"]
-        assert abs(sp["target_m"] - 0.02 * IN_M) < 1e-9, sp  # type: ignore[index]
-        assert abs(sp["error_m"]) < 0.005 * IN_M, sp  # type: ignore[index]  (it followed)
+        # it follows: within 5 mil of the new set-point (type 1 settles in ~2.3 s, the paper's
+        # figure; a loaded host's real time is slower, so poll instead of sleeping a guess)
+        deadline = time.monotonic() + 20.0
+        while True:
+            time.sleep(0.5)
+            st = d.status()
+            assert st["state"] == "armed", st["fault_cause"]
+            sp = st["setpoint"]
+            assert abs(sp["target_m"] - 0.02 * IN_M) < 1e-9, sp  # type: ignore[index]
+            if abs(sp["error_m"]) < 0.005 * IN_M:  # type: ignore[index]
+                break
+            assert time.monotonic() < deadline, sp
         assert d.ctl("disarm").returncode == 0
         st = d.wait_state("disarmed")
         assert all(nd["nmt"] == "operational" for nd in st["nodes"].values())  # type: ignore[attr-defined]
