@@ -449,7 +449,9 @@ def test_status_explains_and_refusals_arrive_whole(daemon: _Daemon) -> None:
     assert "E-stop PRESSED" in table and "leak 0.0002 in^2/s" in table
     pers = st["personnel"]  # type: ignore[index]
     assert set(pers) == {"pressure_unproven", "pressure_bound_pa", "personnel_pressure_pa"}
-    assert ("KEEP OUT" in table) == bool(pers["pressure_unproven"]) and "people     " in table
+    p_now = st["measurements"]["pressure_gauge_pa"]  # type: ignore[index]
+    keep_out = bool(pers["pressure_unproven"]) or p_now > pers["personnel_pressure_pa"]
+    assert ("KEEP OUT" in table) == keep_out and "people     " in table, table
     r = daemon.ctl("checks")
     assert r.returncode == 1 and "pre-arm    FAIL estop:" in r.stdout
     r = daemon.ctl("watch", "--count", "2", "--interval", "0.2")

@@ -245,8 +245,14 @@ def format_status(st: dict[str, Any], d: Display) -> str:
     if pers:
         limit = d.text("pressure", pers.get("personnel_pressure_pa"))
         bound = pers.get("pressure_bound_pa")
+        pg = (st.get("measurements") or {}).get("pressure_gauge_pa")
+        above = pg is None or pg > (pers.get("personnel_pressure_pa") or 0.0)
         if not pers.get("pressure_unproven"):
-            add(f"people     spring proven below {limit} (transducer, switch and force balance)")
+            if above:
+                add(f"people     KEEP OUT: spring at {d.text('pressure', pg)}, above {limit}")
+            else:
+                add(f"people     spring at {d.text('pressure', pg)}, below {limit} (transducer, "
+                    "switch and force balance agree)")  # fmt: skip
         elif bound is not None:
             add(f"people     KEEP OUT: the pressure readings are distrusted; worst case "
                 f"{d.text('pressure', bound)} bleeding down, proven below {limit} only "
