@@ -238,12 +238,14 @@ def test_sigkill_of_the_io_process_makes_the_loop_vent_and_exit(tmp_path: Path) 
 def test_a_hung_io_process_makes_the_loop_vent_and_end(tmp_path: Path) -> None:
     """SIGSTOP the I/O process (hung, not dead: nobody can disarm, record or see the stand):
     after daemon.io_stall of silence the loop writes the safe outputs, has them confirmed and
-    exits 3; woken, the I/O process finds its loop gone and exits 1 saying why."""
+    exits 3; woken, the I/O process finds its loop gone and exits 1 saying why. (A 1 s stall
+    with a 1.0 s lower bound failed in CI at 0.96 s: the silence counts from the last message,
+    sent up to 100 ms before the SIGSTOP.)"""
     from airspring_rt.app.loopproc import EXIT_IO_GONE
 
-    proc, loop_pid, err = _start(tmp_path, '  io_stall: "1 s"\n')
+    proc, loop_pid, err = _start(tmp_path, '  io_stall: "2 s"\n')
     try:
-        time.sleep(1.5)  # the loop runs well past io_stall while the I/O process answers
+        time.sleep(3.0)  # the loop runs well past io_stall while the I/O process answers
         assert proc.poll() is None and Path(f"/proc/{loop_pid}").exists()
         os.kill(proc.pid, signal.SIGSTOP)
         t0 = time.monotonic()
@@ -259,12 +261,13 @@ def test_a_hung_io_process_makes_the_loop_vent_and_end(tmp_path: Path) -> None:
             time.sleep(0.05)
         ended_s = time.monotonic() - t0
         assert state in ("Z", "gone"), "the loop kept running under a hung I/O process"
-        assert 1.0 <= ended_s < 10.0, ended_s
+        # counted from the I/O process's last message, up to one 100 ms "alive" before the stop
+        assert 1.8 <= ended_s < 12.0, ended_s
         os.kill(proc.pid, signal.SIGCONT)
         assert proc.wait(timeout=30) == 1
         ev = [e for e in _events(err) if e.get("event") == "loop process ended"]
         assert ev and ev[-1]["exit"] == EXIT_IO_GONE, ev
-        assert "silent longer than daemon.io_stall (1 s)" in str(ev[-1]["reason"])
+        assert "silent longer than daemon.io_stall (2 s)" in str(ev[-1]["reason"])
         stopped = [e for e in _events(err) if e.get("event") == "stopped"]
         assert not stopped or stopped[-1].get("safe_outputs_confirmed") is not False
     finally:
