@@ -11,6 +11,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -308,16 +309,12 @@ def test_a_message_larger_than_a_slot_is_counted_and_blocks_nothing(loop: Loop) 
         loop.port.close()
 
 
-def test_a_report_lost_between_the_processes_is_counted_and_recorded(
-    loop: Loop, tmp_path: Path
-) -> None:
-    """The I/O process sees each cycle's seq: a gap (reports the full ring refused) becomes
-    reports_lost in status and a warning event naming where the gap is, so the recording
-    explains its own gap. Fed here with the loop's real reports, two of them withheld."""
+def _io_side(tmp: Path) -> tuple[Any, list[tuple[str, str, dict[str, object]]]]:
+    """The daemon's I/O side in this process (not run), on a free loopback port, with a log
+    that keeps (level, event, fields); the caller closes ``dmn.mav``."""
     from airspring_rt.app import daemon as daemon_mod
 
-    to_io, _ = loop._test_rings  # type: ignore[attr-defined]
-    cfg_path = _write_config(tmp_path, _free_port())
+    cfg_path = _write_config(tmp, _free_port())
     events: list[tuple[str, str, dict[str, object]]] = []
 
     class Log:
@@ -325,6 +322,17 @@ def test_a_report_lost_between_the_processes_is_counted_and_recorded(
             return lambda event, **kw: events.append((level, event, kw))
 
     dmn = daemon_mod.Daemon(load_config(cfg_path), cfg_path, record_dir=None, log=Log())
+    return dmn, events
+
+
+def test_a_report_lost_between_the_processes_is_counted_and_recorded(
+    loop: Loop, tmp_path: Path
+) -> None:
+    """The I/O process sees each cycle's seq: a gap (reports the full ring refused) becomes
+    reports_lost in status and a warning event naming where the gap is, so the recording
+    explains its own gap. Fed here with the loop's real reports, two of them withheld."""
+    to_io, _ = loop._test_rings  # type: ignore[attr-defined]
+    dmn, events = _io_side(tmp_path)
     try:
         _run(loop, 6, 10**9)
         reports = [m[1] for m in to_io.drain(10_000) if m[0] == "r"]
@@ -346,16 +354,7 @@ def test_a_parameter_is_acked_only_if_it_can_be_applied_and_reverted_if_not(
     """PARAM_SET builds the whole config before the ack (the loader's refusal is the ack's
     reason); a change the daemon then cannot apply (armed in between) puts the table back on
     the value in force, says so, and announces it to every ground station."""
-    from airspring_rt.app import daemon as daemon_mod
-
-    cfg_path = _write_config(tmp_path, _free_port())
-    events: list[tuple[str, str, dict[str, object]]] = []
-
-    class Log:
-        def __getattr__(self, level: str) -> object:
-            return lambda event, **kw: events.append((level, event, kw))
-
-    dmn = daemon_mod.Daemon(load_config(cfg_path), cfg_path, record_dir=None, log=Log())
+    dmn, events = _io_side(tmp_path)
     try:
         dmn.shared.last_state = "disarmed"
         ok, now, why = dmn.params.try_set("CTL_G0_SCALE", 0.5)

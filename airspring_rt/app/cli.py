@@ -20,12 +20,12 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
-import math
 import os
 import sys
 from pathlib import Path
 from typing import Any
 
+from airspring_rt.app.ctl_ops import seconds_0_1_to_60
 from airspring_rt.errors import AirspringError, ConfigError
 
 EXIT_OK = 0
@@ -94,18 +94,8 @@ def common_options(p: argparse.ArgumentParser, *, top: bool = False) -> None:
         default=dflt(None),
         help="display units (default $AIRSPRING_UNITS, else the config's)",
     )
-    p.add_argument("--timeout", type=_timeout, default=dflt(2.0),
+    p.add_argument("--timeout", type=seconds_0_1_to_60, default=dflt(2.0),
                    help="seconds to wait for the daemon (0.1 .. 60)")  # fmt: skip
-
-
-def _timeout(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
-    if not (math.isfinite(v) and 0.1 <= v <= 60.0):
-        raise argparse.ArgumentTypeError(f"{text} s is out of range; allowed 0.1 .. 60")
-    return v
 
 
 def _cmd_design(args: argparse.Namespace) -> int:

@@ -45,7 +45,8 @@ class BadInputError(AirspringError):
 # -- helpers ------------------------------------------------------------------------------
 
 
-def _interval(text: str) -> float:
+def seconds_0_1_to_60(text: str) -> float:
+    """argparse type of --timeout and watch --interval: a finite number of seconds, 0.1 .. 60."""
     try:
         v = float(text)
     except ValueError:
@@ -595,7 +596,7 @@ def add_parsers(sub: Any, common: Any) -> None:
     p.set_defaults(func=cmd_status)
     p = sub.add_parser("watch", help="a refreshing status with the height error bar")
     common(p)
-    p.add_argument("--interval", type=_interval, default=1.0,
+    p.add_argument("--interval", type=seconds_0_1_to_60, default=1.0,
                    help="seconds between refreshes (0.1 .. 60)")  # fmt: skip
     p.add_argument("--count", type=_count, default=0,
                    help="stop after N refreshes (0: never)")  # fmt: skip
