@@ -403,6 +403,7 @@ class SquareStep(Programme):
         self.cycles = cycles
         self.size_m = float(size_m)
         self.edges_t_s: list[float] = []
+        self.edge_deadlines_t_s: list[float] = []
 
     def check_inputs(self) -> list[str]:
         why = []
@@ -427,6 +428,7 @@ class SquareStep(Programme):
         t0 = self.t_s
         for k in range(n):
             t_edge = t0 + k * half
+            self.edge_deadlines_t_s.append(t_edge)
             while self.t_s < t_edge - 1e-9:
                 yield []
             self.phase = f"edge {k + 1}/{n} {'up' if k % 2 == 0 else 'down'}"
@@ -463,5 +465,11 @@ class SquareStep(Programme):
         out["edges_t_s"] = list(self.edges_t_s)
         out["half_periods_s"] = [
             b - a for a, b in zip(self.edges_t_s[:-1], self.edges_t_s[1:], strict=True)
+        ]
+        # deadlines are t_0 + k·period/2 (no drift); each edge lands after its deadline by the
+        # wait for the next report plus the command's trip through the I/O side and back
+        out["edge_deadlines_t_s"] = list(self.edge_deadlines_t_s)
+        out["edge_late_s"] = [
+            a - d for a, d in zip(self.edges_t_s, self.edge_deadlines_t_s, strict=False)
         ]
         return out
