@@ -59,6 +59,10 @@ ControlMode = Literal["type0", "type1"]
 LIFT_NONE = 0
 LIFT_FILL = 1  # constant volume, fast, up to lift_fill_fraction of the pressure W needs
 LIFT_FLOAT = 2  # no faster than would raise a floating vehicle at lift_rise_speed
+#: Lift-off: the height reading this far above its lowest while the fast fill runs means the
+#: vehicle floats (0.01 in: 50 times the Langley pot's 2 mV rms noise at 10 V/in, a fifth of
+#: the 0.05 in on-stop band); the fill then gives way to the float phase at once.
+LIFT_MOTION_M = 0.01 * 0.0254
 
 _MAX_CACHED_PERIODS = 64
 
@@ -136,6 +140,7 @@ class ControllerParams:
     lift_rise_speed_m_s: float
     lift_fill_fraction: float
     lift_fill_tau_s: float  # the fast fill approaches its pressure with this time constant
+    lift_motion_v: float  # the reading this far above its rest on the stop: the vehicle floats
     weight_min_n: float
     area_at_lower_stop_m2: float  # A_H + l · stop travel
     volume_at_lower_stop_m3: float
@@ -205,6 +210,7 @@ class ControllerParams:
             lift_rise_speed_m_s=c.lift_rise_speed_m_s,
             lift_fill_fraction=c.lift_fill_fraction,
             lift_fill_tau_s=1.0,
+            lift_motion_v=max(gf * LIFT_MOTION_M, 10.0 * cfg.sensors.potentiometer.noise_rms_v),
             weight_min_n=cfg.vehicle.weight_min_n,
             area_at_lower_stop_m2=s.effective_area_m2 + s.area_slope_m * cfg.limits.stop_travel_m,
             volume_at_lower_stop_m3=s.volume_design_m3
@@ -239,6 +245,7 @@ class ControllerState:
     entry_pressure_abs_pa: float  # where control started: reference of the gas-temperature estimate
     lift_phase: int = LIFT_NONE  # LIFT_FILL / LIFT_FLOAT while lifting off the lower stop
     lift_weight_n: float = 0.0  # the weight the lift fills for (known, or the lightest)
+    lift_rest_v: float = math.inf  # the resting height reading while lifting (the stop)
 
     @property
     def lifting(self) -> bool:
@@ -314,6 +321,7 @@ def enter(
         + p.atmospheric_pressure_abs_pa,
         lift_phase=LIFT_FILL if lifting else LIFT_NONE,
         lift_weight_n=max(w_lift, p.weight_min_n),
+        lift_rest_v=v,
     )
 
 
@@ -335,7 +343,15 @@ def lift_flow_kg_s(
     * **fill**: the vehicle cannot float below the pressure the lightest possible weight
       needs on the stop, W/A(h_stop); up to ``lift_fill_fraction`` of it the spring is a
       constant volume and fills fast: ṁ = w_N + V (p_fill − p)/(γ R T τ) (eq. 4), as the
-      valve allows;
+      valve allows. The fill ends early once the reading rises ``lift_motion`` above its
+      resting value (the lowest, rising at no more than half ``lift_rise_speed``):
+      the vehicle floats already, so the weight the fill aimed for was more than 1/0.9 of
+      the real one (random seed 21320: an estimate learnt from a drifting pressure reading
+      filled at 30 % valve past the float point of 8,000 lb and threw the vehicle up at
+      30 mm/s). This only limits the harm: at 8,000 lb the vehicle moves at 10 mm/s by the
+      time it has outrun its rest by 0.01 in, and that seed then still struck the stop at
+      33.5 mm/s instead of 37.6; the weight must not be learnt from a reading
+      found wrong (:meth:`~airspring_rt.safety.estimators.Estimators.distrust_weight`);
     * **float**: beyond, the inflow is the bleed flow plus what raises a floating vehicle at
       ``lift_rise_speed``, ṁ = w_N + v p A_W / (R T): whatever the weight, the vehicle
       leaves the stop no faster than that. At constant volume this raises the pressure by
@@ -351,7 +367,7 @@ def lift_flow_kg_s(
     )
     p_fill = p.lift_fill_fraction * s.lift_weight_n / p.area_at_lower_stop_m2
     phase = s.lift_phase
-    if phase == LIFT_FILL and pg >= p_fill:
+    if phase == LIFT_FILL and (pg >= p_fill or meas.height_v > s.lift_rest_v + p.lift_motion_v):
         phase = LIFT_FLOAT
     if phase == LIFT_FILL:
         w = bleed + p.volume_at_lower_stop_m3 * (p_fill - pg) / (p.gamma * rt * p.lift_fill_tau_s)
@@ -464,8 +480,13 @@ def step(
     if s.lifting:
         if meas.height_v < p.on_stop_below_v:
             w, phase = lift_flow_kg_s(p, s, meas)
-            if phase != s.lift_phase:
-                s = replace(s, lift_phase=phase)
+            # the rest reading follows a slow rise (the stop's pads unloading as the spring
+            # takes the weight: 0.05 in at 100,000 lb on 2e6 lbf/in, < 0.01 in/s) at half
+            # the rise speed, so only a vehicle that floats outruns it by lift_motion
+            rest = s.lift_rest_v + 0.5 * p.lift_rise_speed_m_s * p.gain_v_per_m * dt_s
+            rest = meas.height_v if meas.height_v < rest else rest
+            if phase != s.lift_phase or rest != s.lift_rest_v:
+                s = replace(s, lift_phase=phase, lift_rest_v=rest)
             out = ControlOutput(w, w, 0.0, s.target_v - meas.height_v, meas.height_v, 1.0,
                                 0.0, w >= meas.flow_limit_kg_s)  # fmt: skip
             return s, out

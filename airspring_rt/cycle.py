@@ -44,7 +44,11 @@ from airspring_rt.safety.actions import (
 )
 from airspring_rt.safety.bank import InterlockBank
 from airspring_rt.safety.design import design_blockers
-from airspring_rt.safety.estimators import PRESSURE_DISTRUST_TRIPS, Estimators
+from airspring_rt.safety.estimators import (
+    PRESSURE_DISTRUST_TRIPS,
+    WEIGHT_DISTRUST_TRIPS,
+    Estimators,
+)
 from airspring_rt.safety.params import SafetyParams
 from airspring_rt.supervisor import TRANSITIONS, Event, State, Supervisor
 from airspring_rt.valve import ValveModel
@@ -463,6 +467,8 @@ class ControlCycle:
                 events.append(SafetyEvent(e.kind, e.name, e.action.label, e.detail))
                 if e.kind == "trip" and e.name in PRESSURE_DISTRUST_TRIPS:
                     self._est.distrust_pressure()
+                if e.kind == "trip" and e.name in WEIGHT_DISTRUST_TRIPS:
+                    self._est.distrust_weight()
                 if e.kind == "trip" and e.action.latches:
                     if sup.state is not State.FAULT:
                         self._clear_commands()

@@ -154,3 +154,42 @@ def test_entering_control_at_the_top_of_a_bounce_over_mode_and_weight(
     assert went2 <= stay2 + 0.002 * IN_M, (went2 / IN_M, stay2 / IN_M)
     assert [e["name"] for e in entered.events if e["kind"] == "trip"] == []
     assert abs(entered.columns["true_height_m"][-1] - h0) < 0.01 * IN_M
+
+
+def _lift_state(weight_lb: float):  # type: ignore[no-untyped-def]
+    from airspring_rt import control as ctl
+    from airspring_rt.app.config_loader import load_config
+
+    cfg = load_config(ROOT / "config" / "sim.yaml")
+    p = ctl.ControllerParams.from_config(cfg)
+    v_stop = ctl.volts_for_height(p, cfg.spring.design_height_m - cfg.limits.stop_travel_m,
+                                   cfg.spring.design_height_m)  # fmt: skip
+    meas = ctl.ControlInput(v_stop, 70_000.0, 0.1, 0.0)
+    s = ctl.enter(p, "type1", meas, p.voltage_at_design_height_v, weight_lb * LB_N)
+    return ctl, p, s, meas
+
+
+def test_the_lift_fill_ends_when_the_vehicle_floats_early() -> None:
+    """The fast fill aims at 90 % of the pressure the known weight needs; if the vehicle is
+    lighter than that (a weight learnt wrong, seed 21320), it floats during the fill. The
+    reading rising lift_motion above its rest ends the fill; the stop's pads unloading (a slow
+    rise, under half lift_rise_speed) does not."""
+    ctl, p, s, meas = _lift_state(60_000)
+    dt = p.period_s
+    # pads unloading: 0.03 in over 3 s (0.01 in/s), the fill goes on
+    for k in range(int(3.0 / dt)):
+        m = dataclasses.replace(
+            meas, height_v=meas.height_v + p.gain_v_per_m * 0.03 * IN_M * k * dt / 3.0
+        )
+        s, _ = ctl.step(p, s, m, dt)
+        assert s.lift_phase == ctl.LIFT_FILL, k
+    # floating: the reading rises at 15 mm/s, the fill gives way to the float flow once it
+    # has outrun the rest reading (rising at half lift_rise_speed) by 0.01 in
+    v0 = m.height_v
+    phases = []
+    for k in range(10):
+        m = dataclasses.replace(meas, height_v=v0 + p.gain_v_per_m * 15e-3 * (k + 1) * dt)
+        s, _ = ctl.step(p, s, m, dt)
+        phases.append(s.lift_phase)
+    assert ctl.LIFT_FLOAT in phases, phases  # (then the hand-over, off the stop band)
+    assert phases[:4] == [ctl.LIFT_FILL] * 4, phases  # not before 0.01 in

@@ -98,6 +98,7 @@ class Derived:
     weight_est_n: float = math.nan  # filtered force balance while airborne
     weight_rate_est_n_s: float = 0.0
     weight_known_n: float = math.nan  # last settled estimate, advanced by the announced rate
+    weight_distrusted: bool = False  # a reading was found wrong: weight_known learns no more
     weight_rate_cmd_n_s: float = 0.0
     weight_valid_since_ns: int = -1
     weight_bad_since_ns: int = -1  # the estimate implausible (value or rate) since
@@ -217,6 +218,9 @@ class _Ring:
 PRESSURE_DISTRUST_TRIPS = frozenset(
     {"pressure_sensor", "pressure_switch", "gas_balance", "force_balance"}
 )
+#: The trips that say the force balance's inputs (a pressure or a height reading) are wrong: from
+#: then on the weight is not learnt from them (:meth:`Estimators.distrust_weight`).
+WEIGHT_DISTRUST_TRIPS = PRESSURE_DISTRUST_TRIPS | {"height_sensor"}
 #: The nozzle flow the bound assumes, as a fraction of the configured K_N's (a margin for a
 #: nozzle that is partly blocked or a K_N measured high).
 BOUND_NOZZLE_FRACTION = 0.8
@@ -396,10 +400,21 @@ class Estimators:
         )
         d.pressure_unproven = True
 
+    def distrust_weight(self) -> None:
+        """A trip said a reading the force balance uses is wrong (:data:`WEIGHT_DISTRUST_TRIPS`):
+        the known weight stops learning from the force balance (it still follows the announced
+        rate) until the operator's reset. Seed 21320 of the random benchmark: a pressure
+        reading drifting up 13,280 Pa/s tripped gas_balance 0.48 s in, but the estimate kept
+        following the reading while the vented vehicle sank for 5 s, to 12,400 lb for an
+        8,000 lb vehicle; the next lift-off filled for that weight, past the float point."""
+        self.d.weight_distrusted = True
+
     def reset(self) -> None:
         """The operator's reset: the bound is forgotten once it proves the spring below the
-        personnel pressure (never while it could still be above)."""
+        personnel pressure (never while it could still be above); the weight learns again
+        (the trips that distrusted its readings are cleared, or the reset is refused)."""
         d = self.d
+        d.weight_distrusted = False
         if not math.isnan(d.pressure_bound_pa) and d.pressure_bound_pa <= (
             self.p.personnel_pressure_pa
         ):
@@ -645,7 +660,7 @@ class Estimators:
         if self._weight_hist_n > n:
             d.weight_rate_est_n_s = (self._w_filt - old) * p.per_s / n
         settled = now - d.weight_valid_since_ns >= WEIGHT_SETTLE_NS
-        if settled:
+        if settled and not d.weight_distrusted:
             d.weight_known_n = self._w_filt
         elif not math.isnan(d.weight_known_n):
             d.weight_known_n += d.weight_rate_cmd_n_s * dt
