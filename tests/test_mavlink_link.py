@@ -264,7 +264,9 @@ def test_wait_heartbeat_times_out_with_clear_error() -> None:
             t0 = time.monotonic()
             with pytest.raises(MavlinkError, match="no heartbeat"):
                 c.wait_heartbeat()
-            assert time.monotonic() - t0 < 1.0
+            elapsed = time.monotonic() - t0
+            # the timeout fired, not a hang: 2 s of slack for a stalled host
+            assert 0.3 <= elapsed < 0.3 + 2.0, elapsed
 
 
 def test_nothing_listening_is_refused_quickly() -> None:
@@ -576,11 +578,15 @@ def test_param_value_after_every_set_even_refused(stand: Stand) -> None:
 def test_empty_param_table_still_answers_the_list() -> None:
     with (
         Stand(_component(params=ParamTable())) as s,
-        MavlinkClient(LOOPBACK, s.port, timeout_s=1.0) as c,
+        MavlinkClient(LOOPBACK, s.port, timeout_s=5.0) as c,
     ):
+        # An empty table must answer (the client returns {} rather than re-requesting until
+        # its timeout and raising); a time bound only needs to tell an answer from the 5 s
+        # timeout, with room for a stalled host.
         t0 = time.monotonic()
         assert c.params_list() == {}
-        assert time.monotonic() - t0 < 0.5
+        assert time.monotonic() - t0 < 3.0
+        assert s.call(s.comp.stats)["param_lists"] >= 1
 
 
 def test_param_spec_validation() -> None:
@@ -1026,18 +1032,39 @@ def test_a_peer_beyond_a_full_table_is_refused_with_a_statustext_not_by_evicting
 
 def test_a_peer_silent_for_the_idle_limit_makes_room() -> None:
     """One-shot clients (each airspringctl call is a new port) must not fill the table."""
-    with Stand(_component(max_peers=2, idle_evict_s=0.3)) as s:
+    # The component's clock is a fake stepped by the test: the idle limit is then exact, not
+    # a race between the test's sleeps and the polling thread on a loaded host.
+    clock = FakeClock()
+    ms = 1_000_000
+    with Stand(_component(max_peers=2, idle_evict_s=0.3, clock=clock)) as s:
         old, live, new = RawPeer(s.port), RawPeer(s.port), RawPeer(s.port)
+
+        def until(key: str, n: int) -> None:
+            deadline = time.monotonic() + 5.0
+            while s.call(s.comp.stats)[key] < n:
+                assert time.monotonic() < deadline, (key, n, s.call(s.comp.stats))
+                time.sleep(0.01)
+
         try:
             old.send(old.mav.heartbeat_encode(6, 8, 0, 0, 0))
-            old.wait("HEARTBEAT")
-            for _ in range(4):
-                live.send(live.mav.heartbeat_encode(6, 8, 0, 0, 0))
-                time.sleep(0.15)
+            until("peers", 1)
+            clock.t += 150 * ms
+            live.send(live.mav.heartbeat_encode(6, 8, 0, 0, 0))
+            until("peers", 2)
+            clock.t += 100 * ms  # old silent 250 ms: not yet idle, the table is full
             new.send(new.mav.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))
-            assert new.wait("COMMAND_ACK", timeout=2.0).result == mavlink.MAV_RESULT_ACCEPTED
-            st = s.comp.stats()
-            assert st["peers_forgotten"] == 1 and st["peers_refused"] == 0
+            until("peers_refused", 1)
+            assert s.call(s.comp.stats)["peers_forgotten"] == 0
+            clock.t += 100 * ms
+            n = s.call(s.comp.stats)["datagrams"]
+            live.send(live.mav.heartbeat_encode(6, 8, 0, 0, 0))  # live keeps talking
+            until("datagrams", n + 1)
+            clock.t += 100 * ms  # old silent 450 ms, live 100 ms: old goes
+            new.send(new.mav.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))
+            assert new.wait("COMMAND_ACK", timeout=5.0).result == mavlink.MAV_RESULT_ACCEPTED
+            st = s.call(s.comp.stats)
+            assert st["peers_forgotten"] == 1 and st["peers_refused"] == 1, st
+            assert st["peers"] == 2, st
         finally:
             for p in (old, live, new):
                 p.close()
@@ -1065,7 +1092,10 @@ def test_a_flooding_peer_is_rate_limited_before_parsing_and_others_are_answered(
         big = RawPeer(s2.port)
         try:
             big.sock.send(b"\xfd" * 3000)
-            time.sleep(0.2)
+            deadline = time.monotonic() + 5.0
+            while s2.comp.stats()["oversized"] < 1:
+                assert time.monotonic() < deadline, s2.comp.stats()
+                time.sleep(0.02)
             assert s2.comp.stats()["oversized"] == 1
         finally:
             big.close()
