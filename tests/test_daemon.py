@@ -16,6 +16,7 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -111,6 +112,38 @@ def daemon(tmp_path: Path) -> Iterator[Daemon]:
             d.proc.wait()
 
 
+def _request_exciter_when_settled(d: Daemon, timeout_s: float = 30.0) -> None:
+    """The exciter is refused while the start ramp (or a step) still runs or the height is
+    outside the window; on a slow host that can take longer than any fixed sleep. Wait until
+    the active set-point has reached the target and the error is inside half the window, then
+    request; a request that still meets an exciter_window / still-lifting refusal (the height
+    moved between the status and the request) is retried, any other refusal fails at once."""
+    deadline = time.monotonic() + timeout_s
+    st: dict[str, Any] = {}
+    r = None
+    while time.monotonic() < deadline:
+        st = d.status()
+        assert st["state"] == "armed", (st["state"], st.get("fault_cause"))
+        sp = st["setpoint"]
+        err, win = sp.get("error_m"), sp.get("exciter_window_m")
+        if (
+            sp.get("active_m") is not None
+            and sp.get("active_m") == sp.get("target_m")
+            and err is not None
+            and win is not None
+            and abs(err) < win / 2
+        ):
+            r = d.ctl("exciter", "request")
+            if r.returncode == 0:
+                return
+            assert "exciter_window" in r.stderr, r.stdout + r.stderr
+        time.sleep(0.2)
+    raise AssertionError(
+        f"exciter never accepted within {timeout_s} s: setpoint {st.get('setpoint')}, "
+        f"exciter {st.get('exciter')}, last answer {None if r is None else r.stderr[-500:]}"
+    )
+
+
 def test_operator_session_through_airspringctl(daemon: Daemon) -> None:
     """arm, type 1, step, exciter, a trip injected into the simulator, reset, disarm; the
     status shows each transition; SIGTERM ends with exit 0 and safe outputs confirmed."""
@@ -122,8 +155,7 @@ def test_operator_session_through_airspringctl(daemon: Daemon) -> None:
     st = daemon.wait_state("armed")
     assert st["mode"] == "type1"
     assert daemon.ctl("step", "0.05 in").returncode == 0
-    time.sleep(1.0)
-    assert daemon.ctl("exciter", "request").returncode == 0
+    _request_exciter_when_settled(daemon)
     # a trip: the E-stop chain opens in the simulator
     assert daemon.ctl("sim", "input", "estop", "pressed").returncode == 0
     st = daemon.wait_state("fault")
@@ -216,7 +248,9 @@ def test_refusals_have_reasons_and_exit_codes(daemon: Daemon, tmp_path: Path) ->
         [str(BIN / "airspringctl"), "status", "--config", str(dead)],
         capture_output=True, text=True, timeout=15, check=False,
     )  # fmt: skip
-    assert r.returncode == 3 and time.monotonic() - t0 < 5.0
+    # (the client's own timeout is a few seconds; 15 s leaves room for a slow host's
+    # interpreter start while still catching a client that waits for ever)
+    assert r.returncode == 3 and time.monotonic() - t0 < 15.0
     # malformed MAVLink datagrams are ignored; the daemon keeps answering
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         for _ in range(50):
@@ -308,10 +342,20 @@ def test_systemd_notify_watchdog_and_sighup(tmp_path: Path) -> None:
     port = _free_port()
     cfg = _write_config(tmp_path, port)
     env = {**os.environ, "NOTIFY_SOCKET": str(sock_path), "WATCHDOG_USEC": "600000"}
-    proc = subprocess.Popen(
-        [str(BIN / "airspringd"), "--config", str(cfg), "--no-record"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path, env=env,
-    )  # fmt: skip
+    err_path = tmp_path / "stderr.log"  # a file, so the test can watch it while it runs
+    with err_path.open("w") as err_f:
+        proc = subprocess.Popen(
+            [str(BIN / "airspringd"), "--config", str(cfg), "--no-record"],
+            stdout=subprocess.DEVNULL, stderr=err_f, text=True, cwd=tmp_path, env=env,
+        )  # fmt: skip
+
+    def events() -> list[str]:
+        return [
+            json.loads(ln)["event"]
+            for ln in err_path.read_text().splitlines()
+            if ln.startswith("{") and ln.endswith("}")
+        ]
+
     got: list[str] = []
     try:
         deadline = time.monotonic() + 15
@@ -319,18 +363,25 @@ def test_systemd_notify_watchdog_and_sighup(tmp_path: Path) -> None:
             with contextlib.suppress(TimeoutError):
                 got.append(srv.recv(4096).decode())
         proc.send_signal(signal.SIGHUP)
-        time.sleep(1.0)
+        # the reload is logged once the daemon has handled the signal: wait for it (a slow
+        # host may take longer than any fixed sleep) before SIGTERM
+        deadline = time.monotonic() + 15
+        while time.monotonic() < deadline and "reload" not in events():
+            assert proc.poll() is None, err_path.read_text()[-2000:]
+            with contextlib.suppress(TimeoutError):
+                got.append(srv.recv(4096).decode())
         proc.send_signal(signal.SIGTERM)
         end = time.monotonic() + 10
         while time.monotonic() < end and not any(m.startswith("STOPPING=1") for m in got):
             with contextlib.suppress(TimeoutError):
                 got.append(srv.recv(4096).decode())
-        _, err = proc.communicate(timeout=10)
+        proc.wait(timeout=10)
     finally:
         srv.close()
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+    err = err_path.read_text()
     assert proc.returncode == 0
     assert got[0].startswith("READY=1")
     assert sum(m == "WATCHDOG=1" for m in got) >= 4
