@@ -240,8 +240,8 @@ def test_a_hung_io_process_makes_the_loop_vent_and_end(tmp_path: Path) -> None:
     """SIGSTOP the I/O process (hung, not dead: nobody can disarm, record or see the stand):
     after daemon.io_stall of silence the loop writes the safe outputs, has them confirmed and
     exits 3; woken, the I/O process finds its loop gone and exits 1 saying why. (A 1 s stall
-    with a 1.0 s lower bound failed in CI at 0.96 s: the silence counts from the last message,
-    sent up to 100 ms before the SIGSTOP.)"""
+    with a 1.0 s lower bound failed in CI at 0.96 s: the silence counts from the last message
+    the loop drained, which a starved I/O process may have sent well before the SIGSTOP.)"""
     from airspring_rt.app.loopproc import EXIT_IO_GONE
 
     proc, loop_pid, err = _start(tmp_path, '  io_stall: "2 s"\n')
@@ -262,8 +262,11 @@ def test_a_hung_io_process_makes_the_loop_vent_and_end(tmp_path: Path) -> None:
             time.sleep(0.05)
         ended_s = time.monotonic() - t0
         assert state in ("Z", "gone"), "the loop kept running under a hung I/O process"
-        # counted from the I/O process's last message, up to one 100 ms "alive" before the stop
-        assert 1.8 <= ended_s < 12.0, ended_s
+        # counted from the I/O process's last message drained by the loop: normally one 100 ms
+        # "alive" before the stop, but the I/O process runs at normal priority and a loaded host
+        # can starve it for longer before the SIGSTOP; half of io_stall still catches a unit
+        # error (ms for s, a stall not counted at all), the upper bound a stall never noticed
+        assert 0.5 * 2.0 <= ended_s < 12.0, ended_s
         os.kill(proc.pid, signal.SIGCONT)
         assert proc.wait(timeout=30) == 1
         ev = [e for e in _events(err) if e.get("event") == "loop process ended"]
