@@ -597,24 +597,43 @@ def test_realtime_smoke() -> None:
     rx = RxChecker(codec)
     n_adc = 0
     try:
-        t0 = time.monotonic()
+        # until 30 ADC frames (~0.12 s at 250 Hz), not for a fixed time: a slow host may
+        # deliver fewer in any given window
+        deadline = time.monotonic() + 5.0
         thread.start()
-        while time.monotonic() - t0 < 0.3:
+        stall_s, t_prev = 0.0, time.monotonic()  # this loop's longest turn: a host stall
+        while n_adc < 30 and time.monotonic() < deadline:
+            t = time.monotonic()
+            stall_s, t_prev = max(stall_s, t - t_prev), t
             msg = ctrl_bus.recv(timeout=0.01)
             if msg is not None and msg.arbitration_id == adc_id:
                 error, values = rx.decode_checked(msg.arbitration_id, msg.data)
                 assert values is not None, error
                 n_adc += 1
+        t_stop = time.monotonic()
         stop.set()
-        thread.join(timeout=2.0)
+        thread.join(timeout=5.0)
+        join_s = time.monotonic() - t_stop
         assert not thread.is_alive()
     finally:
         stop.set()
         ecu_bus.shutdown()
         ctrl_bus.shutdown()
     assert n_adc >= 30
-    assert ecus.realtime.periods >= 30
-    assert stand.t_s == pytest.approx(ecus.realtime.elapsed_ns / 1e9, abs=0.05)
+    rt = ecus.realtime
+    assert rt.periods >= 30
+    # the absolute grid, exactly, whatever the host did: every period either ran or was
+    # counted skipped (the last iteration's deadline was reached; the next lies within one
+    # period of its end)
+    grid = rt.periods + rt.skipped_periods
+    assert (grid - 1) * PERIOD_NS <= rt.elapsed_ns, (grid, rt.elapsed_ns)
+    assert (grid + 1) * PERIOD_NS / 1e9 > stand.t_s, (grid, stand.t_s)
+    # the stand advanced by the measured dt: its time is the loop's, less the stretch after the
+    # last iteration (its work and sleep: at most a period and the longest dt seen, plus a
+    # stall this thread saw and the time until the thread saw the stop)
+    gap_s = rt.elapsed_ns / 1e9 - stand.t_s
+    bound_s = (PERIOD_NS + rt.max_dt_ns) / 1e9 + stall_s + join_s
+    assert -1e-9 <= gap_s <= bound_s, (gap_s, bound_s, rt.as_dict())
     # no controller: both command nodes tripped after 20 ms and stayed safe
     assert ecus.valve.tripped and ecus.io.tripped
 
@@ -642,7 +661,7 @@ def test_process_main_runs_and_writes_counters(tmp_path: Path) -> None:
     assert c["adc"]["sent"] >= 50 and c["valve"]["sent"] >= 50 and c["io"]["sent"] >= 50
     assert seen == c["adc"]["sent"] + c["valve"]["sent"] + c["io"]["sent"]
     assert data["interface"] == "virtual" and data["channel"] == ch
-    assert 0.45 <= data["wall_s"] <= 2.0
+    assert 0.45 <= data["wall_s"] <= 10.0  # a 0.5 s run; the upper bound: it did end
 
 
 def test_process_exits_0_on_sigterm(tmp_path: Path) -> None:
