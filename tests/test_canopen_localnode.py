@@ -13,6 +13,7 @@ PDO mappings and transmission types as the library's own PDO reader decodes them
 
 from __future__ import annotations
 
+import dataclasses
 import time
 import uuid
 from collections.abc import Iterator
@@ -34,6 +35,11 @@ def stand() -> Iterator[tuple[CanopenIo, dict[str, Any]]]:
     cfg = canopen_cfg()
     co = cfg.can.canopen
     assert co is not None
+    # The library's devices answer from python-can's virtual-bus thread in this process: a
+    # loaded host can delay an answer past the stand's 100 ms SDO timeout, which is the host,
+    # not the protocol under test (the timeout itself is tested against our simulated nodes).
+    co = dataclasses.replace(co, sdo_timeout_s=2.0)
+    cfg = dataclasses.replace(cfg, can=dataclasses.replace(cfg.can, canopen=co))
     channel = f"localnode-{uuid.uuid4().hex[:8]}"
     net = canopen.Network()
     net.connect(interface="virtual", channel=channel)
@@ -64,13 +70,14 @@ def stand() -> Iterator[tuple[CanopenIo, dict[str, Any]]]:
         net.disconnect()
 
 
-def _boot(io: CanopenIo, timeout_s: float = 5.0) -> None:
+def _boot(io: CanopenIo, timeout_s: float = 30.0) -> None:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         io.service(time.monotonic_ns())
         if all(h["phase"] in ("operational", "failed") for h in io.node_health(0).values()):
             return
         time.sleep(0.002)
+    raise AssertionError(f"boot not finished after {timeout_s} s: {io.node_health(0)}")
 
 
 def _od_value(ln: Any, index: int, subindex: int) -> int:
