@@ -108,12 +108,14 @@ def _answers(d: Daemon) -> None:
     assert d.status()["state"] in ("disarmed", "armed", "fault")
 
 
-def _assert_loop_ran(stderr: str, since: float) -> None:
-    """The "stopped" event: safe outputs confirmed, and the loop ran all along."""
+def _assert_loop_ran(stderr: str, run_s: float) -> None:
+    """The "stopped" event: safe outputs confirmed, and the loop ran all along. ``run_s``: how
+    long the daemon had run when the test asked it to stop (taken before the signal, so the
+    time the stop itself takes on a slow host does not count as cycles owed)."""
     stopped = [e for e in _json_lines(stderr) if e.get("event") == "stopped"]
     assert stopped, stderr[-2000:]
     assert stopped[-1]["safe_outputs_confirmed"] is True
-    assert stopped[-1]["cycles"] >= 0.5 * (time.monotonic() - since) * 1e9 / PERIOD_NS
+    assert stopped[-1]["cycles"] >= 0.5 * run_s * 1e9 / PERIOD_NS
 
 
 def _json_lines(text: str) -> list[dict[str, Any]]:
@@ -133,10 +135,6 @@ def _recorder_warning_events(stderr: str) -> list[dict[str, Any]]:
         for e in _json_lines(stderr)
         if e.get("level") == "warning" and "record" in json.dumps(e).lower()
     ]
-
-
-def _cycles(path: Path) -> list[dict[str, Any]]:
-    return [m.message for m in read_messages(path, CYCLE)]
 
 
 def _assert_contiguous(
@@ -177,7 +175,16 @@ def test_kill_9_loses_at_most_half_a_second_and_the_file_reads_everywhere(
 ) -> None:
     d = _start(tmp_path)
     with _running(d):
-        time.sleep(3.0)  # ~750 cycles; every cycle is recorded, armed or not
+        # ~750 cycles; every cycle is recorded, armed or not. Slept in short steps, each
+        # one's overshoot measured: a host stall in this window delays the daemon's time-based
+        # flush as much as this test's wake-ups, and is allowed for in the loss bound below.
+        overshoot_s = 0.0
+        end = time.monotonic() + 3.0
+        while (left := end - time.monotonic()) > 0:
+            step = min(0.02, left)
+            t = time.monotonic()
+            time.sleep(step)
+            overshoot_s = max(overshoot_s, time.monotonic() - t - step)
         kill_ns = time.monotonic_ns()
         os.kill(d.proc.pid, signal.SIGKILL)
         d.proc.wait(timeout=10)
@@ -190,7 +197,7 @@ def test_kill_9_loses_at_most_half_a_second_and_the_file_reads_everywhere(
     msgs = list(read_messages(crashed))
     assert msgs[0].topic == CONFIG  # the config heads every file
     cycles = [m.message for m in msgs if m.topic == CYCLE]
-    _assert_contiguous(cycles)
+    _assert_contiguous(cycles, [m.message for m in msgs if m.topic == EVENTS])
     assert cycles[0]["seq"] == 1  # from the first cycle on
     # one clock in the crashed file too: every cycle at wall time = its monotonic t + 1 offset
     offsets = {m.log_time_ns - m.message["t_ns"] for m in msgs if m.topic == CYCLE}
@@ -199,13 +206,16 @@ def test_kill_9_loses_at_most_half_a_second_and_the_file_reads_everywhere(
     span_ns = cycles[-1]["t_ns"] - cycles[0]["t_ns"]
     skipped = round(span_ns / PERIOD_NS) - (len(cycles) - 1)
     record_property("kill9_loss_s", round(loss_s, 3))
+    record_property("test_sleep_overshoot_s", round(overshoot_s, 3))
     record_property("cycles", len(cycles))
     record_property("skipped_periods", skipped)
     print(f"kill -9: {len(cycles)} cycles on disk, last {loss_s:.3f} s before the kill, "
           f"{skipped} skipped periods over {span_ns * 1e-9:.2f} s")  # fmt: skip
-    assert 0 < loss_s <= MAX_LOSS_S
+    # the flush interval (0.25 s) + 0.25 s + the longest stall this test saw of itself in the
+    # same 3 s: a missing time-based flush still loses the whole run
+    assert 0 < loss_s <= MAX_LOSS_S + overshoot_s, (loss_s, overshoot_s)
     run_s = (kill_ns - cycles[0]["t_ns"]) * 1e-9
-    assert len(cycles) >= 0.8 * (run_s - MAX_LOSS_S) * 1e9 / PERIOD_NS
+    assert len(cycles) >= 0.8 * (run_s - MAX_LOSS_S - overshoot_s) * 1e9 / PERIOD_NS
 
     # the independent reader, in stream mode (no summary to index), sees the same messages
     res = _validate(node_reader, crashed, "--stream")
@@ -264,7 +274,9 @@ def test_daemon_rotates_files_and_keeps_every_cycle_once(tmp_path: Path) -> None
     # applied there, never to the pytest process
     overlay = _write_config(tmp_path, _free_port(), '  record:\n    flush_interval: "50 ms"\n')
     cfg = load_config(overlay)
-    record = dataclasses.replace(cfg.daemon.record, rotate_size_bytes=16 * 1024)  # < 1 MiB min
+    # 4 KiB (< the 1 MiB minimum): ~14 files in 3 s at ~19 KB/s, so >= 2 rotations holds even
+    # when a slow host records a fraction of the cycles
+    record = dataclasses.replace(cfg.daemon.record, rotate_size_bytes=4 * 1024)
     cfg = dataclasses.replace(cfg, daemon=dataclasses.replace(cfg.daemon, record=record))
     rec_dir = tmp_path / "runs"
     dmn = daemon_mod.Daemon(cfg, overlay, record_dir=rec_dir, log=_Log(), duration_s=3.0)
@@ -317,15 +329,17 @@ def test_disk_full_is_survived_and_recording_resumes(tmp_path: Path) -> None:
             _wait(lambda: len(list(mnt.glob("*.mcap"))) == 2, 15, "a new file after the retry")
             time.sleep(1.0)
             _answers(d)
+            run_s = time.monotonic() - t0
             assert _stop(d) == 0
         stderr = err_path.read_text()
-        _assert_loop_ran(stderr, t0)
+        _assert_loop_ran(stderr, run_s)
         assert re.search(r"MCAP recorder \w+.*No space left on device", stderr)
 
         crashed = first[0]
         assert not is_complete(crashed)  # abandoned at the failure, readable as a crashed file
-        before = _cycles(crashed)
-        _assert_contiguous(before)
+        before_msgs = list(read_messages(crashed))
+        before = [m.message for m in before_msgs if m.topic == CYCLE]
+        _assert_contiguous(before, [m.message for m in before_msgs if m.topic == EVENTS])
         assert before[0]["seq"] == 1
         (resumed,) = [f for f in mnt.glob("*.mcap") if f != crashed]
         assert is_complete(resumed)  # closed properly at SIGTERM
@@ -360,13 +374,17 @@ def test_unwritable_record_dir_is_survived_and_retried(tmp_path: Path) -> None:
         _wait(lambda: any(rec_dir.glob("*.mcap")), 15, "a file after the retry")
         time.sleep(0.8)
         _answers(d)
+        run_s = time.monotonic() - t0
         assert _stop(d) == 0
     stderr = err_path.read_text()
     assert re.search(r"MCAP recorder open: NotADirectoryError", stderr), stderr[-2000:]
-    _assert_loop_ran(stderr, t0)
+    _assert_loop_ran(stderr, run_s)
     (f,) = rec_dir.glob("*.mcap")
     assert is_complete(f)
     msgs = list(read_messages(f))
     assert msgs[0].topic == CONFIG
-    _assert_contiguous([m.message for m in msgs if m.topic == CYCLE])
+    _assert_contiguous(
+        [m.message for m in msgs if m.topic == CYCLE],
+        [m.message for m in msgs if m.topic == EVENTS],
+    )
     assert _recorder_warning_events(stderr), "no structured warning about the recorder"
