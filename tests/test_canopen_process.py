@@ -20,7 +20,11 @@ from pathlib import Path
 from typing import IO, Any
 
 from tests.conftest import ROOT, canopen_cfg
-from tests.test_two_process import netns, pytestmark  # noqa: F401  (the fixture, the skip)
+from tests.test_two_process import (  # noqa: F401  (the fixture, the skip)
+    arm_and_hold,
+    netns,
+    pytestmark,
+)
 
 GROUP = "239.74.163.3"
 CFG = ROOT / "config" / "sim-canopen.yaml"
@@ -80,7 +84,8 @@ def test_sigkill_of_the_controller_leaves_the_devices_at_their_error_values(
     )
     status = tmp_path / "sim.json"
     ns = ["ip", "netns", "exec", netns]
-    sim = _sim(netns, status, 90.0)
+    sim = _sim(netns, status, 300.0)  # SIGTERMed once the controller is gone
+    err_path = tmp_path / "airspringd.stderr"  # a file: retries may log more than a pipe holds
     d = None
 
     def ctl(*args: str) -> subprocess.CompletedProcess[str]:
@@ -89,37 +94,16 @@ def test_sigkill_of_the_controller_leaves_the_devices_at_their_error_values(
 
     try:
         assert _wait_for(sim.stderr, "simulating", 60.0)  # the devices boot
-        d = subprocess.Popen(
-            [*ns, str(BIN / "airspringd"), "--config", str(cfg), "--no-record"],
-            cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        )  # fmt: skip
-        # Armed and energised before the kill. The simulated devices' process runs at normal
-        # priority: a host stall longer than their 20 ms RPDO deadline makes them take their
-        # error values (as it should) and the controller trips; that is the host, not what
-        # this test is about, so it resets and arms again (each retry printed), at most three
-        # times (tests/test_two_process.py does the same on the DBC path).
-        st: dict[str, Any] = {}
-        r = None
-        for attempt in range(3):
-            deadline = time.monotonic() + 30
-            armed = False
-            while time.monotonic() < deadline and not armed:
-                assert d.poll() is None, d.communicate()[1][-2000:]
-                ctl("reset")
-                ctl("mode", "type1")
-                r = ctl("arm")
-                armed = r.returncode == 0
-                time.sleep(0.3)
-            assert armed, (r.stdout + r.stderr)[-2000:] if r is not None else "no arm"
-            time.sleep(1.5)  # holding
-            st = json.loads(ctl("status", "--json").stdout)
-            if _energised(st):
-                break
-            print(f"retry {attempt + 1}: {st.get('state')} {st.get('fault_cause')}")
-        assert _energised(st), (
-            st.get("state"), st.get("measurements"), st.get("fault_cause"),
-            st.get("trips_active"), st.get("trips_latched"),
-        )  # fmt: skip
+        with err_path.open("w") as err_f:
+            d = subprocess.Popen(
+                [*ns, str(BIN / "airspringd"), "--config", str(cfg), "--no-record"],
+                cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=err_f, text=True,
+            )  # fmt: skip
+        # Armed and energised before the kill. A host stall longer than the simulated devices'
+        # 20 ms RPDO deadline makes them take their error values (as it should) and the
+        # controller trips: arm_and_hold resets and arms again until a 90 s deadline (each
+        # retry printed), and fails at once on a trip of any other kind.
+        st: dict[str, Any] = arm_and_hold(ctl, d, err_path, _energised)
         m = st["measurements"]
         print(f"armed before the kill: valve {m['valve_position']:.3f} open, isolation open")
         loop_pid = int(st["loop"]["loop_pid"])
