@@ -145,9 +145,11 @@ def _last_armed_stretch(states: list[str]) -> tuple[int, int]:
 
 
 def test_controller_and_simulator_in_two_processes(netns: str, tmp_path: Path) -> None:
-    """The controller holds height armed for 3 s without a break. On a shared CI host a stall
-    can trip it through the nodes' 20 ms watchdog (or loop_overrun): it resets and arms again
-    (each trip printed), within a 90 s deadline; a trip of any other kind fails the test."""
+    """The controller holds height armed for 3 s without a break, the last 1.2 s within
+    0.01 in of H. On a shared CI host a stall can trip it through the nodes' 20 ms watchdog (or
+    loop_overrun): it resets and arms again (each trip printed); or disturb the height without
+    a trip: it holds on until settled; both within a 90 s deadline. A trip of any other kind
+    fails the test."""
     import signal
 
     cfg = ROOT / "tests" / "rig" / "test-host.yaml"  # sim.yaml with a CI host's gaps allowed
@@ -163,7 +165,7 @@ def test_controller_and_simulator_in_two_processes(netns: str, tmp_path: Path) -
         ctrl = subprocess.run(
             ["ip", "netns", "exec", netns, sys.executable,
              str(ROOT / "tests" / "rig" / "controller_process.py"),
-             str(cfg), "udp_multicast", GROUP, "90", str(ctrl_out), "3"],
+             str(cfg), "udp_multicast", GROUP, "90", str(ctrl_out), "3", str(0.01 * IN_M)],
             cwd=ROOT, capture_output=True, text=True, timeout=150, check=False,
         )  # fmt: skip
         print(ctrl.stdout)

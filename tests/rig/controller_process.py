@@ -1,7 +1,7 @@
 """The stand-computer side of a two-process rig, for tests/test_two_process.py: the real
 control cycle and CAN driver in real time against a simulator in another process.
 
-Usage: python controller_process.py CONFIG INTERFACE CHANNEL DURATION_S OUT_JSON [HOLD_S]
+Usage: python controller_process.py CONFIG INTERFACE CHANNEL DURATION_S OUT_JSON [HOLD_S [TOL_M]]
 The config's ``can.protocol`` picks the driver (DBC or CANopen). It arms in type 1 after the
 nodes report, holds height for the duration, disarms, and
 writes what it saw (node health, height statistics, frame counters) to OUT_JSON.
@@ -10,7 +10,9 @@ With HOLD_S, DURATION_S is a deadline: after a trip (the simulated nodes run at 
 priority, and a host stall longer than their 20 ms command watchdog vents them) it resets and
 arms again, each trip printed and listed in OUT_JSON under ``trip_episodes`` (the trips at
 the transition, and those of the next 0.2 s), and it disarms and ends once it has been armed
-for HOLD_S without a break (or at the deadline).
+for HOLD_S without a break and its last 1.2 s of height within TOL_M of the design height
+(a host stall can disturb the height without a trip; the controller then settles again), or
+at the deadline.
 """
 
 from __future__ import annotations
@@ -34,7 +36,10 @@ from drivers.canopen_io import CanopenIo  # noqa: E402
 def main() -> int:
     cfg_path, interface, channel, duration_s, out = sys.argv[1:6]
     hold_ns = int(float(sys.argv[6]) * 1e9) if len(sys.argv) > 6 else None
+    tol_m = float(sys.argv[7]) if len(sys.argv) > 7 else float("inf")
     cfg = load_config(cfg_path)
+    h_design = cfg.spring.design_height_m
+    settle_n = round(1.2e9 / cfg.control.period_ns)  # the window the tol applies to
     import dataclasses
 
     can_cfg = dataclasses.replace(cfg.can, interface=interface, channel=channel)
@@ -48,7 +53,7 @@ def main() -> int:
     end = [t_start + int(float(duration_s) * 1e9)]
     pending = [(t_start, [Command(CommandKind.MODE, mode=Mode.TYPE1)])]
     next_arm = [t_start]  # retried every 100 ms until the nodes are up and arming is accepted
-    armed_since = [-1]  # start of the current armed stretch (hold mode)
+    armed_since = [-1, 0]  # start of the current armed stretch (hold mode): ns, cycle
     rec: dict[str, object] = {"heights_m": [], "states": [], "results": [], "trip_episodes": []}
     heights: list[float] = rec["heights_m"]  # type: ignore[assignment]
     states: list[str] = rec["states"]  # type: ignore[assignment]
@@ -75,6 +80,8 @@ def main() -> int:
             and armed_since[0] >= 0
             and now - armed_since[0] >= hold_ns
             and end[0] > now + 200_000_000
+            and len(states) - armed_since[1] >= settle_n
+            and max(abs(h - h_design) for h in heights[-settle_n:]) < tol_m
         ):
             end[0] = now + 200_000_000  # held long enough: disarm below, and end
         if now >= end[0] - 200_000_000 and armed:
@@ -83,7 +90,7 @@ def main() -> int:
         io.set_status(r.state.value, r.mode.value)
         state = r.state.value
         if state == "armed" and not armed:
-            armed_since[0] = now
+            armed_since[0], armed_since[1] = now, len(states)
             print("armed", flush=True)  # a test waiting for it (to kill this process) reads it
         if state == "fault" and last != "fault":
             t_s = (now - t_start) / 1e9
