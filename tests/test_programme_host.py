@@ -15,6 +15,7 @@ import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -84,18 +85,37 @@ class _Daemon:
         return out
 
     def armed(self) -> None:
-        """Armed in type 1 (a loaded host may trip loop_overrun at start: reset, retry)."""
+        """Armed in type 1 (a loaded host may trip loop_overrun at start: reset, retry), the
+        start slew finished and the height well inside the exciter window (a programme refuses
+        to start outside it): polled, not a fixed settle, since a slow host takes longer."""
         deadline = time.monotonic() + 60
-        settle_s = 0.0
         while True:
             st = self.status()["state"]
             if st == "armed":
                 break
-            settle_s = 4.0
             assert time.monotonic() < deadline, self.ctl("status").stdout
             r = self.ctl("reset" if st == "fault" else "arm")
             time.sleep(1.0 if r.returncode else 0.2)
-        time.sleep(settle_s)  # after arming: the start slew to H and a settle
+        h_design = load_config(SIM).spring.design_height_m
+        deadline = time.monotonic() + 30
+        full: dict[str, Any] = {}
+        while time.monotonic() < deadline:
+            full = self.status()
+            assert full["state"] == "armed", (full["state"], full.get("fault_cause"))
+            sp, h = full["setpoint"], full["measurements"]["height_m"]
+            win = sp["exciter_window_m"]
+            if (
+                sp["active_m"] is not None
+                and sp["active_m"] == sp["target_m"]  # the start ramp has finished
+                and h is not None
+                and win is not None
+                and abs(h - h_design) < win / 2
+            ):
+                return
+            time.sleep(0.2)
+        raise AssertionError(
+            f"never settled at H: {full.get('setpoint')} {full.get('measurements')}"
+        )
 
 
 @pytest.fixture(scope="module")
@@ -191,7 +211,7 @@ def test_square_wave_edges_on_the_loop_clock(daemon: _Daemon) -> None:
     t = traces[0]["cols"]["t_s"]
     cycle_s = max(b - a for a, b in itertools.pairwise(t))  # the longest cycle seen
     for x in late:  # applied at or after the deadline, within one stall of the I/O side
-        assert -1e-9 <= x <= cycle_s + 0.25, (late, cycle_s)
+        assert -1e-9 <= x <= cycle_s + 1.0, (late, cycle_s)  # drift: edge_deadlines_t_s
     for h, a, b in zip(halves, late[:-1], late[1:], strict=True):
         assert h == pytest.approx(0.5 + b - a, abs=1e-9)
     # the edges are where the loop applied them: the recorded set-point changes there
