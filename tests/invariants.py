@@ -14,7 +14,16 @@ Used by the safety scenarios (tests/test_safety_scenarios.py) and the random-seq
    ≈ 50 Hz), so the speed sampled at the first cycle in contact can be a third of the speed of
    the impact; the speed checked is the larger of that sample and the touch-down speed
    extrapolated from the last free sample (its speed, the acceleration over the period before,
-   the distance left: u² = u₀² + 2 a d);
+   the distance left: u² = u₀² + 2 a d). A landing's contact is not judged while the plant's
+   true weight changes faster than the stand's rating (``max_weight_rate_factor ×
+   max_drain_rate``, 1,005 lb/s: the bound on any announced rate, see 6) or did so within
+   :data:`BEYOND_RATING_HOLD_S`. Disarmed, no loop runs and the landing's outputs (the bleed,
+   the bounce damper) carry no weight, so a fill pushes the vented spring down at up to
+   ≈ 2 Ẇ/(k_s + k_l) (a ramp's onset on a lightly damped spring) plus the bleed's 2.2 mm/s,
+   and the stiff stop returns part of it for a second touch-down: on 8,000 lb, the softest
+   spring, 25.6 mm/s at 1,500 lb/s, 18.6 mm/s at the rating (the worst of 25 onsets;
+   ``tests/test_invariants.py``). Such contacts are kept in
+   :attr:`Invariants.beyond_rating_contacts`; armed contacts are always judged;
 3. the spring pressure never above the relief set-point (the configured maximum the software
    must keep below; the relief valves are the hardware behind it);
 4. after a trip the outputs are that trip's reaction until a reset: in fault the action in
@@ -53,6 +62,10 @@ CONTACT_SPEED_MAX_M_S = 0.020
 #: long has no bounce for the damper: the isolation valve must be closed by then.
 LAND_MOVING_M_S = 0.003
 LAND_MOVING_HOLD_S = 2.0
+#: A landing's contact is not judged within this long of the plant's true weight changing
+#: faster than the stand's rating (2.): the bounce the fill's onset leaves rings for a few
+#: periods (0.5–0.6 s at 8,000–100,000 lb) before the landing's damper has taken it out.
+BEYOND_RATING_HOLD_S = 2.0
 CONTROLLING = frozenset({"control", "control_no_exciter", "damp"})
 AIR_GRACE_S = 0.1
 PSI_PA = 6894.757293168
@@ -82,6 +95,11 @@ class Invariants:
     _fast_at_s: float = -math.inf  # the vehicle last moved faster than LAND_MOVING_M_S
     isolation_land_s: float = 0.0  # the longest a landing kept the isolation valve open
     _land_iso_since_s: float | None = None
+    #: landing contacts not judged (2.): t, speed, the true weight rate (N/s) beyond the rating
+    beyond_rating_contacts: list[tuple[float, float, float]] = field(default_factory=list)
+    _weight_prev: tuple[float, float] | None = None  # t, the plant's true weight (N)
+    _beyond_rating_at_s: float = -math.inf  # the true weight last changed beyond the rating
+    _beyond_rating_rate_n_s: float = 0.0  # ... at this rate
 
     _kinds: dict[str, int] = field(default_factory=dict)  # violations kept, by kind
 
@@ -123,6 +141,14 @@ class Invariants:
         else:
             self._air_since_s = None
         # 2. stop contacts
+        s = cfg.safety
+        rate_max = s.max_weight_rate_factor * cfg.vehicle.max_drain_rate_n_s
+        if self._weight_prev is not None and t > self._weight_prev[0]:
+            w_rate = (st.weight_n - self._weight_prev[1]) / (t - self._weight_prev[0])
+            if abs(w_rate) > rate_max * (1 + 1e-9):
+                self._beyond_rating_at_s = t
+                self._beyond_rating_rate_n_s = w_rate
+        self._weight_prev = (t, st.weight_n)
         if r.state is not State.DISARMED:
             self._landing = False
         elif self._was_state is State.ARMED:
@@ -143,7 +169,10 @@ class Invariants:
                     v = max(v, math.sqrt(u2))
             armed = r.state is State.ARMED or self._was_state is State.ARMED
             self.contacts.append((t, v, armed))
-            if (armed or self._landing) and v > self.contact_speed_max_m_s:
+            beyond = t - self._beyond_rating_at_s <= BEYOND_RATING_HOLD_S + 1e-9
+            if self._landing and not armed and beyond:
+                self.beyond_rating_contacts.append((t, v, self._beyond_rating_rate_n_s))
+            elif (armed or self._landing) and v > self.contact_speed_max_m_s:
                 why = "while armed" if armed else "landing after a disarm"
                 self._bad(t, f"stop contact at {v * 1e3:.1f} mm/s {why}")
         if contact:
@@ -197,9 +226,7 @@ class Invariants:
         ):
             self._bad(t, "a reset armed the stand")
         # 6. the commands in force are inside their bounds
-        s = cfg.safety
         reach = s.travel_limit_fraction * stop - s.setpoint_margin_m
-        rate_max = s.max_weight_rate_factor * cfg.vehicle.max_drain_rate_n_s
         target = r.height_target_m - cfg.spring.design_height_m
         if not abs(target) <= reach * (1 + 1e-9):
             self._bad(t, f"height target {target * 1e3:+.2f} mm from H, beyond the bound")

@@ -38,6 +38,11 @@ then (the physics decides; docs/SAFETY.md "What is left to hardware"):
 * a force pulse whose impulse alone gives the vehicle more than the contact speed (see
   :func:`_pulse`).
 
+Weight ramps up to 1,500 lb/s are drawn whatever the state: armed, the loop must hold them
+(announced or not); a landing after a disarm under a ramp beyond the stand's rating (1,005
+lb/s) has no loop to carry it, and its stop contacts are recorded but not judged
+(:mod:`tests.invariants`, 2.; found with seed 21263).
+
 :func:`to_yaml` writes a generated scenario as a scenario file (SI units, loadable with
 ``load_scenario``), for the regression scenarios under ``tests/scenarios/safety/regressions/``;
 :func:`run_seed` runs one seed with the invariants of :mod:`tests.invariants` and returns a
@@ -299,6 +304,7 @@ class Outcome:
     armed_s: float  # simulated time armed (the contact invariant's exposure)
     contacts: int  # stop contacts (touch-downs) in any state
     fast_contacts: int  # stop contacts above 20 mm/s in any state (armed ones are violations)
+    beyond_rating: int  # landing contacts above 20 mm/s under a fill beyond the rating (not judged)
     actions: int
     refused: int  # commands the controller refused
 
@@ -338,6 +344,9 @@ def run_seed(seed: int, io: str, profile: str = "full") -> Outcome:
         armed_s=float(armed.sum()) * scn.cfg.control.period_ns * 1e-9,
         contacts=len(inv.contacts),
         fast_contacts=sum(1 for _, v, _ in inv.contacts if v > inv.contact_speed_max_m_s),
+        beyond_rating=sum(
+            1 for _, v, _ in inv.beyond_rating_contacts if v > inv.contact_speed_max_m_s
+        ),
         actions=len(scn.timeline),
         refused=sum(1 for c in r.commands if not c["accepted"]),
     )

@@ -205,3 +205,35 @@ def test_an_absurd_set_point_accepted_is_caught(monkeypatch: pytest.MonkeyPatch)
     monkeypatch.setattr(CommandBounds, "check_setpoint", lambda self, new, current: "")
     _, inv = _run(_scenario(20_000, 0.6, *ARMED, (0.3, "set_height", {"value": 1e9})))
     assert "height target" in _texts(inv) and "beyond the bound" in _texts(inv)
+
+
+LANDING = (*ARMED, (0.5, "disarm", {}))
+
+
+def test_a_fast_contact_landing_after_a_disarm_is_caught() -> None:
+    """The landing that follows a disarm is judged as armed contacts are: a controller that
+    held the valve open after the disarm (trips cannot latch once disarmed) throws the vehicle
+    at the upper stop."""
+
+    def sabotage(run: LockstepRunner, r: CycleReport) -> Outputs | None:
+        return OPEN if r.state is State.DISARMED else None
+
+    _, inv = _run(_scenario(8_000, 2.5, *LANDING), sabotage)
+    assert "landing after a disarm" in _texts(inv)
+    assert inv.beyond_rating_contacts == []
+
+
+def test_a_landing_pushed_down_by_a_fill_beyond_the_rating_is_recorded_not_judged() -> None:
+    """An unannounced fill at 1,500 lb/s (beyond the stand's rating, 1.5 × 670 lb/s) on the
+    lightest vehicle while it lands: the vented spring is pushed onto its stop at ≈ 2 Ẇ/k plus
+    the bleed's descent, then thrown back for a faster second touch-down (25.6 mm/s). No
+    output of a disarmed stand carries weight, so the contacts are kept, not judged; the same
+    landing under a fill at the rating keeps 20 mm/s (tests/scenarios/safety/
+    landing_fill_at_rating_8k.yaml, 18.6 mm/s)."""
+    fill = (11.5, "weight_ramp", {"rate": 1500 * LB_N, "to": 83_146 * LB_N})
+    _, inv = _run(_scenario(8_000, 13.0, *ARMED, (6.794, "disarm", {}), fill))
+    assert inv.violations == []
+    speeds = [v for _, v, _ in inv.beyond_rating_contacts]
+    assert max(speeds) > inv.contact_speed_max_m_s, speeds
+    assert all(w == pytest.approx(1500 * LB_N, rel=1e-3) for _, _, w in inv.beyond_rating_contacts)
+    assert {t for t, _, _ in inv.beyond_rating_contacts} <= {t for t, _, _ in inv.contacts}
