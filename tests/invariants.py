@@ -21,8 +21,9 @@ Used by the safety scenarios (tests/test_safety_scenarios.py) and the random-seq
    the bounce damper) carry no weight, so a fill pushes the vented spring down at up to
    ≈ 2 Ẇ/(k_s + k_l) (a ramp's onset on a lightly damped spring) plus the bleed's 2.2 mm/s,
    and the stiff stop returns part of it for a second touch-down: on 8,000 lb, the softest
-   spring, 25.6 mm/s at 1,500 lb/s, 18.6 mm/s at the rating (the worst of 25 onsets;
-   ``tests/test_invariants.py``). Such contacts are kept in
+   spring, 25.6 mm/s at 1,500 lb/s (``tests/test_invariants.py``), 18.6 mm/s at the rating
+   (the worst of 25 onsets, 7–13 s; ``tests/scenarios/safety/landing_fill_at_rating_8k.yaml``,
+   judged). Such contacts are kept in
    :attr:`Invariants.beyond_rating_contacts`; armed contacts are always judged;
 3. the spring pressure never above the relief set-point (the configured maximum the software
    must keep below; the relief valves are the hardware behind it);
@@ -64,7 +65,7 @@ LAND_MOVING_M_S = 0.003
 LAND_MOVING_HOLD_S = 2.0
 #: A landing's contact is not judged within this long of the plant's true weight changing
 #: faster than the stand's rating (2.): the bounce the fill's onset leaves rings for a few
-#: periods (0.5–0.6 s at 8,000–100,000 lb) before the landing's damper has taken it out.
+#: periods (0.47–0.60 s at 8,000–100,000 lb) before the landing's damper has taken it out.
 BEYOND_RATING_HOLD_S = 2.0
 CONTROLLING = frozenset({"control", "control_no_exciter", "damp"})
 AIR_GRACE_S = 0.1
