@@ -56,6 +56,11 @@ XFAIL_REGRESSIONS: dict[str, str] = {
         "the damper 55.6 mm/s): the valve only adds air, the nozzle alone builds the preload "
         "(~0.9 psi/s); the E-stop chain (the amplifier's power) is the remedy"
     ),
+    "landing_blow_near_stop_leak_55358lb": (
+        "seed 22172: a blow at the generator's bound (18 mm/s) on a vehicle landing 3 mm above "
+        "its stop, sinking on nozzle and a 1.3 K_N leak, strikes it at 24.1 mm/s; no output "
+        "adds force within 3 mm (without the leak 19.0, at a 75 % blow 20.5 mm/s)"
+    ),
 }
 
 _CASES = sorted(

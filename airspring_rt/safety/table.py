@@ -204,14 +204,16 @@ def _leak(m: Measurements, d: Derived, p: SafetyParams) -> bool:
 
 
 def _valve_no_effect(m: Measurements, d: Derived, p: SafetyParams) -> bool:
-    """Asked hard (inflow > 3× the bleed) and most of it does not arrive."""
+    """Asked hard (inflow > 3× the bleed) and most of it does not arrive.
+
+    The unexplained outflow is the leak estimate (K_N's units) through the nozzle's own law,
+    as the observer inferred it (``GasObserver.leak_coefficient_m2_s``). Until this stop it
+    was ``leak × (K_N / g) × p``, K_N applied twice: 10⁻⁸ of the real flow, so this interlock
+    could never trip (a leak grown to 27 K_N saturated the valve and the vehicle fell to
+    ``travel_limit`` with it silent); no closed-loop test had tripped it."""
     g_in = d.flow_command_kg_s
     bleed = p.bleed_flow_kg_s(m.spring_pressure_gauge_pa + p.atmospheric_pressure_abs_pa)
-    leak_kg_s = (
-        d.leak_m2_s
-        * p.bleed_kg_s_per_pa
-        * (m.spring_pressure_gauge_pa + p.atmospheric_pressure_abs_pa)
-    )
+    leak_kg_s = d.leak_m2_s / p.nozzle_coefficient_m2_s * bleed
     return d.controlling and g_in > 3.0 * bleed and leak_kg_s > 0.7 * g_in
 
 
