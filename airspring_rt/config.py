@@ -353,6 +353,97 @@ class ControlConfig:
 
 
 @dataclass(frozen=True, kw_only=True)
+class ProtectingInterlockConfig:
+    """Timing of a row that protects people or the stops (estop, personnel_zone, overpressure,
+    travel_limit, node_lost): it latches, and its debounce stays below 25 ms (six periods at
+    250 Hz) so the vent or landing starts before the hazard has moved; the E-stop chain, the
+    relief valves and the nodes' watchdogs are the hardware behind it."""
+
+    debounce_s: float = q(
+        "debounce", "s", "0 s", "24 ms",
+        "the condition must hold this long before the row trips (0: the first cycle)",
+    )  # fmt: skip
+
+
+@dataclass(frozen=True, kw_only=True)
+class LatchedInterlockConfig:
+    """Timing of a row that latches until ``airspringctl reset`` (vent, land, hold)."""
+
+    debounce_s: float = q(
+        "debounce", "s", "0 s", "2 s",
+        "the condition must hold this long before the row trips (0: the first cycle); at most "
+        "twice the longest shipped one (valve_no_effect, 1 s): a latched reaction later than "
+        "that answers a hazard that has run its course",
+    )  # fmt: skip
+
+
+@dataclass(frozen=True, kw_only=True)
+class ClearingInterlockConfig:
+    """Timing of a row that clears by itself (warn, withdraw exciter, damp)."""
+
+    debounce_s: float = q(
+        "debounce", "s", "0 s", "10 s",
+        "the condition must hold this long before the row trips (0: the first cycle)",
+    )  # fmt: skip
+    clear_s: float = q(
+        "clear", "s", "100 ms", "60 s",
+        "the condition must stay false this long before the row clears; under 100 ms a "
+        "condition at its threshold in the sensor noise chatters (an event per edge)",
+    )  # fmt: skip
+
+
+def _protecting(debounce_s: float = 0.0) -> Any:
+    return ProtectingInterlockConfig(debounce_s=debounce_s)
+
+
+def _latched(debounce_s: float = 0.0) -> Any:
+    return LatchedInterlockConfig(debounce_s=debounce_s)
+
+
+def _clearing(clear_s: float, debounce_s: float = 0.0) -> Any:
+    return ClearingInterlockConfig(debounce_s=debounce_s, clear_s=clear_s)
+
+
+@dataclass(frozen=True, kw_only=True)
+class InterlocksConfig:
+    """Debounce and clear time of each interlock row (``airspring_rt.safety.table``), keyed by
+    the row's name; a row not written keeps its default. Rows that latch have no ``clear``."""
+
+    # fmt: off
+    estop: ProtectingInterlockConfig = section("estop", "", _protecting())
+    personnel_zone: ProtectingInterlockConfig = section("personnel_zone", "", _protecting())
+    overpressure: ProtectingInterlockConfig = section("overpressure", "", _protecting(0.012))
+    travel_limit: ProtectingInterlockConfig = section("travel_limit", "", _protecting(0.020))
+    exciter_window: ClearingInterlockConfig = section("exciter_window", "", _clearing(0.5))
+    height_sensor: LatchedInterlockConfig = section("height_sensor", "", _latched(0.008))
+    pressure_sensor: LatchedInterlockConfig = section("pressure_sensor", "", _latched(0.008))
+    gas_balance: LatchedInterlockConfig = section("gas_balance", "", _latched(0.1))
+    force_balance: LatchedInterlockConfig = section("force_balance", "", _latched())
+    node_lost: ProtectingInterlockConfig = section("node_lost", "", _protecting())
+    bus_integrity: LatchedInterlockConfig = section("bus_integrity", "", _latched())
+    valve_feedback: LatchedInterlockConfig = section("valve_feedback", "", _latched())
+    valve_fault: LatchedInterlockConfig = section("valve_fault", "", _latched(0.008))
+    bleed_feedback: LatchedInterlockConfig = section("bleed_feedback", "", _latched())
+    isolation_feedback: LatchedInterlockConfig = section("isolation_feedback", "", _latched())
+    exciter_feedback: ClearingInterlockConfig = section("exciter_feedback", "", _clearing(0.5))
+    leak: ClearingInterlockConfig = section("leak", "", _clearing(5.0, 2.0))
+    valve_no_effect: LatchedInterlockConfig = section("valve_no_effect", "", _latched(1.0))
+    weight_change: ClearingInterlockConfig = section("weight_change", "", _clearing(3.0))
+    bleed_capacity: ClearingInterlockConfig = section("bleed_capacity", "", _clearing(3.0, 0.5))
+    supply_pressure_low: LatchedInterlockConfig = section(
+        "supply_pressure_low", "", _latched(0.2)
+    )
+    loop_overrun: LatchedInterlockConfig = section("loop_overrun", "", _latched())
+    pressure_switch: ClearingInterlockConfig = section("pressure_switch", "", _clearing(1.0))
+    # fmt: on
+
+    def timing_s(self, name: str) -> tuple[float, float]:
+        """(debounce, clear) of row ``name`` in seconds; clear 0 for a row that latches."""
+        row = getattr(self, name)
+        return row.debounce_s, getattr(row, "clear_s", 0.0)
+
+
+@dataclass(frozen=True, kw_only=True)
 class SafetyConfig:
     """Thresholds of the interlocks and estimators (``airspring_rt.safety``). Every one has a
     default argued in ``docs/SAFETY.md``; a stand may tighten or relax them here."""
@@ -502,6 +593,47 @@ class SafetyConfig:
         "transducer band around the switch point in which the switch may read either way",
         default=2.0 * PSI_PA,
     )  # fmt: skip
+    force_balance_time_s: float = q(
+        "force_balance_time", "s", "50 ms", "2 s",
+        "force_balance: the spring force out of the vehicle range (or changing too fast) this "
+        "long; under 50 ms (a few periods) a bounce's inertia error passes for a contact",
+        default=0.3,
+    )  # fmt: skip
+    weight_change_time_s: float = q(
+        "weight_change_time", "s", "0.5 s", "10 s",
+        "weight_change: the weight rate off the announced one this long; under 0.5 s (one "
+        "bounce period at the heaviest weight) a bounce reads as a weight change",
+        default=2.0,
+    )  # fmt: skip
+    feedforward_margin_m: float = q(
+        "feedforward_margin", "m", "0.01 in", "0.2 in",
+        "a height error this large the way the announced weight rate's feed-forward pushes, "
+        "with the measured rate disagreeing, drops the announcement; under 0.01 in the "
+        "loop's own error drops it, above 0.2 in it acts after exciter_window",
+        default=0.05 * IN_M,
+    )  # fmt: skip
+    feedforward_lead_s: float = q(
+        "feedforward_lead", "s", "0 s", "1 s",
+        "the feed-forward check judges the height error this far ahead at the height rate "
+        "(0: the error alone); beyond 1 s (two bounce periods) a bounce swamps the rate",
+        default=0.2,
+    )  # fmt: skip
+    damper_settle_s: float = q(
+        "damper_settle", "s", "0.1 s", "30 s",
+        "the bounce damper acts only once the set-point has stood still this long, so it "
+        "never fights a move the loop was asked for",
+        default=2.0,
+    )  # fmt: skip
+    land_still_rate_m_s: float = q(
+        "land_still_rate", "m/s", "2.5 mm/s", "20 mm/s",
+        "a landing vents once the vehicle has been still (no bounce, height rate under this) "
+        "for one bounce period; above the bleed's own descent (2.2 mm/s), below the 20 mm/s "
+        "stop contact limit",
+        default=0.005,
+    )  # fmt: skip
+    interlocks: InterlocksConfig = section(
+        "interlocks", "debounce and clear time of each row, by name", InterlocksConfig()
+    )
 
 
 # ------------------------------------------------------------------------ CANopen node table

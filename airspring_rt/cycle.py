@@ -28,7 +28,7 @@ from typing import NamedTuple, cast
 
 from airspring_rt import control as ctl
 from airspring_rt.commands import Command, CommandBounds, CommandKind, CommandResult, Mode
-from airspring_rt.config import IN_M, LB_N, StandConfig
+from airspring_rt.config import IN_M, LB_N, SafetyConfig, StandConfig
 from airspring_rt.fastinit import fast_frozen_init
 from airspring_rt.io import IoPort, Measurements, Outputs
 from airspring_rt.safety.actions import (
@@ -64,20 +64,24 @@ __all__ = [
     "State",
 ]
 
+# The four thresholds below are the stand's config (``safety.feedforward_margin``,
+# ``feedforward_lead``, ``damper_settle``, ``land_still_rate``), read through SafetyParams;
+# these names are their defaults, kept for the tests and benchmarks that cite them.
+_SAFETY_DEFAULTS = SafetyConfig()
 #: How far the feed-forward may move the vehicle before the measurements decide it is wrong.
-FEEDFORWARD_MARGIN_M = 0.05 * IN_M
+FEEDFORWARD_MARGIN_M = _SAFETY_DEFAULTS.feedforward_margin_m  # 0.05 in
 #: ... measured FEEDFORWARD_LEAD_S ahead at the height rate: a false +1,005 lb/s fill on 8,000 lb
 #: crossed the margin at 0.1 in/s and overshot to +0.100 in after a drop on the error alone;
 #: with the lead it is dropped at +0.015 in and peaks at +0.072 in (docs/SAFETY.md).
-FEEDFORWARD_LEAD_S = 0.2
+FEEDFORWARD_LEAD_S = _SAFETY_DEFAULTS.feedforward_lead_s  # 0.2 s
 #: The set-point must have stood still this long before the bounce damper may act.
-DAMPER_SETTLE_NS = 2_000_000_000
+DAMPER_SETTLE_NS = round(_SAFETY_DEFAULTS.damper_settle_s * 1e9)  # 2 s
 #: A landing ends (in the vent) only once the vehicle has been still for one bounce period:
 #: no bounce envelope (``moving``) and a height rate below this. The envelope rings up within
 #: a fraction of a period, so a disarm in the cycle right after a kick once saw "still", vented
 #: and let the undamped bounce strike the lower stop at 42 mm/s (100,000 lb); the bleed's own
 #: descent is 2.2 mm/s.
-LAND_STILL_RATE_M_S = 0.005
+LAND_STILL_RATE_M_S = _SAFETY_DEFAULTS.land_still_rate_m_s  # 5 mm/s
 
 
 def _ctl_mode(mode: Mode) -> ctl.ControlMode:
@@ -528,9 +532,9 @@ class ControlCycle:
 
     def _landed(self, now_ns: int) -> bool:
         """A landing has nothing left to damp: the vehicle still (no bounce envelope, height
-        rate under LAND_STILL_RATE_M_S) for one bounce period at the measured ω_n."""
+        rate under safety.land_still_rate) for one bounce period at the measured ω_n."""
         e = self._est.d
-        if e.moving or not abs(e.rate_m_s) <= LAND_STILL_RATE_M_S:
+        if e.moving or not abs(e.rate_m_s) <= self.safety.land_still_rate_m_s:
             self._still_since_ns = -1
             return False
         if self._still_since_ns < 0:
@@ -548,11 +552,11 @@ class ControlCycle:
             return
         e = self._est.d
         err = e.height_error_m
-        # where the vehicle is heading: the error FEEDFORWARD_LEAD_S ahead at the height rate
-        lead = err + e.rate_m_s * FEEDFORWARD_LEAD_S
-        pushed = (rate < 0.0 and lead < -FEEDFORWARD_MARGIN_M) or (
-            rate > 0.0 and lead > FEEDFORWARD_MARGIN_M
-        )
+        # where the vehicle is heading: the error safety.feedforward_lead ahead at the rate
+        sp = self.safety
+        lead = err + e.rate_m_s * sp.feedforward_lead_s
+        margin = sp.feedforward_margin_m
+        pushed = (rate < 0.0 and lead < -margin) or (rate > 0.0 and lead > margin)
         measured = e.weight_rate_est_n_s
         if pushed and abs(measured - rate) > 0.5 * abs(rate):
             self._weight_rate_n_s = 0.0
@@ -578,7 +582,7 @@ class ControlCycle:
         sup = self._sup
         if reaction in _CONTROLLING and self._mode in _CONTROLLING_MODES:
             # the damper acts on a bounce, never on a move the loop was asked for: only once
-            # the set-point has stood still for DAMPER_SETTLE_NS
+            # the set-point has stood still for safety.damper_settle
             moving = self._est.d.moving
             if self._ctl is None:
                 # entering control while the vehicle bounces: the set-point starts at the
@@ -591,7 +595,8 @@ class ControlCycle:
             damping = moving and (
                 self._entry_damping
                 or (
-                    reaction is Reaction.DAMP and now_ns - self._steady_since_ns >= DAMPER_SETTLE_NS
+                    reaction is Reaction.DAMP
+                    and now_ns - self._steady_since_ns >= self.safety.damper_settle_ns
                 )
             )
             cin = self._control_input(m, damping)

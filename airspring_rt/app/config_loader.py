@@ -4,7 +4,9 @@ Rules (each has a test in ``tests/test_config_loader.py``):
 
 * every key of the file must be a field of the schema (unknown key -> error, with the keys
   that are allowed at that level);
-* every field without a default must be present (missing key -> error);
+* every field without a default must be present (missing key -> error); a section declared
+  with a default instance (each row of ``safety.interlocks``) may be written in part, the keys
+  left out keeping that instance's values;
 * every quantity is written with a unit of the right dimension and lies inside the field's
   range (wrong dimension / out of range -> error naming the range);
 * ``base: other.yaml`` (relative to the file) loads another file first and overlays this one
@@ -190,8 +192,12 @@ def _allowed_text(meta: Mapping[str, Any], si_unit: str) -> str:
     return f"a quantity in {unit} units, {rng}"
 
 
-def build(cls: type[T], data: Any, path: str, origin: _Origin) -> T:
-    """Build dataclass ``cls`` from the mapping ``data`` found at dotted ``path``."""
+def build(cls: type[T], data: Any, path: str, origin: _Origin, base: Any = None) -> T:
+    """Build dataclass ``cls`` from the mapping ``data`` found at dotted ``path``.
+
+    ``base``: the section's default instance (a section declared with one, e.g. each row of
+    ``safety.interlocks``); a key the file does not write keeps ``base``'s value rather than
+    the class's default, so a section whose defaults differ per use can be written in part."""
     if not isinstance(data, Mapping):
         raise origin.error(path, "must be a mapping of keys", found=data)
     hints = typing.get_type_hints(cls)
@@ -218,6 +224,9 @@ def build(cls: type[T], data: Any, path: str, origin: _Origin) -> T:
             continue
         kind, extra = _field_kind(hints[f.name])
         if key not in data:
+            if base is not None:
+                kwargs[f.name] = getattr(base, f.name)
+                continue
             if f.default is not dataclasses.MISSING:
                 continue
             allowed = f.metadata.get("doc") or None
@@ -227,7 +236,10 @@ def build(cls: type[T], data: Any, path: str, origin: _Origin) -> T:
             if raw is None and kind == "optional_section":
                 kwargs[f.name] = None
             else:
-                kwargs[f.name] = build(extra, raw, sub, origin)
+                sec_base = getattr(base, f.name) if base is not None else f.default
+                if not dataclasses.is_dataclass(sec_base):
+                    sec_base = None
+                kwargs[f.name] = build(extra, raw, sub, origin, sec_base)
         elif kind == "choice":
             if raw not in extra:
                 raise origin.error(

@@ -8,6 +8,7 @@ estimators model the stand (:mod:`airspring_rt.safety.observer`).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -91,6 +92,16 @@ class SafetyParams:
     overrun_window: int
     overrun_max: int
     stall_ns: int
+    force_balance_ns: int  # force_balance: the force out of range this long
+    weight_change_ns: int  # weight_change: the rate off the announced one this long
+    # the cycle's feed-forward check, bounce damper and landing
+    feedforward_margin_m: float
+    feedforward_lead_s: float
+    damper_settle_ns: int
+    land_still_rate_m_s: float
+    #: (row name, debounce ns, clear ns) for every interlock row, in the config's order; read
+    #: once, by :func:`airspring_rt.safety.table.build_table` (never per cycle)
+    interlock_timing_ns: tuple[tuple[str, int, int], ...]
 
     @classmethod
     def from_config(cls, cfg: StandConfig) -> SafetyParams:
@@ -179,7 +190,27 @@ class SafetyParams:
             overrun_window=max(10, round(per_s)),
             overrun_max=max(2, round(sc.overrun_fraction * round(per_s))),
             stall_ns=round(sc.stall_s * 1e9),
+            force_balance_ns=round(sc.force_balance_time_s * 1e9),
+            weight_change_ns=round(sc.weight_change_time_s * 1e9),
+            feedforward_margin_m=sc.feedforward_margin_m,
+            feedforward_lead_s=sc.feedforward_lead_s,
+            damper_settle_ns=round(sc.damper_settle_s * 1e9),
+            land_still_rate_m_s=sc.land_still_rate_m_s,
+            interlock_timing_ns=tuple(
+                (name, round(db * 1e9), round(cl * 1e9))
+                for name, db, cl in (
+                    (f.name, *sc.interlocks.timing_s(f.name))
+                    for f in dataclasses.fields(sc.interlocks)
+                )
+            ),
         )
+
+    def timing_ns(self, name: str) -> tuple[int, int]:
+        """(debounce, clear) of interlock row ``name`` in ns (a KeyError names an unknown row)."""
+        for n, debounce_ns, clear_ns in self.interlock_timing_ns:
+            if n == name:
+                return debounce_ns, clear_ns
+        raise KeyError(name)
 
     # -- the stand's geometry (eq. 2) -------------------------------------------------------
 

@@ -156,7 +156,7 @@ def _gas_balance(m: Measurements, d: Derived, p: SafetyParams) -> bool:
 
 
 def _force_balance(m: Measurements, d: Derived, p: SafetyParams) -> bool:
-    return d.weight_bad_since_ns >= 0 and d.since(d.weight_bad_since_ns) >= 300_000_000
+    return d.weight_bad_since_ns >= 0 and d.since(d.weight_bad_since_ns) >= p.force_balance_ns
 
 
 def _node_lost(m: Measurements, d: Derived, p: SafetyParams) -> bool:
@@ -218,7 +218,7 @@ def _valve_no_effect(m: Measurements, d: Derived, p: SafetyParams) -> bool:
 
 
 def _weight_change(m: Measurements, d: Derived, p: SafetyParams) -> bool:
-    return d.weight_warn_since_ns >= 0 and d.since(d.weight_warn_since_ns) >= 2_000_000_000
+    return d.weight_warn_since_ns >= 0 and d.since(d.weight_warn_since_ns) >= p.weight_change_ns
 
 
 def _bleed_capacity(m: Measurements, d: Derived, p: SafetyParams) -> bool:
@@ -449,14 +449,24 @@ def _v_switch(m: Measurements, d: Derived, p: SafetyParams) -> V:
 _A, _C, _S, _R = Action, ClearRule, Scope, Arming
 
 
+def _secs(ns: int) -> str:
+    """A duration for a row's condition text: 2 s, 0.3 s."""
+    return f"{ns / 1e9:g} s"
+
+
 def build_table(p: SafetyParams) -> tuple[Interlock, ...]:
-    """The rows for a stand (debounces, bounds and clear times from its config)."""
+    """The rows for a stand (debounces, bounds and clear times from its config: each row's
+    ``safety.interlocks.<name>`` and the named thresholds; a bound is the row's own detection
+    time plus its configured debounce, so it follows the debounce)."""
     per = p.period_ns
     ms = 1_000_000
+    db = {name: debounce for name, debounce, _ in p.interlock_timing_ns}
+    cl = {name: clear for name, _, clear in p.interlock_timing_ns}
     return (
         Interlock(
             name="estop", predicate=_estop, action=_A.VENT, clear=_C.ON_RESET, scope=_S.ALWAYS,
-            arming=_R.BLOCKS, trusts_control=False, bound_ns=2 * per, values=_v_estop,
+            arming=_R.BLOCKS, trusts_control=False, debounce_ns=db["estop"],
+            bound_ns=db["estop"] + 2 * per, values=_v_estop,
             condition="E-stop chain open",
             reason="E-stop pressed: supply closed, bleed open, the vehicle settles on its stops",
             why="the operator's stop; the hardware E-stop chain de-energises the same outputs",
@@ -464,7 +474,8 @@ def build_table(p: SafetyParams) -> tuple[Interlock, ...]:
         Interlock(
             name="personnel_zone", predicate=_personnel_zone, prearm=_personnel_prearm,
             action=_A.VENT, clear=_C.ON_RESET, scope=_S.ALWAYS, arming=_R.BLOCKS,
-            bound_ns=2 * per, values=_v_zone,
+            debounce_ns=db["personnel_zone"], bound_ns=db["personnel_zone"] + 2 * per,
+            values=_v_zone,
             condition="zone not clear and (spring > personnel pressure, or the pressure switch "
             "reads above, or the pressure is unproven — invalid, stuck, implausible by the "
             "force balance, disagreeing with the switch, or, since a pressure_sensor, "
@@ -479,7 +490,8 @@ def build_table(p: SafetyParams) -> tuple[Interlock, ...]:
         ),
         Interlock(
             name="overpressure", predicate=_overpressure, action=_A.VENT, clear=_C.ON_RESET,
-            scope=_S.ALWAYS, arming=_R.BLOCKS, debounce_ns=12 * ms, bound_ns=12 * ms + 2 * per,
+            scope=_S.ALWAYS, arming=_R.BLOCKS, debounce_ns=db["overpressure"],
+            bound_ns=db["overpressure"] + 2 * per,
             values=_v_over,
             condition="spring > (1 − margin) × min(relief set-point, rating), or the relief "
             "switch open",
@@ -488,7 +500,8 @@ def build_table(p: SafetyParams) -> tuple[Interlock, ...]:
         ),
         Interlock(
             name="travel_limit", predicate=_travel_limit, action=_A.LAND, clear=_C.ON_RESET,
-            scope=_S.ALWAYS, arming=_R.BLOCKS, debounce_ns=20 * ms, bound_ns=20 * ms + 2 * per,
+            scope=_S.ALWAYS, arming=_R.BLOCKS, debounce_ns=db["travel_limit"],
+            bound_ns=db["travel_limit"] + 2 * per,
             values=_v_travel,
             condition="Δh above +travel limit (any state), or below −travel limit once airborne "
             "(inside the exciter window since arming)",
@@ -500,8 +513,9 @@ def build_table(p: SafetyParams) -> tuple[Interlock, ...]:
         ),
         Interlock(
             name="exciter_window", predicate=_exciter_window, action=_A.DAMP,
-            clear=_C.WHEN_CLEAR, scope=_S.ARMED, arming=_R.NO, clear_ns=500 * ms,
-            bound_ns=2 * per, values=_v_window,
+            clear=_C.WHEN_CLEAR, scope=_S.ARMED, arming=_R.NO,
+            debounce_ns=db["exciter_window"], clear_ns=cl["exciter_window"],
+            bound_ns=db["exciter_window"] + 2 * per, values=_v_window,
             condition="exciter requested or on, and |Δh| beyond the window or the bounce "
             "envelope (|centre| + amplitude + growth × horizon) beyond it, or the same "
             "envelope of the motion the spring pressure sees (sealed gas: Δh ≈ −H Δp/(γ p)); "
@@ -514,8 +528,10 @@ def build_table(p: SafetyParams) -> tuple[Interlock, ...]:
         ),
         Interlock(
             name="height_sensor", predicate=_height_sensor, action=_A.VENT, clear=_C.ON_RESET,
-            scope=_S.ALWAYS, arming=_R.BLOCKS, debounce_ns=8 * ms, trusts_control=False,
-            bound_ns=round(p.stuck_cycles * per) + 8 * ms + 2 * per, values=_v_height,
+            scope=_S.ALWAYS, arming=_R.BLOCKS, debounce_ns=db["height_sensor"],
+            trusts_control=False,
+            bound_ns=round(p.stuck_cycles * per) + db["height_sensor"] + 2 * per,
+            values=_v_height,
             condition="not height_valid (open wire, rail, supply), reading outside the stops "
             "± 0.25 in, bit-identical samples for sample_stuck_time from a reading whose noise "
             "dithers, a jump between samples beyond height_jump, or (lift-off) the spring "
@@ -528,8 +544,9 @@ def build_table(p: SafetyParams) -> tuple[Interlock, ...]:
         ),
         Interlock(
             name="pressure_sensor", predicate=_pressure_sensor, action=_A.VENT,
-            clear=_C.ON_RESET, scope=_S.ALWAYS, arming=_R.BLOCKS, debounce_ns=8 * ms,
-            trusts_control=False, bound_ns=round(p.stuck_cycles * per) + 8 * ms + 2 * per,
+            clear=_C.ON_RESET, scope=_S.ALWAYS, arming=_R.BLOCKS,
+            debounce_ns=db["pressure_sensor"], trusts_control=False,
+            bound_ns=round(p.stuck_cycles * per) + db["pressure_sensor"] + 2 * per,
             values=_v_psensor,
             condition="not pressure_valid, outside −2 psig … range, or bit-identical samples "
             "above the ADC floor for sample_stuck_time",
@@ -540,8 +557,9 @@ def build_table(p: SafetyParams) -> tuple[Interlock, ...]:
         ),
         Interlock(
             name="gas_balance", predicate=_gas_balance, action=_A.VENT, clear=_C.ON_RESET,
-            scope=_S.ALWAYS, arming=_R.BLOCKS, debounce_ns=100 * ms, trusts_control=False,
-            bound_ns=round(p.gas_window_cycles * per) + 100 * ms, values=_v_gas,
+            scope=_S.ALWAYS, arming=_R.BLOCKS, debounce_ns=db["gas_balance"],
+            trusts_control=False,
+            bound_ns=round(p.gas_window_cycles * per) + db["gas_balance"], values=_v_gas,
             condition="the eq.-(4) residual over gas_window (or over four of them) beyond its "
             "tolerance (floor, net and gross flow parts: the observer) while the force-balance "
             "weight moves more than half weight_rate_warn from the announced rate; or over "
@@ -554,11 +572,13 @@ def build_table(p: SafetyParams) -> tuple[Interlock, ...]:
         ),
         Interlock(
             name="force_balance", predicate=_force_balance, action=_A.VENT, clear=_C.ON_RESET,
-            scope=_S.ALWAYS, arming=_R.BLOCKS, trusts_control=False, bound_ns=1_300 * ms,
-            values=_v_force,
+            scope=_S.ALWAYS, arming=_R.BLOCKS, trusts_control=False,
+            debounce_ns=db["force_balance"],
+            bound_ns=p.force_balance_ns + 1_000 * ms + db["force_balance"], values=_v_force,
             condition="airborne by the reading, the filtered p·A(h) − m ÿ − λ_W ẏ outside "
             "0.8 × weight_min … 1.15 × weight_max, or changing faster than "
-            "weight_rate_implausible beyond the announced rate (exciter off), for 0.3 s",
+            f"weight_rate_implausible beyond the announced rate (exciter off), for "
+            f"{_secs(p.force_balance_ns)} (force_balance_time)",
             reason="the spring force cannot be carrying a vehicle of the stand's range at this "
             "height, or changes faster than any weight can: the pressure reading is wrong, or "
             "a stop carries the load while the height reads airborne; venting",
@@ -568,7 +588,8 @@ def build_table(p: SafetyParams) -> tuple[Interlock, ...]:
         Interlock(
             name="node_lost", predicate=_node_lost, action=_A.VENT, clear=_C.ON_RESET,
             scope=_S.ALWAYS, arming=_R.BLOCKS, trusts_control=False,
-            bound_ns=p.stale_ns + 2 * per, values=_v_node,
+            debounce_ns=db["node_lost"], bound_ns=p.stale_ns + db["node_lost"] + 2 * per,
+            values=_v_node,
             condition="any node flag false (ADC, valve, I/O, bus) or any data older than "
             "stale_age",
             reason="a CAN node is silent or its data stale: its watchdog vents, so do we",
@@ -578,7 +599,9 @@ def build_table(p: SafetyParams) -> tuple[Interlock, ...]:
         Interlock(
             name="bus_integrity", predicate=_bus_integrity, action=_A.VENT, clear=_C.ON_RESET,
             scope=_S.ALWAYS, arming=_R.BLOCKS, trusts_control=False,
-            bound_ns=round(p.integrity_window_cycles * per), values=_v_bus,
+            debounce_ns=db["bus_integrity"],
+            bound_ns=round(p.integrity_window_cycles * per) + db["bus_integrity"],
+            values=_v_bus,
             condition="in the last integrity_window: frames on the controller's own IDs from "
             "another sender > foreign_frames_max, or alive-counter skips/repeats > "
             "alive_anomalies_max, or frames the nodes rejected > node_rx_errors_max",
@@ -590,7 +613,8 @@ def build_table(p: SafetyParams) -> tuple[Interlock, ...]:
         Interlock(
             name="valve_feedback", predicate=_valve_feedback, action=_A.VENT,
             clear=_C.ON_RESET, scope=_S.ALWAYS, arming=_R.BLOCKS, trusts_control=False,
-            bound_ns=p.valve_time_ns + 2 * per, values=_v_valve,
+            debounce_ns=db["valve_feedback"],
+            bound_ns=p.valve_time_ns + db["valve_feedback"] + 2 * per, values=_v_valve,
             condition="stem position further than valve_tolerance (+ deadband, hysteresis, "
             "stiction) from a model of the positioner following the command, for valve_time; "
             "or more open than the model by valve_open_tolerance (+ the same band) for "
@@ -602,8 +626,9 @@ def build_table(p: SafetyParams) -> tuple[Interlock, ...]:
         ),
         Interlock(
             name="valve_fault", predicate=_valve_fault, action=_A.VENT, clear=_C.ON_RESET,
-            scope=_S.ALWAYS, arming=_R.BLOCKS, trusts_control=False, debounce_ns=8 * ms,
-            bound_ns=8 * ms + 2 * per, values=_v_valve_fault,
+            scope=_S.ALWAYS, arming=_R.BLOCKS, trusts_control=False,
+            debounce_ns=db["valve_fault"], bound_ns=db["valve_fault"] + 2 * per,
+            values=_v_valve_fault,
             condition="the valve node reports stuck, no instrument air, over-temperature or "
             "its watchdog",
             reason="the valve node reports a fault: isolation valve closed, venting",
@@ -612,7 +637,8 @@ def build_table(p: SafetyParams) -> tuple[Interlock, ...]:
         Interlock(
             name="bleed_feedback", predicate=_bleed_feedback, action=_A.VENT,
             clear=_C.ON_RESET, scope=_S.ALWAYS, arming=_R.BLOCKS, trusts_control=False,
-            bound_ns=p.feedback_time_ns + 2 * per, values=_v_bleed,
+            debounce_ns=db["bleed_feedback"],
+            bound_ns=p.feedback_time_ns + db["bleed_feedback"] + 2 * per, values=_v_bleed,
             condition="bleed solenoid feedback differs from its command for feedback_time",
             reason="bleed solenoid not doing what it was told: venting (supply and isolation "
             "closed; if the bleed is stuck shut, the relief valves bound the pressure)",
@@ -622,7 +648,9 @@ def build_table(p: SafetyParams) -> tuple[Interlock, ...]:
         Interlock(
             name="isolation_feedback", predicate=_isolation_feedback, action=_A.VENT,
             clear=_C.ON_RESET, scope=_S.ALWAYS, arming=_R.BLOCKS, trusts_control=False,
-            bound_ns=p.feedback_time_ns + 2 * per, values=_v_isolation,
+            debounce_ns=db["isolation_feedback"],
+            bound_ns=p.feedback_time_ns + db["isolation_feedback"] + 2 * per,
+            values=_v_isolation,
             condition="supply isolation valve feedback differs from its command for "
             "feedback_time",
             reason="supply isolation valve not doing what it was told: venting with the "
@@ -632,8 +660,10 @@ def build_table(p: SafetyParams) -> tuple[Interlock, ...]:
         ),
         Interlock(
             name="exciter_feedback", predicate=_exciter_feedback, action=_A.WARN,
-            clear=_C.WHEN_CLEAR, scope=_S.ALWAYS, arming=_R.BLOCKS, clear_ns=500 * ms,
-            bound_ns=p.feedback_time_ns + 2 * per, values=_v_exciter,
+            clear=_C.WHEN_CLEAR, scope=_S.ALWAYS, arming=_R.BLOCKS,
+            debounce_ns=db["exciter_feedback"], clear_ns=cl["exciter_feedback"],
+            bound_ns=p.feedback_time_ns + db["exciter_feedback"] + 2 * per,
+            values=_v_exciter,
             condition="exciter enable feedback differs from its command for feedback_time",
             reason="exciter amplifier enable not following its command: switch the exciter's "
             "power off by hand",
@@ -643,10 +673,10 @@ def build_table(p: SafetyParams) -> tuple[Interlock, ...]:
         ),
         Interlock(
             name="leak", predicate=_leak, action=_A.WARN, clear=_C.WHEN_CLEAR,
-            scope=_S.ALWAYS, arming=_R.NO, debounce_ns=2_000 * ms, clear_ns=5_000 * ms,
-            bound_ns=30_000 * ms, values=_v_leak,
+            scope=_S.ALWAYS, arming=_R.NO, debounce_ns=db["leak"], clear_ns=cl["leak"],
+            bound_ns=28_000 * ms + db["leak"], values=_v_leak,
             condition="the observer's unexplained outflow above leak_warn_fraction of the "
-            "bleed nozzle's (in K_N's units), for 2 s",
+            f"bleed nozzle's (in K_N's units), for {_secs(db['leak'])}",
             reason="air leaves the spring where no nozzle is (a leak, or a valve passing less "
             "than its law): the controller makes it up",
             why="a leak the valve makes up is not a hazard by itself; venting would drop a "
@@ -654,11 +684,11 @@ def build_table(p: SafetyParams) -> tuple[Interlock, ...]:
         ),
         Interlock(
             name="valve_no_effect", predicate=_valve_no_effect, action=_A.VENT,
-            clear=_C.ON_RESET, scope=_S.CONTROLLING, arming=_R.NO, debounce_ns=1_000 * ms,
-            trusts_control=False, bound_ns=p.gas_window_cycles * per + 1_000 * ms,
-            values=_v_no_effect,
+            clear=_C.ON_RESET, scope=_S.CONTROLLING, arming=_R.NO,
+            debounce_ns=db["valve_no_effect"], trusts_control=False,
+            bound_ns=p.gas_window_cycles * per + db["valve_no_effect"], values=_v_no_effect,
             condition="controlling, flow command above 3× the bleed flow and the unexplained "
-            "outflow above 70 % of it, for 1 s",
+            f"outflow above 70 % of it, for {_secs(db['valve_no_effect'])}",
             reason="the supply valve passes little of what it is commanded (or a leak as large "
             "as the valve): venting",
             why="the loop can no longer hold the vehicle; a controlled vent beats a slow "
@@ -666,10 +696,11 @@ def build_table(p: SafetyParams) -> tuple[Interlock, ...]:
         ),
         Interlock(
             name="weight_change", predicate=_weight_change, action=_A.WARN,
-            clear=_C.WHEN_CLEAR, scope=_S.ARMED, arming=_R.NO, clear_ns=3_000 * ms,
-            bound_ns=3_500 * ms, values=_v_weight,
+            clear=_C.WHEN_CLEAR, scope=_S.ARMED, arming=_R.NO,
+            debounce_ns=db["weight_change"], clear_ns=cl["weight_change"],
+            bound_ns=p.weight_change_ns + 1_500 * ms + db["weight_change"], values=_v_weight,
             condition="the force-balance weight rate differs from the announced rate by more "
-            "than weight_rate_warn for 2 s",
+            f"than weight_rate_warn for {_secs(p.weight_change_ns)} (weight_change_time)",
             reason="the vehicle's weight changes at a rate nobody announced (an uninformed "
             "drain or fill): the loop holds it without the feed-forward",
             why="a weight change the loop holds is no fault of any part; naming it keeps the "
@@ -677,8 +708,9 @@ def build_table(p: SafetyParams) -> tuple[Interlock, ...]:
         ),
         Interlock(
             name="bleed_capacity", predicate=_bleed_capacity, action=_A.WITHDRAW_EXCITER,
-            clear=_C.WHEN_CLEAR, scope=_S.CONTROLLING, arming=_R.NO, debounce_ns=500 * ms,
-            clear_ns=3_000 * ms, bound_ns=500 * ms + 2 * per, values=_v_capacity,
+            clear=_C.WHEN_CLEAR, scope=_S.CONTROLLING, arming=_R.NO,
+            debounce_ns=db["bleed_capacity"], clear_ns=cl["bleed_capacity"],
+            bound_ns=db["bleed_capacity"] + 2 * per, values=_v_capacity,
             condition="valve shut (flow command 0), height above the command + 0.02 in and "
             "rising toward the exciter window within 5 s; or the announced drain, continued to "
             "the lightest drain weight, taking the height beyond the window because the "
@@ -691,8 +723,9 @@ def build_table(p: SafetyParams) -> tuple[Interlock, ...]:
         ),
         Interlock(
             name="supply_pressure_low", predicate=_supply_low, action=_A.HOLD,
-            clear=_C.ON_RESET, scope=_S.ARMED, arming=_R.BLOCKS, debounce_ns=200 * ms,
-            bound_ns=200 * ms + 2 * per, values=_v_supply,
+            clear=_C.ON_RESET, scope=_S.ARMED, arming=_R.BLOCKS,
+            debounce_ns=db["supply_pressure_low"], bound_ns=db["supply_pressure_low"] + 2 * per,
+            values=_v_supply,
             condition="supply below supply.pressure_low, or its reading invalid",
             reason="supply pressure below its low limit: the spring is sealed to keep the "
             "vehicle where it is (during a drain: control continues until the weight stops "
@@ -703,7 +736,8 @@ def build_table(p: SafetyParams) -> tuple[Interlock, ...]:
         ),
         Interlock(
             name="loop_overrun", predicate=_loop_overrun, action=_A.VENT, clear=_C.ON_RESET,
-            scope=_S.ALWAYS, arming=_R.IF_ACTIVE, trusts_control=False, bound_ns=2 * per,
+            scope=_S.ALWAYS, arming=_R.IF_ACTIVE, trusts_control=False,
+            debounce_ns=db["loop_overrun"], bound_ns=db["loop_overrun"] + 2 * per,
             values=_v_overrun,
             condition="≥ overrun_fraction of the last second's cycles later than "
             "overrun_factor periods, or one gap ≥ stall",
@@ -713,8 +747,9 @@ def build_table(p: SafetyParams) -> tuple[Interlock, ...]:
         ),
         Interlock(
             name="pressure_switch", predicate=_pressure_switch, action=_A.WARN,
-            clear=_C.WHEN_CLEAR, scope=_S.ALWAYS, arming=_R.BLOCKS, clear_ns=1_000 * ms,
-            bound_ns=p.feedback_time_ns + 2 * per, values=_v_switch,
+            clear=_C.WHEN_CLEAR, scope=_S.ALWAYS, arming=_R.BLOCKS,
+            debounce_ns=db["pressure_switch"], clear_ns=cl["pressure_switch"],
+            bound_ns=p.feedback_time_ns + db["pressure_switch"] + 2 * per, values=_v_switch,
             condition="the 20 psig switch and the transducer disagree beyond "
             "pressure_switch_hysteresis for feedback_time",
             reason="the pressure switch and the transducer disagree: the personnel rules "
