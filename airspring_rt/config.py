@@ -361,7 +361,9 @@ class ProtectingInterlockConfig:
 
     debounce_s: float = q(
         "debounce", "s", "0 s", "24 ms",
-        "the condition must hold this long before the row trips (0: the first cycle)",
+        "the condition must hold this long before the row trips (0: the first cycle); at most "
+        "24 ms (six periods at 250 Hz): these rows protect people and the stops, their vent "
+        "or landing must start before the hazard has moved",
     )  # fmt: skip
 
 
@@ -383,7 +385,9 @@ class ClearingInterlockConfig:
 
     debounce_s: float = q(
         "debounce", "s", "0 s", "10 s",
-        "the condition must hold this long before the row trips (0: the first cycle)",
+        "the condition must hold this long before the row trips (0: the first cycle); these "
+        "rows warn or withdraw the exciter and clear by themselves, up to 10 s (five times the "
+        "leak's 2 s)",
     )  # fmt: skip
     clear_s: float = q(
         "clear", "s", "100 ms", "60 s",
@@ -609,7 +613,8 @@ class SafetyConfig:
         "feedforward_margin", "m", "0.01 in", "0.2 in",
         "a height error this large the way the announced weight rate's feed-forward pushes, "
         "with the measured rate disagreeing, drops the announcement; under 0.01 in the "
-        "loop's own error drops it, above 0.2 in it acts after exciter_window",
+        "loop's own error drops it; above 0.2 in a false announcement carries the vehicle "
+        "most of the way to exciter_window (±0.25 in on Langley); below the travel limit",
         default=0.05 * IN_M,
     )  # fmt: skip
     feedforward_lead_s: float = q(
@@ -619,9 +624,10 @@ class SafetyConfig:
         default=0.2,
     )  # fmt: skip
     damper_settle_s: float = q(
-        "damper_settle", "s", "0.1 s", "30 s",
+        "damper_settle", "s", "0.5 s", "10 s",
         "the bounce damper acts only once the set-point has stood still this long, so it "
-        "never fights a move the loop was asked for",
+        "never fights a move the loop was asked for: at least one bounce period (a step's own "
+        "ring-down); at most 10 s, in which a resonant bounce barely decays unaided (ζ_W)",
         default=2.0,
     )  # fmt: skip
     land_still_rate_m_s: float = q(

@@ -106,6 +106,21 @@ control:
   feedforward: true                 # drain rate fed forward into the supply flow (beyond the paper)
   integrator_limit: "100 V"         # type 1 E_0 command stays inside the potentiometer's range
 
+# safety: interlock thresholds. Langley uses every default, so the section is absent; a stand
+# commissioned differently writes only what it changes, with units. Keys, defaults and ranges:
+# docs/SAFETY.md, "Timing thresholds in the stand config" (generated from airspring_rt/config.py).
+# For example:
+# safety:
+#   weight_change_time: "2 s"        # weight_change names a rate off the announced one this long
+#   force_balance_time: "0.3 s"      # force_balance: force out of range this long
+#   feedforward_margin: "0.05 in"    # a false announcement is dropped this far off height ...
+#   feedforward_lead: "0.2 s"        # ... judged this far ahead at the height rate
+#   damper_settle: "2 s"             # the damper waits for the set-point to stand this long
+#   land_still_rate: "5 mm/s"        # a landing vents once slower than this for a bounce period
+#   interlocks:                      # any row by name: debounce (all), clear (rows that clear)
+#     leak: {debounce: "2 s", clear: "5 s"}
+#     supply_pressure_low: {debounce: "200 ms"}
+
 daemon:
   mavlink:
     address: "127.0.0.1:14560"      # loopback only; reach it from elsewhere through ssh -L

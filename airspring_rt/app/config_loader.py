@@ -338,6 +338,12 @@ def _cross_checks(cfg: StandConfig, origin: _Origin) -> None:
         raise origin.error("limits.exciter_travel", "must not exceed limits.stop_travel")
     if lim.relief.setpoint_gauge_pa >= lim.pressure_rating_gauge_pa:
         raise origin.error("limits.relief.setpoint", "must be below limits.pressure_rating")
+    sc = cfg.safety
+    if sc.feedforward_margin_m >= sc.travel_limit_fraction * lim.stop_travel_m:
+        raise origin.error(
+            "safety.feedforward_margin",
+            "must be below the travel limit (safety.travel_limit_fraction x limits.stop_travel)",
+        )
     _check_mavlink_address(cfg, origin)
     _check_realtime(cfg, origin)
     if cfg.supply.valve.slip_jump > cfg.supply.valve.stiction:

@@ -8,8 +8,20 @@ between ``<!-- BEGIN GENERATED: name -->`` and ``<!-- END GENERATED: name -->``;
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Mapping
+from typing import Any
+
 from airspring_rt.commands import CommandBounds
-from airspring_rt.config import StandConfig
+from airspring_rt.config import (
+    IN_M,
+    ClearingInterlockConfig,
+    InterlocksConfig,
+    LatchedInterlockConfig,
+    ProtectingInterlockConfig,
+    SafetyConfig,
+    StandConfig,
+)
 from airspring_rt.safety.actions import BASE_REACTION, CONTEXT_RULES, ISOLATION_RULE, Action
 from airspring_rt.safety.design import design_checks
 from airspring_rt.safety.guidance import INTERLOCK_GUIDANCE, PREARM_GUIDANCE
@@ -42,6 +54,53 @@ def interlock_table(cfg: StandConfig) -> str:
             f"{clear} | {il.scope.value} | {il.arming.value} | "
             f"{'yes' if il.trusts_control else 'no'} | {_ms(il.bound_ns)} |"
         )
+    return "\n".join(rows)
+
+
+#: The named timing thresholds of ``safety`` (besides each row's debounce and clear).
+TIMING_KEYS: tuple[str, ...] = (
+    "force_balance_time_s", "weight_change_time_s", "feedforward_margin_m",
+    "feedforward_lead_s", "damper_settle_s", "land_still_rate_m_s",
+)  # fmt: skip
+
+
+def _quantity(value: float, unit: str, us: bool) -> str:
+    if unit == "s":
+        return f"{value * 1e3:g} ms" if value < 0.1 else f"{value:g} s"
+    if unit == "m":
+        return f"{value / IN_M:g} in" if us else f"{value * 1e3:g} mm"
+    if unit == "m/s":
+        return f"{value * 1e3:g} mm/s"
+    return f"{value:g} {unit}".strip()
+
+
+def _range(meta: Mapping[str, Any]) -> str:
+    return f"{meta['lo']} … {meta['hi']}"
+
+
+def timing_table(cfg: StandConfig) -> str:
+    """The timing keys of the ``safety`` section: the named thresholds with this stand's
+    values, then the per-row keys ``safety.interlocks.<row>.debounce`` / ``.clear`` with
+    their ranges (the rows' values are the interlock table's debounce and clear columns)."""
+    sc = cfg.safety
+    us = cfg.display_units == "us"
+    by_name = {f.name: f for f in dataclasses.fields(SafetyConfig)}
+    rows = ["| key | value | range | meaning |", "|---|---|---|---|"]
+    for name in TIMING_KEYS:
+        meta = by_name[name].metadata
+        value = _quantity(getattr(sc, name), meta["unit"], us)
+        rows.append(f"| `safety.{meta['key']}` | {value} | {_range(meta)} | {_esc(meta['doc'])} |")
+    rows += ["", "| key | rows | range | meaning |", "|---|---|---|---|"]
+    for cls in (ProtectingInterlockConfig, LatchedInterlockConfig, ClearingInterlockConfig):
+        names = ", ".join(
+            f"`{f.name}`" for f in dataclasses.fields(InterlocksConfig) if f.type == cls.__name__
+        )
+        for f in dataclasses.fields(cls):
+            meta = f.metadata
+            rows.append(
+                f"| `safety.interlocks.<row>.{meta['key']}` | {names} | {_range(meta)} | "
+                f"{_esc(meta['doc'])} |"
+            )
     return "\n".join(rows)
 
 
@@ -121,6 +180,7 @@ def generated_blocks(cfg: StandConfig) -> dict[str, str]:
     return {
         "guidance": guidance_table(cfg),
         "interlocks": interlock_table(cfg),
+        "timing": timing_table(cfg),
         "reactions": reaction_table(cfg),
         "context": context_table(),
         "isolation": isolation_table(),
