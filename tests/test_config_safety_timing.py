@@ -268,3 +268,31 @@ def test_the_feedforward_margin_must_stay_inside_the_travel_limit(tmp_path: Path
     with pytest.raises(ConfigError) as e:
         load_config(p)
     assert e.value.key == "safety.feedforward_margin" and "travel limit" in e.value.problem
+
+
+def _supply_low_trip_s(tmp_path: Path, set_yaml: str) -> float:
+    from airspring_rt.app.lockstep import run_scenario
+    from airspring_rt.app.scenario import load_scenario
+
+    p = tmp_path / f"supply_low_{len(set_yaml)}.yaml"
+    p.write_text(
+        f"config: {ROOT / 'config' / 'sim.yaml'}\n{set_yaml}io: direct\n"
+        'plant: {weight: "41500 lb", start: at_height}\nduration: "4 s"\ntimeline:\n'
+        '  - {at: "0 s", do: mode, value: type1}\n  - {at: "0 s", do: arm}\n'
+        '  - {at: "3 s", do: supply, pressure: "150 psig"}\n'
+    )
+    r = run_scenario(load_scenario(p))
+    trips = [e for e in r.events if e["kind"] == "trip" and e["name"] == "supply_pressure_low"]
+    assert len(trips) == 1, [e for e in r.events if e["kind"] != "plant"]
+    return float(trips[0]["t_s"])
+
+
+def test_in_lockstep_the_trip_comes_later_by_the_configured_debounce(tmp_path: Path) -> None:
+    """tests/scenarios/safety/supply_pressure_low.yaml's stimulus, 4 s, with and without a
+    500 ms debounce written as a scenario ``set:``: the hold comes 300 ms later."""
+    t_default = _supply_low_trip_s(tmp_path, "")
+    t_slow = _supply_low_trip_s(
+        tmp_path, 'set: {safety.interlocks.supply_pressure_low.debounce: "500 ms"}\n'
+    )
+    assert 3.2 <= t_default <= 3.208 + 1e-9, t_default
+    assert t_slow - t_default == pytest.approx(0.3, abs=0.0041), (t_default, t_slow)
