@@ -105,8 +105,8 @@ def test_the_named_thresholds_default_to_the_old_constants(langley: StandConfig)
 
 def test_one_config_row_per_interlock_row_of_the_right_kind(langley: StandConfig) -> None:
     """safety.interlocks names exactly the table's rows, in order; a row that clears by itself
-    has a clear key, a latching one has none; the rows that protect people and the stops keep
-    their debounce under 25 ms whatever a stand writes."""
+    has a clear key, one held until the operator's reset has none; the rows that protect
+    people and the stops keep their debounce under 25 ms whatever a stand writes."""
     fields = dataclasses.fields(InterlocksConfig)
     assert tuple(f.name for f in fields) == NAMES
     assert tuple(f.metadata["key"] for f in fields) == NAMES
@@ -114,7 +114,10 @@ def test_one_config_row_per_interlock_row_of_the_right_kind(langley: StandConfig
     for f in fields:
         clearing = f.type == ClearingInterlockConfig.__name__
         assert clearing == (by[f.name].clear is ClearRule.WHEN_CLEAR), f.name
-        assert clearing != by[f.name].action.latches, f.name
+        if clearing:  # a row that clears by itself never latches the stand into fault
+            assert not by[f.name].action.latches, f.name
+        else:  # a latching row clears on reset (valve_no_effect: a warning held until then)
+            assert by[f.name].clear is ClearRule.ON_RESET, f.name
     protecting = {f.name for f in fields if f.type == ProtectingInterlockConfig.__name__}
     assert protecting == {"estop", "personnel_zone", "overpressure", "travel_limit", "node_lost"}
     hi = dataclasses.fields(ProtectingInterlockConfig)[0].metadata["hi"]

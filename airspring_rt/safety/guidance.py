@@ -177,8 +177,11 @@ INTERLOCK_GUIDANCE: Final[Mapping[str, Guidance]] = {
     "valve_no_effect": _G(
         "the supply valve is asked for far more than the bleed takes and most of it does not "
         "arrive: a closed hand valve or blocked supply line, a valve that does not open, or a "
-        "leak as large as the valve; the loop could not hold the vehicle",
-        "check the supply's hand valves are open and the supply pressure at the valve inlet, "
+        "leak as large as the valve; the vehicle sinks below its set-point. A warning: the "
+        "loop keeps the valve open (all that slows the fall) and travel_limit lands the "
+        "vehicle if it falls that far",
+        "land the vehicle (disarm) unless the cause is found at once; then check the supply's "
+        "hand valves are open and the supply pressure at the valve inlet, "
         "the valve's stem actually moves (positioner, instrument air), the line between valve "
         "and spring, and the bellows for a large leak",
     ),

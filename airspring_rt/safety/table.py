@@ -30,6 +30,9 @@ Predicate = Callable[[Measurements, Derived, SafetyParams], bool]
 #: The gas law alone (no force-balance evidence) vents beyond this many tolerances: a sudden
 #: leak of 1.33 K_N (the paper's nozzle, 2e-4 in²/s) reaches 2.2 before it is learnt.
 GAS_ALONE_RATIO = 4.0
+#: valve_no_effect: the loop is losing once the vehicle is this far below its set-point and
+#: still sinking (a leak the valve still makes up is the leak warning's, not this row's).
+VALVE_LOSING_M = 0.05 * 0.0254
 Values = Callable[[Measurements, Derived, SafetyParams], tuple[tuple[str, float], ...]]
 
 
@@ -204,17 +207,22 @@ def _leak(m: Measurements, d: Derived, p: SafetyParams) -> bool:
 
 
 def _valve_no_effect(m: Measurements, d: Derived, p: SafetyParams) -> bool:
-    """Asked hard (inflow > 3× the bleed) and most of it does not arrive.
+    """Asked hard (inflow > 3× the bleed), most of it does not arrive, and the vehicle sinks
+    below its set-point (the loop is losing).
 
     The unexplained outflow is the leak estimate (K_N's units) through the nozzle's own law,
     as the observer inferred it (``GasObserver.leak_coefficient_m2_s``). Until this stop it
     was ``leak × (K_N / g) × p``, K_N applied twice: 10⁻⁸ of the real flow, so this interlock
     could never trip (a leak grown to 27 K_N saturated the valve and the vehicle fell to
-    ``travel_limit`` with it silent); no closed-loop test had tripped it."""
+    ``travel_limit`` with it silent); no closed-loop test had tripped it. Fixed, it vented a
+    vehicle the loop still held against a 7 K_N leak with the valve 54 % open, and the
+    vented vehicle struck its stop at 29.6 mm/s: a leak the valve makes up is the ``leak``
+    warning's, so this row now also needs the vehicle to be losing height."""
     g_in = d.flow_command_kg_s
     bleed = p.bleed_flow_kg_s(m.spring_pressure_gauge_pa + p.atmospheric_pressure_abs_pa)
     leak_kg_s = d.leak_m2_s / p.nozzle_coefficient_m2_s * bleed
-    return d.controlling and g_in > 3.0 * bleed and leak_kg_s > 0.7 * g_in
+    losing = d.height_error_m < -VALVE_LOSING_M and d.slow_rate_m_s < 0.0
+    return losing and d.controlling and g_in > 3.0 * bleed and leak_kg_s > 0.7 * g_in
 
 
 def _weight_change(m: Measurements, d: Derived, p: SafetyParams) -> bool:
@@ -683,16 +691,18 @@ def build_table(p: SafetyParams) -> tuple[Interlock, ...]:
             "vehicle the loop holds. Named so the test director can decide",
         ),
         Interlock(
-            name="valve_no_effect", predicate=_valve_no_effect, action=_A.VENT,
+            name="valve_no_effect", predicate=_valve_no_effect, action=_A.WARN,
             clear=_C.ON_RESET, scope=_S.CONTROLLING, arming=_R.NO,
             debounce_ns=db["valve_no_effect"], trusts_control=False,
             bound_ns=p.gas_window_cycles * per + db["valve_no_effect"], values=_v_no_effect,
-            condition="controlling, flow command above 3× the bleed flow and the unexplained "
-            f"outflow above 70 % of it, for {_secs(db['valve_no_effect'])}",
+            condition="controlling, flow command above 3× the bleed flow, the unexplained "
+            "outflow above 70 % of it and the vehicle sinking 0.05 in or more below its "
+            f"set-point, for {_secs(db['valve_no_effect'])}",
             reason="the supply valve passes little of what it is commanded (or a leak as large "
-            "as the valve): venting",
-            why="the loop can no longer hold the vehicle; a controlled vent beats a slow "
-            "uncontrolled fall",
+            "as the valve): the loop is losing the vehicle",
+            why="venting on top of a leak the valve still fights drops the vehicle faster: the "
+            "valve is all that slows the fall. The loop keeps it open, the operator is told "
+            "why, and travel_limit lands the vehicle if it falls that far",
         ),
         Interlock(
             name="weight_change", predicate=_weight_change, action=_A.WARN,

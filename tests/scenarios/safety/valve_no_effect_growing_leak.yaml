@@ -1,8 +1,8 @@
-description: "A leak that grows 5 % every 1.25 s from 2e-4 in^2/s (1.3 K_N) at 41,500 lb, armed in type 1: the loop makes it up (the leak warning at first), the valve opens further, and once the unexplained outflow is 70 % of a commanded inflow above 3x the bleed flow for 1 s, valve_no_effect vents while the loop still holds (valve ~75 % open). Until this scenario no closed-loop test tripped valve_no_effect: its predicate applied K_N twice to the leak estimate and could never be true; a leak grown to 27 K_N then saturated the valve and the vehicle fell to travel_limit"
+description: "A leak that grows 5 % every 1.25 s from 2e-4 in^2/s (1.3 K_N) at 41,500 lb, armed in type 1. The loop makes it up (the leak warning at 6 s) until the valve is full open (70 s, the leak about 15 K_N); then the vehicle sinks, valve_no_effect names the cause (a warning: the valve is all that slows the fall) and travel_limit lands it. Until this scenario no closed-loop test tripped valve_no_effect: its predicate applied K_N twice to the leak estimate and could never be true. Fixed but still venting, it vented at 53.5 s a vehicle the loop held (valve 54 % open), which then struck its stop at 29.6 mm/s. A leak beyond the valve's capacity is physics no output beats (docs/SAFETY.md): the landing's contacts are bounded in test_every_stop_contact_is_slow_in_every_state's PHYSICS_LIMITED, not at 20 mm/s"
 config: ../../../config/sim.yaml
 io: direct
 plant: {weight: "41500 lb", start: at_height}
-duration: "60 s"
+duration: "90 s"
 timeline:
   - {at: "0 s", do: mode, value: type1}
   - {at: "0 s", do: arm}
@@ -46,4 +46,26 @@ timeline:
   - {at: "48.25 s", do: fault, name: leak, value: "0.00122 in^2/s"}
   - {at: "49.5 s", do: fault, name: leak, value: "0.00128 in^2/s"}
   - {at: "50.75 s", do: fault, name: leak, value: "0.00134 in^2/s"}
-expect: {trip: valve_no_effect, action: vent, final_state: fault, trips_include: [leak], true_height_min: "-0.53 in"}
+  - {at: "52 s", do: fault, name: leak, value: "0.00141 in^2/s"}
+  - {at: "53.25 s", do: fault, name: leak, value: "0.00148 in^2/s"}
+  - {at: "54.5 s", do: fault, name: leak, value: "0.00155 in^2/s"}
+  - {at: "55.75 s", do: fault, name: leak, value: "0.00163 in^2/s"}
+  - {at: "57 s", do: fault, name: leak, value: "0.00171 in^2/s"}
+  - {at: "58.25 s", do: fault, name: leak, value: "0.0018 in^2/s"}
+  - {at: "59.5 s", do: fault, name: leak, value: "0.00189 in^2/s"}
+  - {at: "60.75 s", do: fault, name: leak, value: "0.00198 in^2/s"}
+  - {at: "62 s", do: fault, name: leak, value: "0.00208 in^2/s"}
+  - {at: "63.25 s", do: fault, name: leak, value: "0.00218 in^2/s"}
+  - {at: "64.5 s", do: fault, name: leak, value: "0.00229 in^2/s"}
+  - {at: "65.75 s", do: fault, name: leak, value: "0.00241 in^2/s"}
+  - {at: "67 s", do: fault, name: leak, value: "0.00253 in^2/s"}
+  - {at: "68.25 s", do: fault, name: leak, value: "0.00265 in^2/s"}
+  - {at: "69.5 s", do: fault, name: leak, value: "0.00279 in^2/s"}
+  - {at: "70.75 s", do: fault, name: leak, value: "0.00293 in^2/s"}
+  - {at: "72 s", do: fault, name: leak, value: "0.00307 in^2/s"}
+  - {at: "73.25 s", do: fault, name: leak, value: "0.00323 in^2/s"}
+  - {at: "74.5 s", do: fault, name: leak, value: "0.00339 in^2/s"}
+  - {at: "75.75 s", do: fault, name: leak, value: "0.00356 in^2/s"}
+  - {at: "77 s", do: fault, name: leak, value: "0.00374 in^2/s"}
+  - {at: "78.25 s", do: fault, name: leak, value: "0.00392 in^2/s"}
+expect: {trip: valve_no_effect, stimulus: "60 s", within: "15 s", action: warn, final_state: fault, trips_include: [leak, travel_limit], true_height_min: "-0.53 in"}
