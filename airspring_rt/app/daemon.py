@@ -16,6 +16,13 @@ Two processes, and who owns what:
   refusal, command, drop — nothing per cycle). A new config or parameter set is loaded,
   validated and built into a cycle here; the loop swaps it in between two cycles.
 
+Every output of the I/O process is a sink (:mod:`airspring_rt.app.sinks`): the structured
+log, the MCAP recorder, the live view, MAVLink telemetry and the report subscribers are
+adapters of one :class:`~airspring_rt.app.sinks.ReportSink` interface, registered in one list
+(:attr:`Daemon.sinks`, built in ``Daemon.__init__``). Each report and each
+:class:`~airspring_rt.app.sinks.Event` goes to every sink in turn; a sink that raises is
+counted (``sink_failures`` in status) and logged, rate-limited, and never stops the others.
+
 Start is always ``disarmed``. SIGTERM/SIGINT (to this process): the loop is asked to stop,
 writes the safe outputs until the nodes confirm them, ``STOPPING=1``, exit 0. SIGHUP: the
 config file is read again and its controller parameters applied — only while disarmed
@@ -49,7 +56,6 @@ from airspring_rt.app.lockstep import (
     CYCLE_TOPIC,
     EVENTS_TOPIC,
     _report_schema,
-    report_to_dict,
 )
 from airspring_rt.app.logs import configure_logging
 from airspring_rt.app.loophealth import LoopHealth, cannot_hold_period, overrun_advice
@@ -59,6 +65,16 @@ from airspring_rt.app.resolved import resolved_values, source_chain
 from airspring_rt.app.rt import RealtimeStatus
 from airspring_rt.app.sdnotify import SdNotifier
 from airspring_rt.app.shmring import Ring
+from airspring_rt.app.sinks import (
+    LOG_TOPIC,
+    Event,
+    LiveViewSink,
+    LogSink,
+    MavlinkSink,
+    RecorderSink,
+    Sinks,
+    SubscriberSink,
+)
 from airspring_rt.app.status import StatusDesk, build_status, fit_status
 from airspring_rt.config import StandConfig
 from airspring_rt.cycle import CycleReport
@@ -82,10 +98,8 @@ from drivers.mavlink_link import (
 from drivers.recorder import (
     FOXGLOVE_LOG_SCHEMA,
     FOXGLOVE_LOG_SCHEMA_NAME,
-    LogLevel,
     McapRecorder,
     RecorderThread,
-    log_message,
     schema_for_fields,
     unique_path,
 )
@@ -100,7 +114,6 @@ COMMAND_RING_SLOTS = 64
 MAX_PEERS = 32  # ground stations and clients heard within 5 s that get telemetry
 COMMAND_SLOT_BYTES = 256 * 1024
 CONFIG_TOPIC = "/airspring/config"
-LOG_TOPIC = "/log"
 
 # Parameters an operator may change (only while disarmed): MAVLink name -> (config key, spec)
 _PARAMS: dict[str, tuple[str, float, float, ParamType]] = {
@@ -188,7 +201,6 @@ class Daemon:
         self._stopped: dict[str, Any] | None = None
         self._fatal: tuple[int, str] | None = None
         self._started = False
-        self.subscribers: list[ReportSubscriber] = []
         self.recorder_ok = True
         self._last: CycleReport | None = None
         self.reports_lost = 0  # cycle reports that never arrived (gaps in seq)
@@ -196,12 +208,20 @@ class Daemon:
         self._validated: dict[str, tuple[float, StandConfig]] = {}  # PARAM_SET, checked
         self._last_state: str | None = None
         self._last_mode: str | None = None
-        self._late_recent_ns = 0
         self.health = LoopHealth(cfg.control.period_ns)
         self._health_view: dict[str, object] = {}
         self._health_at_ns = 0
         self.desk = StatusDesk()
         self.live = self._build_live_view(live_port) if live_port is not None else None
+        # every output, in the order each report and event reaches them (airspring_rt.app.sinks)
+        self.sinks = Sinks(log)
+        self.sinks.register(LogSink(log))
+        if self.recorder is not None:
+            self.sinks.register(RecorderSink(self.recorder, self._wall, lambda: self.recording))
+        if self.live is not None:
+            self.sinks.register(LiveViewSink(self.live))
+        self.telemetry = MavlinkSink(self.mav, self._telemetry_extra)
+        self.sinks.register(self.telemetry)
         # commissioning programmes (airspring_rt.app.programme_host): fed every report
         self.programmes = ProgrammeHost(
             lambda: self.cfg,
@@ -213,8 +233,10 @@ class Daemon:
 
     def subscribe(self, fn: ReportSubscriber) -> None:
         """``fn(report, late_ns)`` for every cycle report the I/O process receives, in order
-        (commissioning programmes, a live view). Runs in the I/O process; must not block."""
-        self.subscribers.append(fn)
+        (commissioning programmes, tests): a sink after the others. Runs in the I/O process;
+        must not block."""
+        name = getattr(fn, "__qualname__", None) or type(fn).__name__
+        self.sinks.register(SubscriberSink(fn, f"subscriber:{name}"))
 
     # -- construction --------------------------------------------------------------------
 
@@ -414,8 +436,7 @@ class Daemon:
                 self._proc.wait()
             self.mav.close()
             return code
-        if self.recorder is not None:
-            self.recorder.start()
+        self.sinks.start()
         self.log.info("started", state="disarmed", config=str(self.config_path))
         code = EXIT_OK
         try:
@@ -446,35 +467,26 @@ class Daemon:
             "stopped", **{k: v for k, v in st.items() if k != "dropped_reports"},
             dropped_reports=self.shared.dropped_reports, loop_exit=proc.returncode,
         )  # fmt: skip
+        self.sinks.close()
         if self.recorder is not None:
-            self.recorder.stop()
             rst = self.recorder.stats()
             self.log.info(
                 "recorder stopped", written=rst.written, lost=rst.lost, dropped=rst.dropped,
                 errors=rst.errors, files=rst.files_opened, rotations=rst.rotations,
             )  # fmt: skip
         self.mav.close()
-        if self.live is not None:
-            self.live.close()
 
     # -- the consumer (the I/O process's main thread) ----------------------------------------
 
-    def _log_event(self, t_ns: int, kind: str, name: str, detail: str, level: str = "info") -> None:
-        getattr(self.log, level)(kind, name=name, detail=detail)
+    def _log_event(
+        self, t_ns: int, kind: str, name: str, detail: str, level: str = "info",
+        statustext: str | None = None,
+    ) -> None:  # fmt: skip
+        """One event to every sink (log line, recording, live view; MAVLink STATUSTEXT when
+        ``statustext`` is given) and to the status desk."""
+        ev = Event(t_ns, kind, name, detail, level, statustext)
+        self.sinks.on_event(ev)
         self.desk.note_event(t_ns, time.time_ns(), kind, name, detail)
-        if self.live is not None:
-            ev = {"t_ns": t_ns, "t_s": t_ns * 1e-9, "kind": kind, "name": name, "detail": detail}
-            self.live.publish(EVENTS_TOPIC, ev)
-            lvl = LogLevel.WARNING if level == "warning" else LogLevel.INFO
-            self.live.publish(
-                LOG_TOPIC, log_message(time.time_ns(), lvl, f"{kind} {name}: {detail}")
-            )
-        if self.recorder is not None and self.recording:
-            ev = {"t_ns": t_ns, "t_s": t_ns * 1e-9, "kind": kind, "name": name, "detail": detail}
-            wall = self._wall(t_ns)
-            self.recorder.offer(EVENTS_TOPIC, wall, ev)
-            lvl = LogLevel.WARNING if level == "warning" else LogLevel.INFO
-            self.recorder.offer(LOG_TOPIC, wall, log_message(wall, lvl, f"{kind} {name}: {detail}"))
 
     def _report(self, r: CycleReport, late_ns: int) -> None:
         """One cycle report from the loop: state changes, events, command results, recording.
@@ -494,7 +506,6 @@ class Daemon:
                 "warning",
             )  # fmt: skip
         self._last = r
-        self._late_recent_ns = max(self._late_recent_ns, late_ns)
         self.health.add(r.t_ns, r.dt_ns, late_ns, r.exec_ns)
         if r.state.value != self._last_state or r.mode.value != self._last_mode:
             self._log_event(r.t_ns, "state", r.state.value, f"{r.state.value} {r.mode.value}")
@@ -503,8 +514,7 @@ class Daemon:
             self.shared.last_state = r.state.value
         for ev in r.safety_events:
             lvl = "warning" if ev.kind in ("trip", "refused") else "info"
-            self._log_event(r.t_ns, ev.kind, ev.name, ev.detail, lvl)
-            self.mav.statustext(4 if lvl == "warning" else 6, f"{ev.name}: {ev.detail}")
+            self._log_event(r.t_ns, ev.kind, ev.name, ev.detail, lvl, f"{ev.name}: {ev.detail}")
             if ev.kind == "trip" and ev.name == "loop_overrun":
                 self._explain_overrun(r.t_ns, ev.detail)
         for res in r.results:
@@ -523,12 +533,7 @@ class Daemon:
                 ("accepted: " if res.accepted else "refused: ") + res.reason,
                 "info" if res.accepted else "warning",
             )  # fmt: skip
-        if self.recorder is not None and self.recording:
-            self.recorder.offer(CYCLE_TOPIC, self._wall(r.t_ns), report_to_dict(r))
-        if self.live is not None and self.live.cycle_due(r.t_ns):
-            self.live.publish(CYCLE_TOPIC, report_to_dict(r))
-        for fn in self.subscribers:
-            fn(r, late_ns)
+        self.sinks.on_report(r, late_ns)
 
     def _explain_overrun(self, t_ns: int, detail: str) -> None:
         """After a loop_overrun trip: what was measured and what it suggests."""
@@ -536,8 +541,7 @@ class Daemon:
         text = overrun_advice(
             detail, self.health.summary(), self.rt, self.cfg.control.period_ns, rtc.priority
         )
-        self._log_event(t_ns, "advice", "loop_overrun", text, "warning")
-        self.mav.statustext(4, text)
+        self._log_event(t_ns, "advice", "loop_overrun", text, "warning", text)
 
     def _loop_timing(self) -> dict[str, object]:
         """The loop's timing over the last minute (recomputed at most 4 times a second)."""
@@ -559,14 +563,13 @@ class Daemon:
         stall_ns = round(self.cfg.safety.stall_s * 1e9)
         return cannot_hold_period(self.health.summary(), self.cfg.control.period_ns, stall_ns)
 
-    def _telemetry(self, last: CycleReport) -> dict[str, object]:
-        """What MAVLink telemetry and ``airspringctl status`` show of the latest report."""
-        lat, self._late_recent_ns = self._late_recent_ns, 0
-        return report_view(
-            last, lateness_ns=lat, recording=self.recording, recorder_ok=self.recorder_ok,
-            ready_to_arm=last.state.value == "disarmed" and not last.trips,
+    def _telemetry_extra(self) -> dict[str, object]:
+        """The I/O process's own fields in MAVLink telemetry (:class:`MavlinkSink`)."""
+        return {
+            "recording": self.recording,
+            "recorder_ok": self.recorder_ok,
             **self._loop_timing(),
-        )  # fmt: skip
+        }
 
     def _loop_ended(self) -> int:
         """The loop process ended without being asked to: report it, exit non-zero."""
@@ -605,7 +608,7 @@ class Daemon:
             if self._proc.poll() is not None:
                 return self._loop_ended()
             if self._last is not None and got:
-                self.mav.publish(self._telemetry(self._last), time.monotonic_ns())
+                self.sinks.flush(time.monotonic_ns())
             for inb in self.mav.poll():
                 self._inbound(inb)
             self._answer_status(self._last)
@@ -626,10 +629,10 @@ class Daemon:
                         "recorder", error=rst.last_error, errors=rst.errors, lost=rst.lost,
                         dropped=rst.dropped, files=rst.files_opened,
                     )  # fmt: skip
-                    self.mav.statustext(4, f"recorder: {rst.last_error}")
                     self._log_event(
-                        r_t(self._last), "warning", "recorder", str(rst.last_error), "warning"
-                    )
+                        r_t(self._last), "warning", "recorder", str(rst.last_error), "warning",
+                        f"recorder: {rst.last_error}",
+                    )  # fmt: skip
                 elif not self.recorder_ok and tnow - rec_error_ns > 6_000_000_000:
                     self.recorder_ok = True  # no new error for longer than a retry interval
                     self.log.info("recorder", recovered=True, files=rst.files_opened)
@@ -721,6 +724,7 @@ class Daemon:
             design_height_m=self.cfg.spring.design_height_m,
         )
         status["programme"] = self.programmes.status()
+        status["sink_failures"] = self.sinks.status()
         return fit_status(status, STATUS_PREFIX, MAX_TEXT_BYTES)
 
     def _inbound(self, inb: Inbound) -> None:
@@ -753,8 +757,8 @@ class Daemon:
         if inb.kind is InboundKind.ARM:
             warning = self.prearm_warning()
             if warning is not None:  # recorded, shown by status, and carried by the ack
-                self._log_event(r_t(self._last), "warning", "prearm", warning, "warning")
-                self.mav.statustext(4, f"pre-arm warning: {warning}")
+                self._log_event(r_t(self._last), "warning", "prearm", warning, "warning",
+                                f"pre-arm warning: {warning}")  # fmt: skip
         self._seq += 1
         cmd = inb.to_command(self._seq)
         if cmd is None:
@@ -805,8 +809,8 @@ class Daemon:
             self._log_event(
                 r_t(self._last), "warning", "param",
                 f"{name} not applied ({why}); it stays {old!r}", "warning",
+                f"{name} not applied ({why}); it stays {old:g}",
             )  # fmt: skip
-            self.mav.statustext(4, f"{name} not applied ({why}); it stays {old:g}")
             return
         key, v = _override(name, value)
         self._overrides[key] = v
