@@ -1,8 +1,8 @@
 """The live view: a Foxglove WebSocket server (``foxglove-sdk``) on loopback, one more sink of
-the daemon's I/O side, publishing the same topics and JSON schemas as the recording
-(``/airspring/cycle``, ``/airspring/events``, ``/log``), so ``docs/foxglove-layout.json`` works
-for a live connection (Foxglove: *Open connection* → ``ws://127.0.0.1:8765``) and for an MCAP
-file alike.
+the daemon's I/O side (its adapter: :class:`airspring_rt.app.sinks.LiveViewSink`), publishing
+the same topics and JSON schemas as the recording (``/airspring/cycle``,
+``/airspring/events``, ``/log``), so ``docs/foxglove-layout.json`` works for a live connection
+(Foxglove: *Open connection* → ``ws://127.0.0.1:8765``) and for an MCAP file alike.
 
 ``airspringd --live-view [PORT]`` (or ``AIRSPRING_LIVE_VIEW=PORT``) starts it; the address is
 loopback only (remote viewers use an SSH tunnel, as for MAVLink). Cycle reports are thinned to
