@@ -155,6 +155,11 @@ def test_a_sink_raising_on_every_call_leaves_recording_and_telemetry_intact(
     assert fails.count > len(cycles)  # start, every report, event, flush, and close
     status = json.loads(dmn._status_text(dmn._last, None).removeprefix(STATUS_PREFIX))
     assert status["sink_failures"]["boom"]["count"] == fails.count
+    from airspring_rt.app.ctl_ops import format_status
+    from airspring_rt.app.display import Display, choose
+
+    text = format_status(status, Display(choose("us", None)))
+    assert f"sink       boom failed {fails.count} time(s), last in close: " in text
     lines = [kw for lvl, ev, kw in log.events if ev == "sink failed"]
     assert {kw["call"] for kw in lines} == {"start", "on_report", "on_event", "flush", "close"}
     assert len(lines) <= 10, lines  # a 3 s run: one line per kind

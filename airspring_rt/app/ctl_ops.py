@@ -313,6 +313,9 @@ def format_status(st: dict[str, Any], d: Display) -> str:
                 f"{': ' + vals if vals else ''}")  # fmt: skip
     rec = st.get("recording")
     add(f"recording  {'n/a' if rec is None else ('on' if rec else 'paused')}")
+    for name, f in (st.get("sink_failures") or {}).items():  # an output that raised
+        add(f"sink       {name} failed {f.get('count')} time(s), last in {f.get('last_call')}: "
+            f"{f.get('last_error')}")  # fmt: skip
     for msg in st.get("messages", [])[-5:]:
         t = time.strftime("%H:%M:%S", time.localtime(msg.get("wall_time_ns", 0) / 1e9))
         add(f"message    {t} {msg.get('kind')} {msg.get('name')}: {msg.get('detail')}")
