@@ -389,3 +389,46 @@ def test_systemd_notify_watchdog_and_sighup(tmp_path: Path) -> None:
     assert any(m.startswith("STOPPING=1") for m in got)
     events = [json.loads(ln)["event"] for ln in err.splitlines() if ln.startswith("{")]
     assert "reload" in events
+
+
+def test_status_requests_are_rationed_per_address(daemon: Daemon) -> None:
+    """A burst of unsigned STAND_STATUS requests from one address gets at most the desk's
+    per-address rate of 12.8 kB answers; the rest are refused with a short ack naming the
+    limit, and counted in status (an amplifier otherwise: a few dozen bytes in, kB out)."""
+    from pymavlink import mavutil
+
+    from airspring_rt.app.status import StatusDesk
+    from drivers.mavlink_link import MAV_CMD_STAND_STATUS
+
+    daemon.wait_state("disarmed", timeout_s=15)
+    gcs = mavutil.mavlink_connection(
+        f"udpout:127.0.0.1:{daemon.port}", source_system=255, source_component=191
+    )
+    n = 40
+    try:
+        gcs.mav.heartbeat_send(
+            mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0
+        )
+        hb = gcs.wait_heartbeat(timeout=5)
+        assert hb is not None
+        ts, tc = hb.get_srcSystem(), hb.get_srcComponent()
+        t0 = time.monotonic()
+        for k in range(n):  # a burst: the bucket's depth is answered, the rest refused
+            gcs.mav.command_long_send(ts, tc, MAV_CMD_STAND_STATUS, 0, k, 0, 0, 0, 0, 0, 0)
+        burst_s = time.monotonic() - t0
+        # the answers (12 x ~256 chunks) overflow this socket's receive buffer: what arrives
+        # is best effort, the daemon's own count below is the measure
+        refusals: list[str] = []
+        deadline = time.monotonic() + 3
+        while time.monotonic() < deadline:
+            m = gcs.recv_match(type=["COMMAND_ACK", "STATUSTEXT"], blocking=True, timeout=0.5)
+            if m is not None and m.get_type() == "STATUSTEXT" and "rate-limited" in m.text:
+                refusals.append(m.text)
+    finally:
+        gcs.close()
+    assert refusals, "no refusal named the limit"
+    per = int(StatusDesk.PER_PEER_PER_S)
+    loop = daemon.status()["loop"]  # (airspringctl asks from another address)
+    assert isinstance(loop, dict)
+    refilled = int(StatusDesk.PER_PEER_PER_S * (burst_s + 0.2)) + 1  # while it arrived
+    assert n - per - refilled <= loop["status_refused"] <= n - per, (loop, burst_s)

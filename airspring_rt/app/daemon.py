@@ -212,6 +212,7 @@ class Daemon:
         self._health_view: dict[str, object] = {}
         self._health_at_ns = 0
         self.desk = StatusDesk()
+        self._snapshot_asked_ns = -1  # when the loop was last asked for a status snapshot
         self.live = self._build_live_view(live_port) if live_port is not None else None
         # every output, in the order each report and event reaches them (airspring_rt.app.sinks)
         self.sinks = Sinks(log)
@@ -671,9 +672,21 @@ class Daemon:
             return
         self._pending_sim[self._seq] = inb
 
+    def _ask_snapshot(self) -> None:
+        """Ask the loop for a status snapshot if a request waits and none is on its way."""
+        snap = self.shared.snapshot
+        now = time.monotonic_ns()
+        snap_t = snap["t_ns"] if snap else -1
+        if self.desk.needs_snapshot(snap_t, self._snapshot_asked_ns, now) and self._send_to_loop(
+            "snapshot"
+        ):
+            self._snapshot_asked_ns = now
+
     def _answer_status(self, last: CycleReport | None) -> None:
         snap = self.shared.snapshot
         due = self.desk.due(snap["t_ns"] if snap else -1, time.monotonic_ns())
+        if self.desk.waiting:
+            self._ask_snapshot()
         if not due:
             return
         try:
@@ -702,6 +715,7 @@ class Daemon:
             },
             "dropped_reports": self.to_io.dropped + int(runner.get("backlog_lost", 0)),
             "reports_lost": self.reports_lost,
+            "status_refused": self.desk.refused,
             "report_age_ms": None if last is None else (time.monotonic_ns() - last.t_ns) * 1e-6,
             "realtime": self.rt.as_dict(),
             "write_failures": (snap or {}).get("write_failures"),
@@ -729,8 +743,14 @@ class Daemon:
 
     def _inbound(self, inb: Inbound) -> None:
         if inb.kind is InboundKind.STATUS:
-            self.desk.ask(inb, time.monotonic_ns())
-            self._send_to_loop("snapshot")
+            now = time.monotonic_ns()
+            if not self.desk.admit(inb.peer, now):
+                self.mav.ack(inb, False, "status rate-limited: at most "
+                             f"{self.desk.PER_PEER_PER_S:g} a second per address, "
+                             f"{self.desk.TOTAL_PER_S:g} in all")  # fmt: skip
+                return
+            self.desk.ask(inb, now)
+            self._ask_snapshot()
             return
         if inb.kind in (InboundKind.SIM_FAULT, InboundKind.SIM_INPUT):
             self._sim_request(inb)

@@ -302,15 +302,53 @@ def _strip_trips(st: dict[str, Any], keys: tuple[str, ...]) -> None:
 
 class StatusDesk:
     """The I/O side's bookkeeping for status (not thread-safe; the consumer thread owns it):
-    the last trip event of each active trip, the recent messages, the pending requests."""
+    the last trip event of each active trip, the recent messages, the pending requests.
+
+    Status is read-only and answered unsigned, and a request of a few dozen bytes gets up to
+    12.8 kB back: an amplifier for anyone who can send a datagram with a forged source. So
+    :meth:`admit` rations answers with token buckets, :data:`PER_PEER_PER_S` per address
+    (``airspringctl watch`` polls at most 10 a second) and :data:`TOTAL_PER_S` in all; a
+    request beyond them gets a short refusal, and is counted (``refused``)."""
 
     MAX_MESSAGES = 12
     SNAPSHOT_WAIT_NS = 300_000_000  # answer with the older snapshot after this long
+    PER_PEER_PER_S = 12.0
+    TOTAL_PER_S = 60.0
+    MAX_PEERS = 256  # buckets kept (the oldest forgotten first)
 
     def __init__(self) -> None:
         self.trip_events: dict[str, dict[str, Any]] = {}
         self.messages: list[dict[str, Any]] = []
         self.waiting: list[tuple[Any, int]] = []  # (request, asked at, monotonic ns)
+        self.refused = 0  # status requests refused by the rate limits
+        self._buckets: dict[Any, tuple[float, int]] = {}  # peer -> (tokens, at ns)
+        self._total: tuple[float, int] = (self.TOTAL_PER_S, -1)
+
+    @staticmethod
+    def _take(
+        bucket: tuple[float, int], rate: float, now_ns: int
+    ) -> tuple[bool, tuple[float, int]]:
+        tokens, at = bucket
+        if at >= 0:
+            tokens = min(rate, tokens + (now_ns - at) * 1e-9 * rate)
+        if tokens >= 1.0:
+            return True, (tokens - 1.0, now_ns)
+        return False, (tokens, now_ns)
+
+    def admit(self, peer: Any, now_ns: int) -> bool:
+        """Whether a status request from ``peer`` may be answered now (False: refuse it)."""
+        ok, bucket = self._take(
+            self._buckets.get(peer, (self.PER_PEER_PER_S, -1)), self.PER_PEER_PER_S, now_ns
+        )
+        self._buckets.pop(peer, None)
+        self._buckets[peer] = bucket  # most recent last
+        if len(self._buckets) > self.MAX_PEERS:
+            del self._buckets[next(iter(self._buckets))]
+        if ok:
+            ok, self._total = self._take(self._total, self.TOTAL_PER_S, now_ns)
+        if not ok:
+            self.refused += 1
+        return ok
 
     def note_event(self, t_ns: int, wall_ns: int, kind: str, name: str, detail: str) -> None:
         if kind == "trip":
@@ -330,11 +368,25 @@ class StatusDesk:
 
     def due(self, snapshot_t_ns: int, now_ns: int) -> list[Any]:
         """The requests to answer now: the loop has taken a snapshot since they were asked
-        (same monotonic clock), or they have waited too long."""
+        (same monotonic clock), or they have waited too long; the others keep waiting."""
         if not self.waiting:
             return []
-        if any(snapshot_t_ns < t and now_ns - t < self.SNAPSHOT_WAIT_NS for _, t in self.waiting):
-            return []
-        out = [r for r, _ in self.waiting]
-        self.waiting.clear()
+        out = []
+        keep = []
+        for r, t in self.waiting:
+            if t <= snapshot_t_ns or now_ns - t >= self.SNAPSHOT_WAIT_NS:
+                out.append(r)
+            else:
+                keep.append((r, t))
+        self.waiting = keep
         return out
+
+    def needs_snapshot(self, snapshot_t_ns: int, asked_ns: int, now_ns: int) -> bool:
+        """Whether to ask the loop for a snapshot now: a request waits for one newer than the
+        last, and none is on its way (asked at ``asked_ns``, not yet answered, and not given
+        up after :data:`SNAPSHOT_WAIT_NS`). One snapshot answers every request asked before
+        it, so a burst of requests costs the loop one snapshot, not one each."""
+        if not any(t > snapshot_t_ns for _, t in self.waiting):
+            return False
+        on_its_way = snapshot_t_ns < asked_ns and now_ns - asked_ns < self.SNAPSHOT_WAIT_NS
+        return not on_its_way
