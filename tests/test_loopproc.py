@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import pickle
 import signal
 import subprocess
 import sys
@@ -119,11 +120,15 @@ def test_a_new_cycle_is_swapped_in_between_cycles_while_disarmed(loop: Loop) -> 
         t = _run(loop, 5, 10**9)
         old = loop.cycle
         cfg2 = load_config(ROOT / "config" / "sim.yaml", {"control.g0_scale": 0.5})
-        assert to_loop.offer_obj(("cycle", build_cycle(cfg2, RealtimeStatus())))
+        # the I/O process sends it pickled; the loop keeps the bytes until the swap (the
+        # unpickle, ~1 ms, never lands in an armed period: benchmarks/bench_cycle_swap.py)
+        data = pickle.dumps(build_cycle(cfg2, RealtimeStatus()), protocol=pickle.HIGHEST_PROTOCOL)
+        assert to_loop.offer_obj(("cycle", data))
         # a command in the same cycle defers the swap: commands are never lost to a swap
         assert to_loop.offer_obj(("cmd", Command(kind=CommandKind.MODE, seq=7)))
         t = _run(loop, 1, t)
         assert loop.cycle is old
+        assert loop.pending_cycle == data  # drained, not yet unpickled
         t = _run(loop, 1, t)
         assert loop.cycle is not old and loop.cycle.cfg.control.g0_scale == 0.5
         assert loop.cycle.io is loop.port.io  # bound to the loop's own port

@@ -795,7 +795,9 @@ class Daemon:
 
     def _offer_config(self, new: StandConfig) -> bool:
         cycle = build_cycle(new, self.rt)
-        if not self._send_to_loop("cycle", cycle):
+        # pickled here, unpickled by the loop only when it swaps (disarmed), not when it drains
+        data = pickle.dumps(cycle, protocol=pickle.HIGHEST_PROTOCOL)
+        if not self._send_to_loop("cycle", data):
             self.log.warning("parameters refused", reason="command queue full or cycle too large")
             return False
         return True

@@ -220,7 +220,10 @@ class Loop:
         self.notifier = SdNotifier() if spec.notify else SdNotifier("")
         self.backlog: collections.deque[bytes] = collections.deque()
         self.backlog_lost = 0
-        self.pending_cycle: ControlCycle | None = None
+        # a swapped-in cycle, still pickled: unpickled only at the swap, while disarmed, not in
+        # whichever (armed) period drains it (≈1 ms of a 4 ms period here,
+        # benchmarks/bench_cycle_swap.py)
+        self.pending_cycle: bytes | None = None
         self.stop_requested = False
         self.stop_reason = ""
         self.runner = RealtimeRunner(spec.cfg.control.period_ns, self._step)
@@ -281,9 +284,10 @@ class Loop:
         return cmds
 
     def _swap(self, cmds: list[Command]) -> None:
-        new = self.pending_cycle
-        if new is None or self.cycle.state is not State.DISARMED or cmds:
+        data = self.pending_cycle
+        if data is None or self.cycle.state is not State.DISARMED or cmds:
             return
+        new: ControlCycle = pickle.loads(data)  # our parent built it
         mode = self.cycle.mode
         new.io = self.port.io
         new.continue_after(self.cycle)
