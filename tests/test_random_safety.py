@@ -61,6 +61,11 @@ XFAIL_REGRESSIONS: dict[str, str] = {
         "its stop, sinking on nozzle and a 1.3 K_N leak, strikes it at 24.1 mm/s; no output "
         "adds force within 3 mm (without the leak 19.0, at a 75 % blow 20.5 mm/s)"
     ),
+    "standby_blow_near_stop_40738lb": (
+        "seed 23303: a blow at the generator's bound (18 mm/s) downward 0.2 mm above the stop "
+        "on a vehicle sinking onto it in standby: it rebounds while the blow still pushes and "
+        "falls back at 21.4 mm/s; nothing acts within 0.2 mm (20.3 mm/s at a 75 % blow)"
+    ),
 }
 
 _CASES = sorted(
