@@ -380,3 +380,17 @@ def test_a_parameter_is_acked_only_if_it_can_be_applied_and_reverted_if_not(
         assert dmn.cfg.control.g0_scale == 0.5 and dmn.params.get("CTL_G0_SCALE") == 0.5
     finally:
         dmn.mav.close()
+
+
+def test_a_machine_without_total_store_order_refuses_to_arm() -> None:
+    """The rings' plain stores are proven on x86 (TSO) only: elsewhere the daemon's cycle
+    carries a named pre-arm refusal (it still runs, records and answers status)."""
+    from airspring_rt.app.shmring import ordering_blockers
+
+    assert ordering_blockers("x86_64") == ()
+    assert ordering_blockers("AMD64") == ()
+    why = ordering_blockers("aarch64")
+    assert len(why) == 1 and "aarch64" in why[0] and "total store order" in why[0]
+    cfg = load_config(ROOT / "config" / "sim.yaml")
+    cyc = build_cycle(cfg, RealtimeStatus())
+    assert not any("platform:" in b for b in cyc.extra_blockers)  # this machine is x86

@@ -41,7 +41,7 @@ from typing import Any
 
 from airspring_rt.app.rt import RealtimeRunner, RealtimeStatus, prepare_realtime
 from airspring_rt.app.sdnotify import SdNotifier
-from airspring_rt.app.shmring import Ring
+from airspring_rt.app.shmring import Ring, ordering_blockers
 from airspring_rt.config import StandConfig
 from airspring_rt.cycle import Command, CommandKind, ControlCycle, CycleReport
 from airspring_rt.errors import AirspringError
@@ -75,7 +75,7 @@ def realtime_blockers(cfg: StandConfig, rt: RealtimeStatus) -> tuple[str, ...]:
 def build_cycle(cfg: StandConfig, rt: RealtimeStatus, io: Any = None) -> ControlCycle:
     return ControlCycle(
         cfg, io if io is not None else Unbound(), time.perf_counter_ns,
-        extra_blockers=realtime_blockers(cfg, rt),
+        extra_blockers=realtime_blockers(cfg, rt) + ordering_blockers(),
     )  # fmt: skip
 
 

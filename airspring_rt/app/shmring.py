@@ -31,8 +31,27 @@ from __future__ import annotations
 import mmap
 import os
 import pickle
+import platform
 import struct
 from typing import Any
+
+#: The machines whose memory order this ring's plain stores and loads are proven on: x86
+#: (total store order). On a weakly ordered CPU (ARM, POWER, RISC-V) a reader may see ``head``
+#: before the slot's bytes; the ring would need real atomics or fences there.
+TSO_MACHINES = frozenset({"x86_64", "amd64", "i386", "i486", "i586", "i686", "x86"})
+
+
+def ordering_blockers(machine: str | None = None) -> tuple[str, ...]:
+    """A pre-arm refusal on a machine whose memory order the ring does not hold on (the
+    daemon still runs, records and shows status there; it does not arm)."""
+    m = (platform.machine() if machine is None else machine) or "unknown"
+    if m.lower() in TSO_MACHINES:
+        return ()
+    return (
+        f"platform: this {m} machine is not x86; the loop's shared-memory rings rely on x86 "
+        "total store order (airspring_rt/app/shmring.py) and are not proven here",
+    )
+
 
 _U32 = struct.Struct("<I")
 _HEAD, _TAIL, _DROPPED = 0, 64, 128
