@@ -181,6 +181,10 @@ class ControlCycle:
     _cmd_dh_m: float = field(init=False, default=0.0)
     _io_up: bool = field(init=False, default=False)
     _landing: bool = field(init=False, default=False)  # disarmed while airborne: land it
+    # a landing in fault found the vehicle still on its stop and vented: it stays vented until
+    # the reset (a reading that jumps after it, seed 23723's forged height, must not re-open
+    # the supply)
+    _fault_landed: bool = field(init=False, default=False)
     _still_since_ns: int = field(init=False, default=-1)  # a landing's vehicle still since
     _reaction: Reaction = field(init=False, default=Reaction.VENT)
     _last_m: Measurements | None = field(init=False, default=None)
@@ -409,6 +413,7 @@ class ControlCycle:
         sup.fire(Event.RESET, guard_ok=True)
         self._clear_commands()
         self._landing = False
+        self._fault_landed = False
         events.append(SafetyEvent("reset", "fault", "none", "fault reset; disarmed"))
         return CommandResult(cmd, True, "fault reset; disarmed")
 
@@ -506,9 +511,17 @@ class ControlCycle:
                 reaction = Reaction.VENT
         if reaction is not Reaction.LAND:
             self._still_since_ns = -1
-        if reaction is Reaction.LAND and self._landed(now_ns):
+        if reaction is Reaction.LAND and state is State.FAULT and self._fault_landed:
+            reaction = Reaction.VENT  # landed once: stays so until the reset
+        elif reaction is Reaction.LAND and self._landed(now_ns):
             reaction = Reaction.VENT  # nothing (left) to damp: the bleed lands it
-            self._landing = False
+            if self._est.d.on_lower_stop:  # landed: done (until the next arm or reset)
+                self._landing = False
+                self._fault_landed = state is State.FAULT
+            # still airborne: the bleed goes on landing it, and a bounce that starts on the
+            # way down (a blow; seed 23748: two at 5 s set an 11,956 lb vehicle bouncing
+            # 2 mm after its landing had gone still, and it struck the stop at 20.1 mm/s)
+            # brings the damper back
         elif state is State.ARMED and not self._controlling_mode(self._mode):
             reaction = Reaction.HOLD if self._mode is Mode.SEALED else Reaction.VENT
         elif reaction in _CONTROLLING and not (self._ctl is not None or state is State.ARMED):

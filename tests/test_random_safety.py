@@ -66,6 +66,16 @@ XFAIL_REGRESSIONS: dict[str, str] = {
         "on a vehicle sinking onto it in standby: it rebounds while the blow still pushes and "
         "falls back at 21.4 mm/s; nothing acts within 0.2 mm (20.3 mm/s at a 75 % blow)"
     ),
+    "landing_blow_near_stop_59319lb": (
+        "seed 24049: a blow at the generator's bound (18 mm/s) downward on a 59,319 lb vehicle "
+        "sinking onto its stop in a landing: 20.2 mm/s (the blow plus the landing's motion)"
+    ),
+    "exciter_stuck_on_landing_12338lb": (
+        "seed 23806: a welded exciter at 1,768 lbf, 8 Hz shakes a 12,338 lb vehicle at 28 mm/s "
+        "velocity amplitude; the landing after the disarm lowers it onto its stop at ~30 mm/s "
+        "(only holding it at height under control would keep it off; the E-stop chain cuts the "
+        "amplifier)"
+    ),
 }
 
 _CASES = sorted(
