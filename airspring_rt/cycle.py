@@ -82,6 +82,10 @@ DAMPER_SETTLE_NS = round(_SAFETY_DEFAULTS.damper_settle_s * 1e9)  # 2 s
 #: and let the undamped bounce strike the lower stop at 42 mm/s (100,000 lb); the bleed's own
 #: descent is 2.2 mm/s.
 LAND_STILL_RATE_M_S = _SAFETY_DEFAULTS.land_still_rate_m_s  # 5 mm/s
+#: A landing that went still while airborne brings its damper back for a bounce seen this long
+#: (10 periods; a fifth of the fastest bounce period, 0.47 s at 8,000 lb). A jump of the
+#: reading starts an envelope at once too; the height check trips on it within 8 ms first.
+LAND_REENGAGE_NS = 40_000_000
 
 
 def _ctl_mode(mode: Mode) -> ctl.ControlMode:
@@ -185,6 +189,11 @@ class ControlCycle:
     # the reset (a reading that jumps after it, seed 23723's forged height, must not re-open
     # the supply)
     _fault_landed: bool = field(init=False, default=False)
+    # a landing that went still while airborne brings its damper back only for a bounce seen
+    # for LAND_REENGAGE_NS (a jump of the reading, seed 25338's cleared drift, is not one: the
+    # height check trips on it first)
+    _land_went_still: bool = field(init=False, default=False)
+    _moving_since_ns: int = field(init=False, default=-1)
     _still_since_ns: int = field(init=False, default=-1)  # a landing's vehicle still since
     _reaction: Reaction = field(init=False, default=Reaction.VENT)
     _last_m: Measurements | None = field(init=False, default=None)
@@ -316,6 +325,7 @@ class ControlCycle:
             sup.fire(Event.ARM, guard_ok=True)
             self._ctl = None  # the controller enters bumplessly on this cycle
             self._landing = False
+            self._land_went_still = False
             return CommandResult(cmd, True, f"armed in {self._mode.value}")
         if k is CommandKind.DISARM:
             self._clear_commands()
@@ -330,6 +340,7 @@ class ControlCycle:
             sup.fire(Event.DISARM)
             self._ctl = None
             self._landing = was_armed
+            self._land_went_still = False
             return CommandResult(cmd, True, "disarmed" + ("; landing" if was_armed else ""))
         if k is CommandKind.MODE:
             assert cmd.mode is not None  # check_shape
@@ -414,6 +425,7 @@ class ControlCycle:
         self._clear_commands()
         self._landing = False
         self._fault_landed = False
+        self._land_went_still = False
         events.append(SafetyEvent("reset", "fault", "none", "fault reset; disarmed"))
         return CommandResult(cmd, True, "fault reset; disarmed")
 
@@ -511,13 +523,25 @@ class ControlCycle:
                 reaction = Reaction.VENT
         if reaction is not Reaction.LAND:
             self._still_since_ns = -1
+        if self._est.d.moving:
+            if self._moving_since_ns < 0:
+                self._moving_since_ns = now_ns
+        else:
+            self._moving_since_ns = -1
         if reaction is Reaction.LAND and state is State.FAULT and self._fault_landed:
             reaction = Reaction.VENT  # landed once: stays so until the reset
         elif reaction is Reaction.LAND and self._landed(now_ns):
             reaction = Reaction.VENT  # nothing (left) to damp: the bleed lands it
+            self._land_went_still = True
             if self._est.d.on_lower_stop:  # landed: done (until the next arm or reset)
                 self._landing = False
                 self._fault_landed = state is State.FAULT
+        elif (
+            reaction is Reaction.LAND
+            and self._land_went_still
+            and not (0 <= self._moving_since_ns <= now_ns - LAND_REENGAGE_NS)
+        ):
+            reaction = Reaction.VENT  # not (yet) a bounce worth the supply
             # still airborne: the bleed goes on landing it, and a bounce that starts on the
             # way down (a blow; seed 23748: two at 5 s set an 11,956 lb vehicle bouncing
             # 2 mm after its landing had gone still, and it struck the stop at 20.1 mm/s)
