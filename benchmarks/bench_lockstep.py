@@ -26,7 +26,9 @@ optimisation, made with ``git worktree add --detach``), and compares every recor
 (except the measured execution time), every event and every command result bit for bit.
 
 Run: ``.venv/bin/python benchmarks/bench_lockstep.py`` (``--io direct|can|both``,
-``--repeat N``, ``--scenario FILE``, ``--no-command``, ``--check OTHER_TREE``).
+``--repeat N``, ``--scenario FILE``, ``--no-command``, ``--check OTHER_TREE [--quick]
+[--random N --random-first S]``: with ``--random``, also N random timelines of
+``tests/random_timelines.py``, seeds S … S + N − 1, compared the same way).
 """
 
 from __future__ import annotations
@@ -247,25 +249,35 @@ def _check_paths(quick: bool = False) -> list[tuple[Path, float | None]]:
     return out + [(s, None) for s in safety if load_scenario(s).duration_s <= 8.0]
 
 
-def dump(out: Path, paths: list[tuple[Path, float | None]]) -> None:
-    """Run every scenario through both paths; save columns, events and commands."""
+def dump(out: Path, paths: list[tuple[Path, float | None]], random_seeds: range) -> None:
+    """Run every scenario through both paths, and the random timelines of ``random_seeds``
+    (``tests.random_timelines``, full profile: faults, rogue senders, absurd commands; even
+    seeds direct, odd seeds CAN); save columns, events and commands."""
     from airspring_rt.app.lockstep import LockstepRunner
 
-    arrays: dict[str, np.ndarray] = {}
-    texts: dict[str, Any] = {}
+    runs: list[tuple[str, Any]] = []
     for path, duration_s in paths:
         for io in ("direct", "can"):
-            key = f"{path.relative_to(ROOT)}|{io}"
-            res = LockstepRunner(_load(path, io, duration_s)).run()
-            for c, v in res.columns.items():
-                if c != "exec_ns":
-                    arrays[f"{key}|{c}"] = v
-            texts[key] = {"events": res.events, "commands": res.commands, "final": res.final}
+            runs.append((f"{path.relative_to(ROOT)}|{io}", _load(path, io, duration_s)))
+    if len(random_seeds):
+        from tests.random_timelines import random_scenario
+
+        for seed in random_seeds:
+            io = "direct" if seed % 2 == 0 else "can"
+            runs.append((f"random seed {seed}|{io}", random_scenario(seed, io, "full")))
+    arrays: dict[str, np.ndarray] = {}
+    texts: dict[str, Any] = {}
+    for key, scn in runs:
+        res = LockstepRunner(scn).run()
+        for c, v in res.columns.items():
+            if c != "exec_ns":
+                arrays[f"{key}|{c}"] = v
+        texts[key] = {"events": res.events, "commands": res.commands, "final": res.final}
     np.savez(out.with_suffix(".npz"), **arrays)  # type: ignore[arg-type]
     out.with_suffix(".json").write_text(json.dumps(texts, default=str))
 
 
-def check(other: Path, quick: bool = False) -> int:
+def check(other: Path, quick: bool = False, random_seeds: range = range(0)) -> int:
     paths = _check_paths(quick)
     with tempfile.TemporaryDirectory(prefix="bench_lockstep_check_") as tmp_s:
         tmp = Path(tmp_s)
@@ -275,11 +287,13 @@ def check(other: Path, quick: bool = False) -> int:
             t0 = time.perf_counter()
             subprocess.run(
                 [sys.executable, __file__, "--dump", str(tmp / label)]
-                + (["--quick"] if quick else []),
+                + (["--quick"] if quick else [])
+                + ["--random", str(len(random_seeds)), "--random-first", str(random_seeds.start)],
                 check=True,
                 env=env,
             )
-            print(f"  ran {len(paths)} scenarios x 2 paths in {label} ({tree}): "
+            print(f"  ran {len(paths)} scenarios x 2 paths and {len(random_seeds)} random "
+                  f"timelines in {label} ({tree}): "
                   f"{time.perf_counter() - t0:.0f} s")  # fmt: skip
             results[label] = (
                 dict(np.load(tmp / f"{label}.npz")),
@@ -334,13 +348,17 @@ def main() -> int:
     )
     ap.add_argument("--check", type=Path, default=None, metavar="OTHER_TREE")
     ap.add_argument("--quick", action="store_true", help="--check: a shorter set of scenarios")
+    ap.add_argument(
+        "--random", type=int, default=0, help="--check: also this many random timelines"
+    )
+    ap.add_argument("--random-first", type=int, default=0, help="--check: their first seed")
     ap.add_argument("--dump", type=Path, default=None, help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.dump is not None:
-        dump(a.dump, _check_paths(a.quick))
+        dump(a.dump, _check_paths(a.quick), range(a.random_first, a.random_first + a.random))
         return 0
     if a.check is not None:
-        return check(a.check, a.quick)
+        return check(a.check, a.quick, range(a.random_first, a.random_first + a.random))
     ios = ("direct", "can") if a.io == "both" else (a.io,)
     name = a.scenario.name
     print(f"lockstep, {name}, no recording (best of {a.repeat}; load {os.getloadavg()[0]:.1f})")
