@@ -76,6 +76,11 @@ XFAIL_REGRESSIONS: dict[str, str] = {
         "(only holding it at height under control would keep it off; the E-stop chain cuts the "
         "amplifier)"
     ),
+    "armed_bouncing_on_stop_45685lb": (
+        "seed 26022: armed 74 ms before a contact the vehicle, bouncing on its lower stop after "
+        "a blow while disarmed, was already making: 22.0 mm/s armed, 22.8 mm/s in the same run "
+        "without the arm; the valve's lag lets no output add force within 74 ms"
+    ),
 }
 
 #: Reduced scenarios that a controller could pass but ours does not yet: a weakness of the loop,
