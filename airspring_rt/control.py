@@ -34,7 +34,19 @@ What the analog system did by hardware, done digitally (see the tests for each):
   damper the safety reactions and the landing engage (beyond the paper).
 * Bumpless type 0 ↔ type 1: the integrator (to type 1) or the bias and filter states (to
   type 0) are set so that the flow command is continuous.
-* Set-point slew limit (off for step tests).
+* Set-point slew limit (off for step tests). A slewed set-point moves as a ramp whose speed
+  rises to the slew and brakes to the target at slew/T_n (T_n = 2π/ω_n at the reference
+  weight): a constant acceleration that lasts one bounce period leaves the spring mode at
+  rest at both ends of the ramp (its forcing spectrum has a zero at ω_n), so a ramp, whose
+  own air is fed forward (next item), does not ring the vehicle when it starts and stops.
+* Ramp feed-forward (beyond the paper): at constant pressure the height moves at
+  ḣ = R T ṁ_net / (p A_W) (eqs. (4), (5): the volume grows with the mass, p V = m R T,
+  V = V_H + A_W Δh), so a set-point ramping at ṡ needs the net inflow ṁ = ṡ p A_W / (R T) on
+  top of the bleed. It is added from the *programme* (the set-point's motion, the slow
+  filtered pressure), not from measurements, so the loop gain, stiffness and damping at
+  ω_n are those of the paper's loop; the loop only corrects what the programme did not
+  foresee. Without it the loop holds the vehicle back until its error supplies that flow
+  (type 0 lags the ramp; type 1 winds its integrator up and then overshoots).
 * Weight-rate feed-forward (beyond the paper): while the weight changes at a known rate
   Ẇ (scenario ``weight_ramp`` or an operator command), the spring must lose air at
   ṁ = V Ẇ/(A_H γ R T) (eq. 4 at constant volume; the same balance as A1) and the bleed flow
@@ -63,6 +75,10 @@ LIFT_FLOAT = 2  # no faster than would raise a floating vehicle at lift_rise_spe
 #: vehicle floats (0.01 in: 50 times the Langley pot's 2 mV rms noise at 10 V/in, a fifth of
 #: the 0.05 in on-stop band); the fill then gives way to the float phase at once.
 LIFT_MOTION_M = 0.01 * 0.0254
+
+#: An announced drain is not fed forward while the set-point is within this of the on-stop
+#: band's top (0.15 in above the stop): see :func:`step`.
+STOP_CLEARANCE_M = 0.1 * 0.0254
 
 _MAX_CACHED_PERIODS = 64
 
@@ -136,6 +152,9 @@ class ControllerParams:
     start_slew_v_s: float
     integrator_limit_v: float
     on_stop_below_v: float  # measured height below this: the vehicle rests on the lower stop
+    stop_clear_v: float  # set-point clear of the lower stop: a drain is fed forward above
+    lift_rise_v_s: float  # lift_rise_speed in volts per second
+    ramp_accel_per_s: float  # a ramp reaches its slew in one bounce period: 1/T_n
     # lift-off (see step()): geometry and gas of eqs. (2), (4), (5)
     lift_rise_speed_m_s: float
     lift_fill_fraction: float
@@ -207,7 +226,11 @@ class ControllerParams:
             integrator_limit_v=c.integrator_limit_v,
             on_stop_below_v=cfg.sensors.potentiometer.voltage_at_design_height_v
             - gf * (cfg.limits.stop_travel_m - 0.05 * 0.0254),
+            stop_clear_v=cfg.sensors.potentiometer.voltage_at_design_height_v
+            - gf * (cfg.limits.stop_travel_m - 0.05 * 0.0254 - STOP_CLEARANCE_M),
             lift_rise_speed_m_s=c.lift_rise_speed_m_s,
+            lift_rise_v_s=c.lift_rise_speed_m_s * gf,
+            ramp_accel_per_s=ref.omega_n_rad_s / (2.0 * math.pi),
             lift_fill_fraction=c.lift_fill_fraction,
             lift_fill_tau_s=1.0,
             lift_motion_v=max(gf * LIFT_MOTION_M, 10.0 * cfg.sensors.potentiometer.noise_rms_v),
@@ -246,6 +269,7 @@ class ControllerState:
     lift_phase: int = LIFT_NONE  # LIFT_FILL / LIFT_FLOAT while lifting off the lower stop
     lift_weight_n: float = 0.0  # the weight the lift fills for (known, or the lightest)
     lift_rest_v: float = math.inf  # the resting height reading while lifting (the stop)
+    setpoint_rate_v_s: float = 0.0  # the ramp's speed (V/s): accelerates and brakes (step())
 
     @property
     def lifting(self) -> bool:
@@ -475,6 +499,34 @@ def step(
     (:func:`enter`): set-point at the measured height, bias at the bleed flow of the pressure
     that now carries the vehicle, ramp to the target.
 
+    The hand-over is at ``on_stop_below`` (0.05 in above the stop: 1.3 mm), where a light
+    vehicle's bounce easily reaches the stop: its centre is where its air mass puts it, and a
+    disturbance (a blow of 18 mm/s at 8,704 lb: 27.5 mm/s, 2.2 mm of bounce at ω_n ≈ 12.6
+    rad/s) brings it back onto the stop at u = ω √(a² − d²) unless the centre has risen by
+    d ≳ 1.5 mm by the time it comes down (a quarter to half a period). The float flow of the
+    lift (bleed + the air that raises a floating vehicle at ``lift_rise_speed``, eqs. (4),
+    (5)) is what raises that centre. So the loop keeps it, as a feed-forward, not as a
+    feedback term: the set-point leaves the stop band ramping at ``lift_rise_speed`` (at
+    least; it starts at that speed, the vehicle's), and the ramp's own air ṡ p A_W / (R T)
+    (see the module docstring) is then exactly the float flow's rise term, so the flow
+    command is continuous across the hand-over (bias = the bleed at the pressure, plus the
+    ramp's air = the lift's float flow) and the centre keeps rising at the lift speed
+    whatever the loop's error does. The loop's own output adds to it with the paper's gain
+    and lags, so its stability margins are the loop's own: nothing here depends on the
+    measured height except through the unchanged loop (a floor of the float flow near the
+    stop, tried first, is a second, high-gain feedback path without phase margin: it
+    relay-oscillated the type 1 lifts into travel_limit). The ramp brakes into the target
+    over one bounce period, so the lift ends with less overshoot than the old 0.1 in/s ramp.
+
+    An announced drain is not fed forward while the set-point is below ``stop_clear``
+    (0.1 in above the on-stop band): its feed-forward takes air out as fast as the bleed at
+    8,000 lb (285 lb/s), which at the hand-over shut the valve and set a vehicle floating
+    1.3 mm above its stop back onto it (random seed 24757, where the announcement was false).
+    Withholding it there is safe either way: a real drain makes the vehicle lighter, so
+    without its feed-forward it rises (away from the stop; the loop takes it back), and the
+    feed-forward starts once the set-point is clear. Nor is its pressure offset integrated
+    meanwhile: the loop has taken up what the drain did by then.
+
     ``meas.damping``: the bounce damper's flow (:func:`damper_flow_kg_s`) is added.
     """
     if s.lifting:
@@ -493,16 +545,32 @@ def step(
         # off the stop: hand over to the loop, bumplessly, from the measured height (the
         # vehicle rises at most lift_rise_speed; nothing to average over yet)
         s = enter(p, s.mode, replace(meas, center_v=math.nan), s.target_v)
+        # the set-point leaves the stop band at the lift's speed with the float flow's rise
+        # term as the ramp's feed-forward (see the docstring)
+        s = replace(s, slew_v_s=max(s.slew_v_s, p.lift_rise_v_s), setpoint_rate_v_s=p.lift_rise_v_s)
     # the active set-point moves toward the target
     sp = s.setpoint_v
     v = meas.height_v
+    ramp_v = 0.0  # the set-point's move this period while it ramps (not a jump)
+    rate = 0.0
     if sp != s.target_v:
         if s.slew_v_s <= 0.0:
             sp = s.target_v
         else:
+            # the ramp's speed: toward v_des (the slew, or slower: what can still stop at
+            # the target at the acceleration, v² = 2 a d) at a = slew / T_n
             d = s.target_v - sp
-            lim = s.slew_v_s * dt_s
-            sp = s.target_v if abs(d) <= lim else sp + math.copysign(lim, d)
+            acc = s.slew_v_s * p.ramp_accel_per_s
+            dv = acc * dt_s
+            v_des = math.copysign(min(s.slew_v_s, math.sqrt(2.0 * acc * abs(d))), d)
+            r0 = s.setpoint_rate_v_s
+            rate = v_des if abs(v_des - r0) <= dv else r0 + math.copysign(dv, v_des - r0)
+            mv = rate * dt_s
+            if (mv > 0.0) == (d > 0.0) and abs(d) <= abs(mv) + 0.5 * dv * dt_s:  # arrived
+                sp, rate = s.target_v, 0.0
+            else:
+                sp += mv
+            ramp_v = sp - s.setpoint_v
     e1 = sp - v
     e0_cmd = p.G_i * (e1 + s.integral_vs / p.tau_i_s) if s.mode == "type1" else sp
     u = e0_cmd - v
@@ -513,19 +581,27 @@ def step(
     sched_p = s.schedule_pressure_pa + a * (meas.spring_pressure_gauge_pa - s.schedule_pressure_pa)
     scale = _gain_scale(p, sched_p)
     k = p.flow_gain_kg_s_per_v * scale
-    # feed-forward from the known weight rate
+    # feed-forward from the known weight rate (a drain: only with the set-point clear of the
+    # lower stop, see the docstring) and from the set-point's ramp
     ff = 0.0
     ff_offset = s.ff_pressure_offset_pa
     if p.feedforward:
-        ff_offset += meas.weight_rate_n_s * dt_s / p.area_m2
+        wr = meas.weight_rate_n_s
+        if wr < 0.0 and sp < p.stop_clear_v:
+            wr = 0.0  # a drain near the lower stop: the loop alone (see the docstring)
+        ff_offset += wr * dt_s / p.area_m2
         # eq. (4) is adiabatic: as the spring empties the remaining air expands and cools,
         # T/T_0 = (p/p_0)^((γ-1)/γ), and each pascal of pressure drop then needs more mass
         # out (Ṁ = V ṗ / (γ R T)). The temperature estimate uses the slow filtered pressure.
-        if meas.weight_rate_n_s != 0.0:
+        if wr != 0.0:
             p_abs = sched_p + p.atmospheric_pressure_abs_pa
             t_ratio = (p_abs / s.entry_pressure_abs_pa) ** p.isentropic_exponent
-            ff = p.ff_mass_per_weight_kg_per_n * meas.weight_rate_n_s / t_ratio
+            ff = p.ff_mass_per_weight_kg_per_n * wr / t_ratio
         ff += p.bleed_coefficient_kg_s_per_pa * ff_offset
+    if ramp_v != 0.0:
+        # the ramp's own air: ṁ = ḣ p A_W / (R T) (eqs. 4, 5 at constant p)
+        p_abs = sched_p + p.atmospheric_pressure_abs_pa
+        ff += ramp_v / (p.gain_v_per_m * dt_s) * p_abs * p.volume_slope_m2 / _gas_rt(p, meas)
     # the output uses the filter state reached so far (its input u is held over this period)
     w = s.bias_kg_s + k * s.lag2 + ff + damper_flow_kg_s(p, meas)
     w_cmd = 0.0 if w < 0.0 else w
@@ -545,10 +621,11 @@ def step(
         ):
             integral = _clamp_integral(p, integral + e1 * dt_s)
     # (positional, in field order: mode, setpoint, target, slew, lag1, lag2, integral, bias,
-    # schedule pressure, feed-forward offset, entry pressure, lift phase, lift weight)
+    # schedule pressure, feed-forward offset, entry pressure, lift phase, lift weight, lift
+    # rest, set-point rate)
     new = ControllerState(
         s.mode, sp, s.target_v, s.slew_v_s, lag1, lag2, integral, s.bias_kg_s, sched_p,
-        ff_offset, s.entry_pressure_abs_pa, LIFT_NONE, s.lift_weight_n,
+        ff_offset, s.entry_pressure_abs_pa, LIFT_NONE, s.lift_weight_n, math.inf, rate,
     )  # fmt: skip
     # (flow command, unclamped, error u, e1, E0, gain scale, feed-forward, saturated)
     out = ControlOutput(w_cmd, w, u, e1, e0_cmd, scale, ff, saturated)

@@ -193,3 +193,62 @@ def test_the_lift_fill_ends_when_the_vehicle_floats_early() -> None:
         phases.append(s.lift_phase)
     assert ctl.LIFT_FLOAT in phases, phases  # (then the hand-over, off the stop band)
     assert phases[:4] == [ctl.LIFT_FILL] * 4, phases  # not before 0.01 in
+
+
+def test_the_hand_over_keeps_the_lift_float_flow_as_the_ramp_feed_forward() -> None:
+    """Seed 25216 (liftoff_blow_up_fall_back_8704lb): at the hand-over off the stop band the
+    flow command stays the lift's float flow (bleed + what raises the floating vehicle at
+    lift_rise_speed): the bias carries the bleed and the set-point ramp, leaving at
+    lift_rise_speed, carries the rise as its feed-forward ṡ p A_W / (R T) (eqs. 4, 5)."""
+    ctl, p, s, meas = _lift_state(8000)
+    pg = 8000 * LB_N / p.area_at_lower_stop_m2  # floating: the pressure that carries it
+    v_in = p.on_stop_below_v - 0.002 * p.gain_v_per_m * IN_M
+    m = dataclasses.replace(meas, height_v=v_in, spring_pressure_gauge_pa=pg)
+    s = dataclasses.replace(s, lift_phase=ctl.LIFT_FLOAT)
+    s, lift = ctl.step(p, s, m, p.period_s)
+    assert s.lifting
+    m = dataclasses.replace(m, height_v=p.on_stop_below_v + 1e-4)
+    s, out = ctl.step(p, s, m, p.period_s)
+    assert not s.lifting
+    assert out.flow_command_kg_s == pytest.approx(lift.flow_command_kg_s, rel=0.01)
+    assert out.feedforward_kg_s > 0.5 * lift.flow_command_kg_s  # the rise term, not the loop
+    assert s.setpoint_rate_v_s == pytest.approx(p.lift_rise_v_s)
+
+
+def test_a_set_point_ramp_accelerates_and_brakes_over_a_bounce_period() -> None:
+    """The ramp's speed changes at no more than slew/T_n and it stops at the target without
+    passing it, so its feed-forward does not ring the spring mode at either end."""
+    ctl, p, s, meas = _lift_state(41_500)
+    v0 = p.voltage_at_design_height_v - 0.3 * p.gain_v_per_m * IN_M
+    m = dataclasses.replace(meas, height_v=v0)
+    s = ctl.enter(p, "type1", m, p.voltage_at_design_height_v)
+    assert not s.lifting and s.setpoint_rate_v_s == 0.0
+    dt = p.period_s
+    acc = p.start_slew_v_s * p.ramp_accel_per_s
+    sps, ffs = [s.setpoint_v], []
+    for _ in range(int(10.0 / dt)):
+        s, out = ctl.step(p, s, dataclasses.replace(m, height_v=s.setpoint_v), dt)
+        sps.append(s.setpoint_v)
+        ffs.append(out.feedforward_kg_s)
+    rate = np.diff(sps) / dt
+    assert sps[-1] == p.voltage_at_design_height_v and max(sps) <= sps[-1]
+    assert rate.max() == pytest.approx(p.start_slew_v_s)
+    # (the discrete braking arrives with a residual speed: under 10 % of the slew)
+    moving = np.flatnonzero(rate)
+    assert np.abs(np.diff(rate[: moving[-1]])).max() <= acc * dt * 1.01 + 1e-9
+    assert rate[moving[-1] - 1] <= 0.1 * p.start_slew_v_s
+    assert ffs[-1] == 0.0 and max(ffs) > 0.0
+
+
+def test_an_announced_drain_is_not_fed_forward_near_the_lower_stop() -> None:
+    """Seed 24757 (liftoff_false_drain_leak_8000lb): with the set-point within 0.1 in of the
+    on-stop band a drain's feed-forward is withheld (a real drain then lifts the vehicle, away
+    from the stop); clear of it, it is applied."""
+    ctl, p, _, meas = _lift_state(8000)
+    for v, withheld in ((p.on_stop_below_v + 0.05 * p.gain_v_per_m * IN_M, True),
+                        (p.stop_clear_v + 0.05 * p.gain_v_per_m * IN_M, False)):  # fmt: skip
+        m = dataclasses.replace(meas, height_v=v)
+        s0 = ctl.enter(p, "type1", m, v)
+        _, still = ctl.step(p, s0, m, p.period_s)
+        _, drain = ctl.step(p, s0, dataclasses.replace(m, weight_rate_n_s=-285 * LB_N), p.period_s)
+        assert (drain.feedforward_kg_s == still.feedforward_kg_s) is withheld, v

@@ -86,22 +86,10 @@ XFAIL_REGRESSIONS: dict[str, str] = {
 #: Reduced scenarios that a controller could pass but ours does not yet: a weakness of the loop,
 #: found by the random benchmark and kept (strict, like the above) until it is fixed; each with
 #: what was tried. Not physics: do not move one into XFAIL_REGRESSIONS without a measurement.
-WEAKNESS_REGRESSIONS: dict[str, str] = {
-    "liftoff_blow_up_fall_back_8704lb": (
-        "seed 25216: a blow up (the generator's bound, 17.9 mm/s) on an 8,704 lb vehicle "
-        "lifting off 1 mm above its lower stop; the loop took over at 0.45 in below H, closed "
-        "the valve against the rise (6 % to 0.6 %) and let it fall back from 0.365 in below H "
-        "onto the stop at 22.3 mm/s while armed. A floor of the lift's float flow within "
-        "0.1 in of the stop passes it with no contact, but destabilises the lift (travel_limit "
-        "in the 8,000 lb type 1 lift; ramped, in 41,500 and 100,000 lb type 1)"
-    ),
-    "liftoff_false_drain_leak_8000lb": (
-        "seed 24757: a false announced drain (285 lb/s) while 8,000 lb lifts off: at the "
-        "hand-over the feed-forward shut the valve and the vehicle fell back (7.9 mm/s), then a "
-        "sudden 2.7 K_N leak: 23.2 mm/s while armed. The same float-flow floor passes it "
-        "(no contact; ramped: 13.0 / 14.5 mm/s) with the same cost to the lift"
-    ),
-}
+WEAKNESS_REGRESSIONS: dict[str, str] = {}
+# (liftoff_blow_up_fall_back_8704lb and liftoff_false_drain_leak_8000lb were kept here until
+# the lift hand-over kept the float flow as the set-point ramp's feed-forward and withheld an
+# announced drain's feed-forward near the lower stop: control.step's docstring)
 
 _CASES = sorted(
     {(s, "direct", "ci") for s in DIRECT_SEEDS}

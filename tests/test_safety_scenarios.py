@@ -312,7 +312,9 @@ def test_weight_rate_is_bounded_and_cleared() -> None:
     assert rate[r.window(3.01, 12.0)].max() == 0.0 == rate[r.window(3.01, 12.0)].min()
     # "a re-arm opens nothing": after the re-arm at 6 s the valve does what it does in the same
     # run with no weight-rate command at all (issue 10 case 2: it opened fully again). Measured:
-    # peak 0.1167 against 0.1166, at most 0.011 apart (the vehicle was 0.02 in lower at 6 s)
+    # peak 0.1609 against 0.1609, at most 0.023 apart: the vehicle was 0.02 in lower at 6 s, so
+    # its start ramp (and the ramp's feed-forward, control.step) ends 0.2 s later (before the
+    # ramp feed-forward: peak 0.1167 against 0.1166, at most 0.011 apart)
     scn = r.scenario
     clean = run_scenario(
         dataclasses.replace(scn, timeline=tuple(a for a in scn.timeline if a.do != "weight_rate"))
@@ -322,7 +324,7 @@ def test_weight_rate_is_bounded_and_cleared() -> None:
     v0 = v0[clean.window(6.0, 12.0)]
     assert v.size == v0.size
     assert v.max() <= v0.max() + 0.005, (v.max(), v0.max())
-    assert np.abs(v - v0).max() <= 0.02, np.abs(v - v0).max()
+    assert np.abs(v - v0).max() <= 0.03, np.abs(v - v0).max()
 
 
 def test_setpoints_are_refused_in_fault_and_bounded_alike() -> None:
