@@ -142,8 +142,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"final states: {dict(finals)}")
     print(f"max spring pressure: {max(o.max_pressure_psig for o in outcomes):.1f} psig")
     print(f"stop contacts: {sum(o.contacts for o in outcomes)}; > 20 mm/s in fault or "
-          f"disarmed (allowed): {sum(o.fast_contacts for o in outcomes)}, of them landing or "
-          f"armed under a weight change beyond the rating (not judged): "
+          f"disarmed (allowed): {sum(o.fast_contacts for o in outcomes)}, of them landing "
+          f"under a weight change beyond the rating (not judged): "
           f"{sum(o.beyond_rating for o in outcomes)}")  # fmt: skip
     print("trips (runs): " + ", ".join(f"{k} {v}" for k, v in trips.most_common()))
     print(f"violations: {len(bad)} run(s)")

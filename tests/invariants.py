@@ -23,12 +23,8 @@ Used by the safety scenarios (tests/test_safety_scenarios.py) and the random-seq
    and the stiff stop returns part of it for a second touch-down: on 8,000 lb, the softest
    spring, 25.6 mm/s at 1,500 lb/s (``tests/test_invariants.py``), 18.6 mm/s at the rating
    (the worst of 25 onsets, 7–13 s; ``tests/scenarios/safety/landing_fill_at_rating_8k.yaml``,
-   judged). Armed, likewise: the loop follows weight changes up to the rating, and a fill
-   beyond it pushes a vehicle on or near its stop into it before any loop can respond
-   (random seed 26806: 8,000 lb on its stop, an unannounced fill at 1,235 lb/s and an arm
-   148 ms after its onset, 20.3 mm/s; the same at the rating, 1,005 lb/s, 17.6 mm/s, judged:
-   ``tests/scenarios/safety/regressions/armed_fill_{beyond,at}_rating_8000lb.yaml``). Such
-   contacts are kept in :attr:`Invariants.beyond_rating_contacts`;
+   judged). Such contacts are kept in
+   :attr:`Invariants.beyond_rating_contacts`; armed contacts are always judged;
 3. the spring pressure never above the relief set-point (the configured maximum the software
    must keep below; the relief valves are the hardware behind it);
 4. after a trip the outputs are that trip's reaction until a reset: in fault the action in
@@ -100,8 +96,7 @@ class Invariants:
     _fast_at_s: float = -math.inf  # the vehicle last moved faster than LAND_MOVING_M_S
     isolation_land_s: float = 0.0  # the longest a landing kept the isolation valve open
     _land_iso_since_s: float | None = None
-    #: landing and armed contacts not judged (2.): t, speed, the true weight rate (N/s) beyond
-    #: the rating
+    #: landing contacts not judged (2.): t, speed, the true weight rate (N/s) beyond the rating
     beyond_rating_contacts: list[tuple[float, float, float]] = field(default_factory=list)
     _weight_prev: tuple[float, float] | None = None  # t, the plant's true weight (N)
     _beyond_rating_at_s: float = -math.inf  # the true weight last changed beyond the rating
@@ -176,7 +171,7 @@ class Invariants:
             armed = r.state is State.ARMED or self._was_state is State.ARMED
             self.contacts.append((t, v, armed))
             beyond = t - self._beyond_rating_at_s <= BEYOND_RATING_HOLD_S + 1e-9
-            if (self._landing or armed) and beyond:
+            if self._landing and not armed and beyond:
                 self.beyond_rating_contacts.append((t, v, self._beyond_rating_rate_n_s))
             elif (armed or self._landing) and v > self.contact_speed_max_m_s:
                 why = "while armed" if armed else "landing after a disarm"

@@ -304,7 +304,7 @@ class Outcome:
     armed_s: float  # simulated time armed (the contact invariant's exposure)
     contacts: int  # stop contacts (touch-downs) in any state
     fast_contacts: int  # stop contacts above 20 mm/s in any state (armed ones are violations)
-    beyond_rating: int  # landing/armed contacts > 20 mm/s under a fill beyond the rating (not judged)
+    beyond_rating: int  # landing contacts above 20 mm/s under a fill beyond the rating (not judged)
     actions: int
     refused: int  # commands the controller refused
 

@@ -22,8 +22,7 @@ from airspring_rt.cycle import CycleReport, State
 from airspring_rt.io import Outputs
 from airspring_rt.safety.actions import HOLD_OUTPUTS
 from sim_plant.stand import SimulatedStand
-from tests.conftest import ROOT
-from tests.invariants import CONTACT_SPEED_MAX_M_S, Invariants
+from tests.invariants import Invariants
 from tests.random_timelines import LB_N, base_config
 
 OPEN = Outputs(
@@ -238,24 +237,3 @@ def test_a_landing_pushed_down_by_a_fill_beyond_the_rating_is_recorded_not_judge
     assert max(speeds) > inv.contact_speed_max_m_s, speeds
     assert all(w == pytest.approx(1500 * LB_N, rel=1e-3) for _, _, w in inv.beyond_rating_contacts)
     assert {t for t, _, _ in inv.beyond_rating_contacts} <= {t for t, _, _ in inv.contacts}
-
-
-def test_an_armed_contact_under_a_fill_beyond_the_rating_is_recorded_not_judged() -> None:
-    """Random seed 26806: an unannounced fill at 1,235 lb/s (beyond the rating, 1,005 lb/s)
-    pushes a vented 8,000 lb vehicle into its stop and the operator arms 148 ms after its
-    onset: it bounces on the stop at 20.3 mm/s while armed, before any fill can carry it. Not
-    judged, but recorded; the same timeline at the rating is judged (no contact recorded as
-    beyond it) and keeps 17.6 mm/s."""
-    from airspring_rt.app.scenario import load_scenario
-    from tests.random_timelines import run_scenario_checked
-
-    base = ROOT / "tests" / "scenarios" / "safety" / "regressions"
-    _, beyond = run_scenario_checked(load_scenario(base / "armed_fill_beyond_rating_8000lb.yaml"))
-    assert beyond.violations == []
-    fast = [(t, v) for t, v, _ in beyond.beyond_rating_contacts if v > CONTACT_SPEED_MAX_M_S]
-    assert fast, beyond.beyond_rating_contacts
-    armed_at = {t for t, _, armed in beyond.contacts if armed}
-    assert {t for t, _ in fast} <= armed_at
-    _, at = run_scenario_checked(load_scenario(base / "armed_fill_at_rating_8000lb.yaml"))
-    assert at.violations == [] and at.beyond_rating_contacts == []
-    assert max(v for t, v, armed in at.contacts if armed) < CONTACT_SPEED_MAX_M_S

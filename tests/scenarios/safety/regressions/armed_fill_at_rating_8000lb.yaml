@@ -1,4 +1,4 @@
-description: "The neighbour of armed_fill_beyond_rating_8000lb.yaml (seed 26806) at the stand's rating: the same timeline with the unannounced fill at 1,005 lb/s (1.5 x 670 lb/s) instead of 1,235: judged as every armed contact is, and the worst contact is 17.6 mm/s"
+description: "The neighbour of armed_fill_beyond_rating_8000lb.yaml (seed 26806) at the stand's rating: the same timeline with the unannounced fill at 1,005 lb/s (1.5 x 670 lb/s) instead of 1,235: worst armed contact 16.9 mm/s (17.6 before the lift hand-over's ramp feed-forward)"
 config: ../../../../config/sim.yaml
 io: direct
 plant: {weight: "8000 lb", start: at_height}
