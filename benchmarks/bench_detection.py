@@ -4,7 +4,9 @@
 Detection: each case injects one fault (or one rogue sender, or one unannounced weight change)
 into a lockstep run and measures the time from the stimulus to the first trip of the rows that
 may name it, through ``io: direct`` and ``io: can`` (the rogue-sender cases exist on the bus
-only). The row's bound is the table's (``Interlock.bound_ns``).
+only). The row's bound is the table's (``Interlock.bound_ns``: from the row's *condition* to
+the trip); the figure that matters for a fault is how far the vehicle truly moved from the
+stimulus to the trip (the plant's height), printed beside it.
 
 False alarms: the normal scenarios of ``tests/test_normal_runs.py`` (steps, both drains, the
 bounce, the exciter sweep, figure 10, the lift-off) through both paths, over ``--seeds`` noise
@@ -28,6 +30,8 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
 
 from airspring_rt.app.lockstep import RunResult, run_scenario
 from airspring_rt.app.scenario import load_scenario
@@ -182,6 +186,19 @@ def run_case(c: Case, io: str, tmp: Path) -> RunResult:
     return run_scenario(load_scenario(path))
 
 
+def moved_m(r: RunResult, from_s: float, to_s: float | None) -> float:
+    """How far the vehicle truly moved from where it was at ``from_s`` (the stimulus), the
+    largest excursion of the plant's height up to ``to_s`` (the trip; None: the run's end)."""
+    t = r.columns["t_s"]
+    h = r.columns["true_height_m"]
+    i0 = int(np.searchsorted(t, from_s - 1e-9))
+    i1 = t.size if to_s is None else int(np.searchsorted(t, to_s + 1e-9))
+    if i0 >= t.size:
+        return 0.0
+    seg = h[i0 : max(i1, i0 + 1)]
+    return float(np.max(np.abs(seg - h[i0])))
+
+
 def first_trip(r: RunResult, names: tuple[str, ...], after_s: float) -> tuple[float, str] | None:
     for e in r.events:
         if e["kind"] == "trip" and e["name"] in names and float(e["t_s"]) >= after_s - 1e-9:
@@ -239,20 +256,24 @@ def main(argv: list[str] | None = None) -> int:
     bounds = {il.name: il.bound_ns for il in build_table(SafetyParams.from_config(cfg))}
 
     # -- detection -----------------------------------------------------------------------
-    detected: list[tuple[Case, dict[str, tuple[float, str] | None]]] = []
+    detected: list[tuple[Case, dict[str, tuple[float, str] | None], float]] = []
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         for c in CASES:
             res: dict[str, tuple[float, str] | None] = {}
+            moved = 0.0  # the larger over the paths
             for io in paths:
                 if io == "direct" and c.can_only:
                     continue
                 r = run_case(c, io, tmp)
                 res[io] = first_trip(r, c.names, c.stimulus_s)
+                hit = res[io]
+                until = None if hit is None else c.stimulus_s + hit[0]
+                moved = max(moved, moved_m(r, c.stimulus_s, until))
                 others = sorted({e["name"] for e in r.events if e["kind"] == "trip"})
                 print(f"{c.row:18s} {io:6s} {_ms(res[io], c.row):>24s}  {c.fault}"
                       f"  [trips: {', '.join(others)}]", flush=True)  # fmt: skip
-            detected.append((c, res))
+            detected.append((c, res, moved))
 
     # -- false alarms over the normal scenarios ------------------------------------------
     nm = _normal_module()
@@ -277,7 +298,7 @@ def main(argv: list[str] | None = None) -> int:
     hours = exposure_s / 3600.0
 
     rows: list[tuple[str, ...]] = []
-    for c, res in detected:
+    for c, res, moved in detected:
         k = counts.get(c.row, 0)
         direct = "bus only" if c.can_only else _ms(res.get("direct"), c.row)
         rows.append((
@@ -285,12 +306,15 @@ def main(argv: list[str] | None = None) -> int:
             if "can" in res else "—",
             f"{bounds[c.row] / 1e6:.0f} ms" if bounds[c.row] < 10_000_000_000
             else f"{bounds[c.row] / 1e9:.0f} s",
-            f"{k} in {hours:.2f} h", f"≤ {poisson_upper(k, hours):.1f} /h",
+            f"{moved / 0.0254:.3f} in", f"{k} in {hours:.2f} h",
+            f"≤ {poisson_upper(k, hours):.1f} /h",
         ))  # fmt: skip
     stamp = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
     footer = (
         f"Measured {stamp} by `benchmarks/bench_detection.py --seeds {seeds}`: detection "
-        f"timed from the stimulus to the trip event; false alarms over {runs} normal runs "
+        f"timed from the stimulus to the trip event; the vehicle's true excursion from where "
+        f"it was at the stimulus until the trip (the larger of the two paths); false alarms "
+        f"over {runs} normal runs "
         f"({len(normal)} scenarios × {len(paths)} I/O paths × {seeds} noise seeds, "
         f"{hours:.2f} simulated hours; every trip and warning counts); "
         f"{loud_total} loud events in all. The rate is the 95 % Poisson upper limit "

@@ -56,8 +56,9 @@ def test_the_measured_detection_table_has_the_benchmarks_format_and_covers_every
         direct, can = r[3], r[4]
         assert direct == "bus only" if c.can_only else time_cell.match(direct), r
         assert time_cell.match(can), r
-        assert re.match(r"^\d+ in \d+\.\d\d h$", r[6]), r
-        assert re.match(r"^≤ \d+\.\d /h$", r[7]), r
+        assert re.match(r"^\d+\.\d{3} in$", r[6]), r
+        assert re.match(r"^\d+ in \d+\.\d\d h$", r[7]), r
+        assert re.match(r"^≤ \d+\.\d /h$", r[8]), r
     assert "benchmarks/bench_detection.py" in rest and "simulated hours" in rest
 
 

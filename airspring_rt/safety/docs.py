@@ -208,7 +208,8 @@ DETECTION_BEGIN = "<!-- BEGIN MEASURED: detection (benchmarks/bench_detection.py
 DETECTION_END = "<!-- END MEASURED: detection -->"
 DETECTION_COLUMNS: tuple[str, ...] = (
     "interlock", "injected fault (case)", "from", "trip, direct", "trip, can", "bound",
-    "false trips / normal time", "false-alarm rate (95 % upper)",
+    "vehicle moved before the trip", "false trips / normal time",
+    "false-alarm rate (95 % upper)",
 )  # fmt: skip
 
 #: The rows that detect a lying or failing part (the measured table must cover each).
