@@ -114,6 +114,7 @@ than the closure form measured in the same run), and one control period of
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Literal
@@ -1079,7 +1080,31 @@ def step_chunks(
     chunk boundary, as a new call would): one RK4 with the right-hand side of
     :func:`make_derivatives` inlined, its constants hoisted, and the valve actuator and the
     weight ramp skipped while they cannot change. The contact-edge splitting and the opt-in
-    heat transfer go through :func:`_step_reference`'s code."""
+    heat transfer go through :func:`_step_reference`'s code.
+
+    With the C fast path built (:data:`FAST_PATH`) the call runs in ``sim_plant/_fastplant.c``,
+    a transcription of :func:`_step_chunks_py` (the same double operations in the same order:
+    the same bits; ``tests/test_fastplant.py``); anything it does not follow (heat transfer,
+    an exception the Python code would raise, a field that is not a float) runs here."""
+    if _c_step_chunks is not None:
+        out = _c_step_chunks(state, inputs, chunk_s, n_chunks, params, forces, heights, pressures)
+        if out is not None:
+            return out
+    return _step_chunks_py(state, inputs, chunk_s, n_chunks, params, forces, heights, pressures)
+
+
+def _step_chunks_py(
+    state: PlantState,
+    inputs: PlantInputs,
+    chunk_s: float,
+    n_chunks: int,
+    params: PlantParams,
+    forces: Sequence[float] | None = None,
+    heights: list[float] | None = None,
+    pressures: list[float] | None = None,
+) -> PlantState:
+    """:func:`step_chunks` in pure Python: the reference of the C fast path and its fallback."""
+
     if chunk_s <= 0.0 or n_chunks < 1:
         if chunk_s < 0.0:
             raise ValueError(f"dt_s must not be negative, got {chunk_s}")
@@ -1415,7 +1440,26 @@ def adc_boxcar(
     held): the ADC node's boxcar over a control period. ``normals[start + 3 i : start + 3 i +
     3]`` are sample i's standard normal draws in :func:`measure`'s order (pot, spring, supply),
     so that with the draws :func:`measure` would take from the same generator the result is
-    bit-for-bit the mean of those :func:`measure` calls; ``None``: noiseless."""
+    bit-for-bit the mean of those :func:`measure` calls; ``None``: noiseless.
+
+    With :data:`FAST_PATH` it runs in C (round-half-even as Python's round(), the same sums in
+    the same order), falling back to :func:`_adc_boxcar_py` wherever that would raise."""
+    if _c_adc_boxcar is not None:
+        out = _c_adc_boxcar(params, heights, pressures_abs, supply_gauge_pa, normals, start)
+        if out is not None:
+            return out
+    return _adc_boxcar_py(params, heights, pressures_abs, supply_gauge_pa, normals, start)
+
+
+def _adc_boxcar_py(
+    params: PlantParams,
+    heights: Sequence[float],
+    pressures_abs: Sequence[float],
+    supply_gauge_pa: float,
+    normals: Sequence[float] | None = None,
+    start: int = 0,
+) -> tuple[float, float, float]:
+    """:func:`adc_boxcar` in pure Python: the reference of the C fast path and its fallback."""
     E_H = params.pot_voltage_at_design_height_v
     G_f = params.pot_gain_v_per_m
     H = params.design_height_m
@@ -1482,3 +1526,27 @@ def measure(
         supply_pressure_gauge_pa=s_q,
         supply_pressure_adc_code=s_code,
     )
+
+
+# ---------------------------------------------------------------------------------------------
+# The C fast path (sim_plant/_fastplant.c, built by setup.py when a compiler is there)
+
+#: The environment variable that, set to anything but "" or "0" when this module is imported,
+#: keeps the plant on its pure-Python code even where the C fast path is built.
+PURE_PLANT_ENV = "AIRSPRING_PURE_PLANT"
+
+_c_step_chunks: Callable[..., PlantState | None] | None = None
+_c_adc_boxcar: Callable[..., tuple[float, float, float] | None] | None = None
+if os.environ.get(PURE_PLANT_ENV, "") in ("", "0"):
+    try:
+        from sim_plant import _fastplant
+    except ImportError:  # not built (no compiler): the Python code, silently
+        pass
+    else:
+        _fastplant.configure(PlantState)
+        _c_step_chunks = _fastplant.step_chunks
+        _c_adc_boxcar = _fastplant.adc_boxcar
+
+#: True when :func:`step_chunks` (hence :func:`step`) and :func:`adc_boxcar` run in C (the
+#: extension is built and :data:`PURE_PLANT_ENV` is not set); False: pure Python.
+FAST_PATH: bool = _c_step_chunks is not None
