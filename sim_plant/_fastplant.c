@@ -1158,10 +1158,21 @@ static struct PyModuleDef moduledef = {
     -1, methods, NULL, NULL, NULL, NULL,
 };
 
+#ifndef FASTPLANT_SOURCE_SHA256
+#define FASTPLANT_SOURCE_SHA256 ""
+#endif
+
 PyMODINIT_FUNC PyInit__fastplant(void) {
     for (int i = 0; i < A_N; i++) {
         attr[i] = PyUnicode_InternFromString(attr_names[i]);
         if (attr[i] == NULL) return NULL;
     }
-    return PyModule_Create(&moduledef);
+    PyObject *m = PyModule_Create(&moduledef);
+    if (m == NULL) return NULL;
+    /* sha256 of the source this was built from (setup.py): sim_plant.model refuses a stale build */
+    if (PyModule_AddStringConstant(m, "SOURCE_SHA256", FASTPLANT_SOURCE_SHA256) < 0) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
 }

@@ -6,6 +6,9 @@ from collections.abc import Sequence
 
 from sim_plant.model import PlantInputs, PlantParams, PlantState
 
+#: sha256 of the _fastplant.c it was built from ("" if built without setup.py's macro)
+SOURCE_SHA256: str
+
 def step_chunks(
     state: PlantState,
     inputs: PlantInputs,

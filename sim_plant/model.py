@@ -113,8 +113,10 @@ than the closure form measured in the same run), and one control period of
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Literal
@@ -1537,16 +1539,39 @@ PURE_PLANT_ENV = "AIRSPRING_PURE_PLANT"
 
 _c_step_chunks: Callable[..., PlantState | None] | None = None
 _c_adc_boxcar: Callable[..., tuple[float, float, float] | None] | None = None
+
+
+def _stale_build(built_from: str) -> bool:
+    """True if sim_plant/_fastplant.c is here and is not the source the extension was built
+    from (an editable install whose .c changed without ``pip install -e .``)."""
+    src = os.path.join(os.path.dirname(os.path.abspath(__file__)), "_fastplant.c")
+    try:
+        with open(src, "rb") as f:
+            digest = hashlib.sha256(f.read()).hexdigest()
+    except OSError:  # an installed package without its C source: nothing to compare
+        return False
+    return digest != built_from
+
+
 if os.environ.get(PURE_PLANT_ENV, "") in ("", "0"):
     try:
         from sim_plant import _fastplant
     except ImportError:  # not built (no compiler): the Python code, silently
         pass
     else:
-        _fastplant.configure(PlantState)
-        _c_step_chunks = _fastplant.step_chunks
-        _c_adc_boxcar = _fastplant.adc_boxcar
+        if _stale_build(_fastplant.SOURCE_SHA256):
+            warnings.warn(
+                "sim_plant/_fastplant.c differs from the source the built extension was "
+                "compiled from: using the pure-Python plant (rebuild: pip install -e .)",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+        else:
+            _fastplant.configure(PlantState)
+            _c_step_chunks = _fastplant.step_chunks
+            _c_adc_boxcar = _fastplant.adc_boxcar
 
 #: True when :func:`step_chunks` (hence :func:`step`) and :func:`adc_boxcar` run in C (the
-#: extension is built and :data:`PURE_PLANT_ENV` is not set); False: pure Python.
+#: extension is built, from the _fastplant.c that is here, and :data:`PURE_PLANT_ENV` is not
+#: set); False: pure Python.
 FAST_PATH: bool = _c_step_chunks is not None

@@ -464,3 +464,13 @@ def test_pure_python_stand_gives_the_same_bits(sim_cfg: StandConfig) -> None:
     finally:
         pm._c_step_chunks, pm._c_adc_boxcar = saved
     assert np.isfinite(a.state.height_m)
+
+
+@needs_c
+def test_a_stale_build_is_not_used() -> None:
+    """The extension carries the sha256 of the _fastplant.c it was compiled from; a different
+    source next to model.py (edited, not rebuilt) would make the import use Python."""
+    assert fast is not None
+    assert len(fast.SOURCE_SHA256) == 64
+    assert not pm._stale_build(fast.SOURCE_SHA256)
+    assert pm._stale_build("0" * 64)
