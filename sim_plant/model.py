@@ -108,7 +108,9 @@ and hoists its constants, and which the tests check bit for bit against
 splits and the heat-transfer option). A step(dt = 4 ms) call costs ≈ 13–22 µs (1.5–1.7× less
 than the closure form measured in the same run), and one control period of
 :class:`~sim_plant.stand.SimulatedStand` (four 1 ms chunks, four ADC samples) ≈ 30–40 µs, about
-3× less than the step-and-measure loop it replaces, with the same bits.
+3× less than the step-and-measure loop it replaces, with the same bits. With the C fast path
+(:data:`FAST_PATH`, ``sim_plant/_fastplant.c``: the same operations in the same order, so the
+same bits again) that period costs ≈ 5 µs (docs/PERFORMANCE.md, "The plant in C").
 """
 
 from __future__ import annotations
