@@ -8,7 +8,7 @@ LIVE_PORT ?= 8765
 
 .PHONY: run rehearse test lint typecheck contracts pytest bench design install clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml setup.py sim_plant/_fastplant.c
 	@echo "make: creating $(VENV) and installing airspring-rt with its dependencies"
 	@echo "make: (about 1-2 minutes the first time; later runs skip this)"
 	$(PYTHON) -m venv $(VENV)
@@ -60,7 +60,7 @@ PREFIX ?= /opt/airspring-rt
 install:
 	id -u airspring >/dev/null 2>&1 || useradd --system --home-dir /var/lib/airspring-rt --shell /usr/sbin/nologin airspring
 	mkdir -p $(PREFIX) /etc/airspring-rt
-	cp -r pyproject.toml README.md airspring_rt drivers sim_plant config $(PREFIX)/
+	cp -r pyproject.toml setup.py README.md airspring_rt drivers sim_plant config $(PREFIX)/
 	python3 -m venv $(PREFIX)/.venv
 	$(PREFIX)/.venv/bin/python -m pip install --quiet -e $(PREFIX)
 	test -f /etc/airspring-rt/stand.yaml || cp config/langley.yaml /etc/airspring-rt/stand.yaml

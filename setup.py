@@ -13,8 +13,8 @@ from setuptools import Extension, setup
 
 SOURCE = "sim_plant/_fastplant.c"
 # The source's digest, compiled in: sim_plant.model does not use a build of another source (an
-# editable install is not rebuilt when the .c file changes; make's stamp only watches
-# pyproject.toml).
+# editable install is not rebuilt when the .c file changes by itself; make's stamp watches
+# pyproject.toml, this file and the .c, so `make test` / `make run` rebuild it).
 DIGEST = hashlib.sha256((Path(__file__).parent / SOURCE).read_bytes()).hexdigest()
 
 setup(
