@@ -54,6 +54,8 @@ from airspring_rt.errors import AirspringError
 __all__ = [
     "ALIVE_SIGNAL",
     "CHECKSUM_SIGNAL",
+    "RESULT_UNKNOWN_ID",
+    "RESULT_WRONG_DLC",
     "CanCodecError",
     "DbcError",
     "DecodeError",
@@ -63,6 +65,7 @@ __all__ = [
     "FrameError",
     "MessageInfo",
     "RxChecker",
+    "RxEntry",
     "RxResult",
     "SignalInfo",
     "TxSequencer",
@@ -459,12 +462,19 @@ def _f64_to_bits(value: float) -> int:
     return cast(int, _U64.unpack(_F64.pack(value))[0])
 
 
-# Results that carry no values are shared, never rebuilt per frame.
+# Results that carry no values are shared, never rebuilt per frame (the last two are
+# RESULT_UNKNOWN_ID and RESULT_WRONG_DLC, for callers of RxChecker.inline_parts).
 _RESULT_BAD_CHECKSUM: Final[RxResult] = (FrameError.BAD_CHECKSUM, None)
 _RESULT_OUT_OF_RANGE: Final[RxResult] = (FrameError.OUT_OF_RANGE, None)
 _RESULT_ALIVE_REPEAT: Final[RxResult] = (FrameError.ALIVE_REPEAT, None)
 _RESULT_UNKNOWN_ID: Final[RxResult] = (FrameError.UNKNOWN_ID, None)
 _RESULT_WRONG_DLC: Final[RxResult] = (FrameError.WRONG_DLC, None)
+
+
+RESULT_UNKNOWN_ID: Final = _RESULT_UNKNOWN_ID
+"""``decode_checked``'s result for an unknown ID (or the wrong standard/extended format)."""
+RESULT_WRONG_DLC: Final = _RESULT_WRONG_DLC
+"""``decode_checked``'s result for a payload of the wrong length."""
 
 
 class _Generator:
@@ -528,11 +538,15 @@ class _Generator:
         self.ns[key] = value
         return key
 
-    def _compile(self, fn_name: str, lines: list[str]) -> Any:
+    def _compile(self, fn_name: str, lines: list[str], as_name: str | None = None) -> Any:
+        """Compile and return ``fn_name``. ``as_name``: a function compiled after the codec
+        was built (a sender): into a copy of the namespace, so the shared one is never
+        written once the codec may be in use."""
         src = "\n".join(lines) + "\n"
-        code = compile(src, f"<can_codec {self.msg_name}.{fn_name}>", "exec")
-        exec(code, self.ns)
-        return self.ns[fn_name]
+        code = compile(src, f"<can_codec {self.msg_name}.{as_name or fn_name}>", "exec")
+        ns = self.ns if as_name is None else dict(self.ns)
+        exec(code, ns)
+        return ns[fn_name]
 
     # ---- decode
 
@@ -650,14 +664,15 @@ class _Generator:
 
     # ---- encode
 
-    def _encode_one(self, i: int, f: _Field) -> list[str]:
+    def _encode_one(self, i: int, f: _Field, arg: int | None = None) -> list[str]:
         name = f.info.name
         is_float = f.info.is_float
         lo, hi = self.lit(f.raw_lo), self.lit(f.raw_hi)
         target = "b" if f.big_endian else "x"
         shift = f" << {f.lsb}" if f.lsb else ""
         fail = f"raise _range_error({name!r}, v)"
-        lines = [f"        v = values[{name!r}]"]
+        # the value: from the mapping, or (a sender) its positional argument
+        lines = [f"        v = values[{name!r}]" if arg is None else f"        v = a{arg}"]
         if (
             f.kind == "identity"
             and not is_float
@@ -710,14 +725,16 @@ class _Generator:
         lines.append(f"        {target} |= {placed}{shift}")
         return lines
 
-    def _encode_body(self, fields: list[_Field], start: str) -> list[str]:
+    def _encode_body(
+        self, fields: list[_Field], start: str, args: list[int] | None = None
+    ) -> list[str]:
         lines = [f"    x = {start}"]
         big = any(f.big_endian for f in fields)
         if big:
             lines.append("    b = 0")
         lines.append("    try:")
         for i, f in enumerate(fields):
-            lines += self._encode_one(i, f)
+            lines += self._encode_one(i, f, None if args is None else args[i])
         if not fields:
             lines.append("        pass")
         lines += [
@@ -735,17 +752,65 @@ class _Generator:
         lines = ["def pack(values):", *self._encode_body(self.fields, "0"), "    return x"]
         return cast(_PackFn, self._compile("pack", lines))
 
-    def framer(self, framed: list[_Field], alive_pos: int | None, crc_byte: int | None) -> _FrameFn:
-        """The framed signals, the given alive counter, the CRC computed: the frame bytes."""
+    def _frame_lines(
+        self,
+        framed: list[_Field],
+        alive_pos: int | None,
+        crc_byte: int | None,
+        args: list[int] | None,
+    ) -> list[str]:
+        """The body of :meth:`framer` (the frame bytes in ``d``)."""
         start = f"alive << {alive_pos}" if alive_pos is not None else "0"
-        lines = ["def frame(values, alive, _T=_T):", *self._encode_body(framed, start)]
+        lines = self._encode_body(framed, start, args)
         if crc_byte is None:
-            lines.append(f"    return x.to_bytes({self.length}, 'little')")
+            lines.append(f"    d = x.to_bytes({self.length}, 'little')")
         else:
             lines.append(f"    d = x.to_bytes({self.length}, 'little')")
             lines += self._crc_lines(crc_byte, "d")
-            lines.append(f"    return (x | c << {8 * crc_byte}).to_bytes({self.length}, 'little')")
+            lines.append(f"    d = (x | c << {8 * crc_byte}).to_bytes({self.length}, 'little')")
+        return lines
+
+    def framer(self, framed: list[_Field], alive_pos: int | None, crc_byte: int | None) -> _FrameFn:
+        """The framed signals, the given alive counter, the CRC computed: the frame bytes."""
+        lines = [
+            "def frame(values, alive, _T=_T):",
+            *self._frame_lines(framed, alive_pos, crc_byte, None),
+            "    return d",
+        ]
         return cast(_FrameFn, self._compile("frame", lines))
+
+    def sender_factory(
+        self,
+        framed: list[_Field],
+        alive_pos: int | None,
+        crc_byte: int | None,
+        alive_mask: int,
+        order: tuple[str, ...],
+    ) -> Callable[[dict[str, int], str], Callable[..., bytes]]:
+        """``make_sender(counters, name)``: a ``send(a0, a1, ...)`` whose arguments are the
+        framed signals in ``order`` (a permutation of them) and that does what
+        :meth:`TxSequencer.encode` does with ``framer``'s function — the counter of ``name``
+        read from ``counters``, the same lines as ``frame`` (only where each ``v`` comes
+        from differs), the counter advanced after a frame was made — in one call."""
+        args = [order.index(f.info.name) for f in framed]
+        params = "".join(f"a{k}, " for k in range(len(order)))
+        body = [
+            "    alive = _get(_name, 0)",
+            *self._frame_lines(framed, alive_pos, crc_byte, args),
+            f"    _counters[_name] = (alive + 1) & {alive_mask}",
+            "    return d",
+        ]
+        lines = [
+            "def make_sender(_counters, _name):",
+            "    _get = _counters.get",
+            f"    def send({params}*, _T=_T):",
+            *("    " + line for line in body),
+            "    return send",
+        ]
+        return cast(
+            Callable[[dict[str, int], str], Callable[..., bytes]],
+            self._compile("make_sender", lines, as_name="send"),
+        )
 
 
 # --------------------------------------------------------------------------- per-message codec
@@ -759,6 +824,9 @@ class _MessageCodec:
     length: int
     pack: _PackFn
     frame: _FrameFn
+    sender_factory: Callable[[tuple[str, ...]], _SenderFactory]
+    """For an order of :attr:`user_names`: ``make_sender(counters, name)`` (see
+    :meth:`_Generator.sender_factory`; compiled once per order)."""
     decode: _DecodeFn
     rx: _RxFn
     crc: _CrcFn | None
@@ -767,6 +835,37 @@ class _MessageCodec:
     all_names: frozenset[str]
     user_names: frozenset[str]
     """Signals a :class:`TxSequencer` caller supplies: all but the alive counter and CRC."""
+    user_order: tuple[str, ...]
+    """:attr:`user_names` in DBC order (the default arguments of a sender)."""
+
+
+_SenderFactory: TypeAlias = Callable[[dict[str, int], str], Callable[..., bytes]]
+
+
+def _cached_sender_factories(
+    gen: _Generator,
+    framed: list[_Field],
+    alive_pos: int | None,
+    crc_byte: int | None,
+    alive_mask: int,
+) -> Callable[[tuple[str, ...]], _SenderFactory]:
+    # the DBC order now (what the drivers and nodes use); any other order at its first use
+    order = tuple(f.info.name for f in framed)
+    cache = {order: gen.sender_factory(framed, alive_pos, crc_byte, alive_mask, order)}
+
+    def factory(order: tuple[str, ...]) -> _SenderFactory:
+        made = cache.get(order)
+        if made is None:
+            made = gen.sender_factory(framed, alive_pos, crc_byte, alive_mask, order)
+            cache[order] = made
+        return made
+
+    return factory
+
+
+RxEntry: TypeAlias = "_MessageCodec"
+"""One message's codec as :meth:`RxChecker.inline_parts` hands it out (``is_extended_id``,
+``length``, ``rx``)."""
 
 
 def _build_message(msg: Message) -> _MessageCodec:
@@ -834,6 +933,7 @@ def _build_message(msg: Message) -> _MessageCodec:
     framed = [f for f in fields if f is not alive and f is not crc]
     alive_pos = None if alive_slot is None else 8 * alive_slot[0] + alive_slot[1]
     all_names = frozenset(by_name)
+    alive_mask = alive.mask if alive is not None else 0
     return _MessageCodec(
         info=info,
         frame_id=msg.frame_id,
@@ -841,12 +941,14 @@ def _build_message(msg: Message) -> _MessageCodec:
         length=msg.length,
         pack=gen.packer(),
         frame=gen.framer(framed, alive_pos, crc_byte),
+        sender_factory=_cached_sender_factories(gen, framed, alive_pos, crc_byte, alive_mask),
         decode=gen.decoder(),
         rx=gen.receiver(crc_byte, alive_slot),
         crc=gen.crc(crc_byte) if crc_byte is not None else None,
-        alive_mask=alive.mask if alive is not None else 0,
+        alive_mask=alive_mask,
         all_names=all_names,
         user_names=all_names - {ALIVE_SIGNAL, CHECKSUM_SIGNAL},
+        user_order=tuple(f.info.name for f in framed),
     )
 
 
@@ -916,6 +1018,11 @@ class FrameCodec:
 
     def frame_id(self, name: str) -> int:
         return self._codec(name).frame_id
+
+    def user_signals(self, name: str) -> tuple[str, ...]:
+        """The signals a sender supplies (all but ``AliveCounter`` and ``Crc8``), in DBC
+        order: the arguments of :meth:`TxSequencer.sender`'s function."""
+        return self._codec(name).user_order
 
     def name_of(self, frame_id: int) -> str:
         return self.message_by_id(frame_id).name
@@ -1033,6 +1140,25 @@ class TxSequencer:
         self._counters[name] = (alive + 1) & c.alive_mask
         return data
 
+    def sender(self, name: str, signals: Iterable[str] | None = None) -> Callable[..., bytes]:
+        """The next frame of ``name`` from positional values: a function of the signals
+        ``signals`` (every signal of :meth:`FrameCodec.user_signals`, each once, in any
+        order; default: that order) that returns exactly what :meth:`encode` returns for
+        the same values as a mapping, and advances the same counter (:meth:`next_counter`
+        and :meth:`reset` see it). No mapping is built or looked up per frame: the hot-path
+        form of :meth:`encode`. Raises :class:`EncodeError` as :meth:`encode` does (the
+        counter then does not advance); a wrong number of values is a ``TypeError``. A
+        ``signals`` that is not the message's set raises :class:`EncodeError` here."""
+        c = self._by_name.get(name)
+        if c is None:
+            raise KeyError(f"no message named {name!r}")
+        order = c.user_order if signals is None else tuple(signals)
+        if len(order) != len(c.user_order) or set(order) != c.user_names:
+            raise EncodeError(
+                f"{name}: the sender's signals {order} are not the message's {c.user_order}"
+            )
+        return c.sender_factory(order)(self._counters, name)
+
     def next_counter(self, name: str) -> int:
         """The alive counter the next frame of ``name`` will carry."""
         if name not in self._by_name:
@@ -1079,6 +1205,21 @@ class RxChecker:
         if len(data) != c.length:
             return _RESULT_WRONG_DLC
         return c.rx(data, self._last)
+
+    def inline_parts(self) -> tuple[Mapping[int, RxEntry], dict[int, int]]:
+        """What a receive loop needs to inline :meth:`decode_checked` (the CAN driver's hot
+        path, one call fewer per frame): the codecs by frame ID and this checker's counter
+        state. With ``codecs, last = rx.inline_parts()``, ``decode_checked(fid, data, ext)``
+        is, exactly::
+
+            c = codecs.get(fid)
+            if c is None or c.is_extended_id != ext: RESULT_UNKNOWN_ID
+            elif len(data) != c.length: RESULT_WRONG_DLC
+            else: c.rx(data, last)
+
+        ``last`` is the checker's own dict (``reset`` clears it in place), so the two forms
+        may be mixed freely."""
+        return self._by_id, self._last
 
     def check_frame(
         self, frame_id: int, data: FrameData, is_extended_id: bool = False

@@ -110,6 +110,7 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import dataclasses
 import random
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -129,7 +130,16 @@ from airspring_rt.io import (
     Measurements,
     Outputs,
 )
-from drivers.can_codec import EncodeError, FrameCodec, FrameError, RxChecker, TxSequencer
+from drivers.can_codec import (
+    RESULT_UNKNOWN_ID,
+    RESULT_WRONG_DLC,
+    EncodeError,
+    FrameCodec,
+    FrameError,
+    RxChecker,
+    TxSequencer,
+)
+from drivers.can_frame import data_frame
 
 __all__ = [
     "AGE_NEVER_NS",
@@ -166,6 +176,7 @@ _ALIVE_SKIP: Final = FrameError.ALIVE_SKIP
 _ALIVE_REPEAT: Final = FrameError.ALIVE_REPEAT
 _BAD_CHECKSUM: Final = FrameError.BAD_CHECKSUM
 _WRONG_DLC: Final = FrameError.WRONG_DLC
+_MESSAGE: Final = can.Message
 _CAN_ERR_BUSOFF: Final = 0x40
 _CAN_ERR_RESTARTED: Final = 0x100
 
@@ -392,8 +403,21 @@ class FaultableBus(can.BusABC):
         :meth:`_recv_internal`, without BusABC's clock reads: the same result."""
         if timeout != 0.0:
             return super().recv(timeout)
-        msg, _ = self._recv_internal(0.0)
-        if msg and self._matches_filters(msg):  # (BusABC.recv's test: an empty frame is falsy)
+        # _recv_internal(0.0), inlined (one frame: one call fewer per frame on the hot path)
+        msg = self.inner.recv(0.0)
+        if msg is None:
+            return None
+        f = self.faults
+        if f.bus_off:
+            self._drain_lost()
+            return None
+        if f.corrupt_rate > 0.0 and f.rng.random() < f.corrupt_rate:
+            msg = _corrupted(msg, f.rng)
+        # BusABC.recv's test (an empty frame is falsy; a can.Message never is), and
+        # _matches_filters's own first test (no filters: everything matches), without calls
+        if (msg.__class__ is _MESSAGE or msg) and (
+            self._filters is None or self._matches_filters(msg)
+        ):
             level = self.RECV_LOGGING_LEVEL
             if _CAN_LOG.isEnabledFor(level):  # (Logger.log's own test, without its call)
                 _CAN_LOG.log(level, "Received: %s", msg)
@@ -406,14 +430,17 @@ class FaultableBus(can.BusABC):
         if msg is None:
             return None, False
         if f.bus_off:
-            # A bus-off controller receives nothing: what arrives meanwhile is lost, not queued.
-            for _ in range(100_000):
-                if self.inner.recv(0.0) is None:
-                    break
+            self._drain_lost()
             return None, False
         if f.corrupt_rate > 0.0 and f.rng.random() < f.corrupt_rate:
             msg = _corrupted(msg, f.rng)
         return msg, False
+
+    def _drain_lost(self) -> None:
+        """A bus-off controller receives nothing: what arrives meanwhile is lost, not queued."""
+        for _ in range(100_000):
+            if self.inner.recv(0.0) is None:
+                break
 
     @property
     def state(self) -> BusState:
@@ -529,6 +556,7 @@ class CanIo:
         self._backoff_ns = reconnect_backoff_ns
         self._tx = TxSequencer(codec)
         self._rx = RxChecker(codec)
+        self._rx_parts = self._rx.inline_parts()
         self._socketcan_error_frames_cfg = socketcan_error_frames
         self._socketcan_error_frames = (
             _is_socketcan(bus) if socketcan_error_frames is None else socketcan_error_frames
@@ -585,6 +613,11 @@ class CanIo:
         self._op_io = _choice_code(codec, "IO_Heartbeat", "NodeState", _NODE_OPERATIONAL)
         self._valve_cmd_id = codec.frame_id("Valve_Command")
         self._io_cmd_id = codec.frame_id("IO_Command")
+        self._send_valve_cmd = self._tx.sender("Valve_Command", ("ValveOpeningCmd", "ValveEnable"))
+        self._send_io_cmd = self._tx.sender(
+            "IO_Command",
+            ("BleedSolenoidEnergise", "ExciterEnable", "WarningBeacon", "SupplyIsolationOpen"),
+        )
         self._hb_id = codec.frame_id("CTRL_Heartbeat")
         hb_period_ms = codec.message("CTRL_Heartbeat").cycle_time_ms
         if hb_period_ms is None:
@@ -638,12 +671,13 @@ class CanIo:
         if not self._bus_ok:
             self._maybe_reconnect(now_ns)
         bus = self._bus
-        decode = self._rx.decode_checked
+        codecs, last = self._rx_parts  # RxChecker.decode_checked, inlined below
         by_id = self._by_id
         own_ids = self._own_ids
         sent = self._sent
         echo = self._own_echo
         errors = self._frame_errors
+        lost = self._lost_since
         n = 0
         good = 0
         rejected = 0
@@ -659,22 +693,20 @@ class CanIo:
             if msg is None:
                 break
             n += 1
-            if msg.is_error_frame:
-                self._error_frames += 1
+            if msg.is_error_frame or msg.is_remote_frame or msg.is_fd:  # (one test if none)
                 rejected += 1
-                if self._socketcan_error_frames:
-                    self._note_error_frame(msg.arbitration_id)
-                continue
-            if msg.is_remote_frame:
-                self._remote_frames += 1
-                rejected += 1
-                continue
-            if msg.is_fd:
-                self._fd_frames += 1
-                rejected += 1
+                if msg.is_error_frame:
+                    self._error_frames += 1
+                    if self._socketcan_error_frames:
+                        self._note_error_frame(msg.arbitration_id)
+                elif msg.is_remote_frame:
+                    self._remote_frames += 1
+                else:
+                    self._fd_frames += 1
                 continue
             fid = msg.arbitration_id
-            if fid in own_ids and not msg.is_extended_id:
+            ext = msg.is_extended_id
+            if fid in own_ids and not ext:
                 if echo:
                     mine = sent[fid]
                     data = msg.data
@@ -684,11 +716,17 @@ class CanIo:
                         continue
                 self._foreign_frames += 1
                 continue
-            error, values = decode(fid, msg.data, msg.is_extended_id)
+            data = msg.data
+            c = codecs.get(fid)  # decode_checked(fid, data, ext), inlined
+            if c is None or c.is_extended_id != ext:
+                error, values = RESULT_UNKNOWN_ID
+            elif len(data) != c.length:
+                error, values = RESULT_WRONG_DLC
+            else:
+                error, values = c.rx(data, last)
             if error is not None:
                 errors[error] += 1
                 if error is _ALIVE_SKIP:
-                    lost = self._lost_since
                     if lost.get(fid, 0) > 0:  # the frames this ID lost to corruption
                         self._alive_explained += 1
                     else:
@@ -696,13 +734,13 @@ class CanIo:
                 elif error is _ALIVE_REPEAT:
                     self._alive_anomalies += 1  # never explained: a frame is never sent twice
                 elif error is _BAD_CHECKSUM or error is _WRONG_DLC:
-                    self._lost_since[fid] = self._lost_since.get(fid, 0) + 1
+                    lost[fid] = lost.get(fid, 0) + 1
             if values is None:
                 rejected += 1
                 continue
             good += 1
-            if fid in self._lost_since:
-                del self._lost_since[fid]
+            if lost and fid in lost:
+                del lost[fid]
             slot = by_id.get(fid)
             if slot is not None:
                 slot.values = values
@@ -728,21 +766,28 @@ class CanIo:
         if not self._bus_ok:
             self._maybe_reconnect(now_ns)
         x = clamp_opening(outputs.valve_opening)
-        ok = self._send_frame(
-            self._valve_cmd_id,
-            "Valve_Command",
-            {"ValveOpeningCmd": x, "ValveEnable": 1 if outputs.valve_enable else 0},
-        )
-        ok &= self._send_frame(
-            self._io_cmd_id,
-            "IO_Command",
-            {
-                "BleedSolenoidEnergise": 1 if outputs.bleed_energised else 0,
-                "ExciterEnable": 1 if outputs.exciter_enable else 0,
-                "WarningBeacon": 1 if outputs.beacon else 0,
-                "SupplyIsolationOpen": 1 if outputs.supply_isolation_open else 0,
-            },
-        )
+        # the two command frames from positional values (TxSequencer.sender: the bytes
+        # encode() makes of the same mapping); an EncodeError cannot happen for clamped
+        # outputs, and is counted, never raised
+        try:
+            data = self._send_valve_cmd(x, 1 if outputs.valve_enable else 0)
+        except EncodeError:
+            self._encode_failures += 1
+            ok = False
+        else:
+            ok = self._send_data(self._valve_cmd_id, data)
+        try:
+            data = self._send_io_cmd(
+                1 if outputs.bleed_energised else 0,
+                1 if outputs.exciter_enable else 0,
+                1 if outputs.beacon else 0,
+                1 if outputs.supply_isolation_open else 0,
+            )
+        except EncodeError:
+            self._encode_failures += 1
+            ok = False
+        else:
+            ok &= self._send_data(self._io_cmd_id, data)
         next_hb = self._next_hb_ns
         if next_hb is None or now_ns >= next_hb:
             ok &= self._send_frame(self._hb_id, "CTRL_Heartbeat", self._hb_values)
@@ -843,9 +888,11 @@ class CanIo:
         except EncodeError:  # cannot happen for clamped outputs; never unwind the loop
             self._encode_failures += 1
             return False
-        msg = can.Message(arbitration_id=frame_id, is_extended_id=False, data=data)
+        return self._send_data(frame_id, data)
+
+    def _send_data(self, frame_id: int, data: bytes) -> bool:
         try:
-            self._bus.send(msg, 0.0)
+            self._bus.send(data_frame(frame_id, data), 0.0)
         except Exception:
             self._send_failures += 1
             return False
@@ -920,42 +967,87 @@ class CanIo:
             and io_hb.values["NodeState"] == self._op_io
             and not s["WatchdogTrip"]
         )
+        # positionally, in the field order (checked at import: _MEASUREMENT_FIELDS); a call
+        # with 30 keywords costs more than the rest of this function
         return Measurements(
-            t_ns=now_ns,
-            height_v=a["PotCounts"] * self._volts_per_count,
-            pot_supply_v=float(adc_hb.values["PotSupplyVoltage"]),
-            spring_pressure_gauge_pa=float(a["SpringPressureGauge"]),
-            supply_pressure_gauge_pa=float(a["SupplyPressureGauge"]),
-            valve_position=float(v["ValvePosition"]),
-            bleed_closed=s["BleedClosedFb"] != 0,
-            supply_isolation_open=s["SupplyIsolationOpenFb"] != 0,
-            estop_ok=s["EstopChainOk"] != 0,
-            zone_clear=s["PersonnelZoneClear"] != 0,
-            relief_open=s["ReliefValveOpen"] != 0,
-            pressure_switch_high=s["SpringPressureSwitchHigh"] != 0,
-            exciter_on=s["ExciterEnabledFb"] != 0,
-            height_age_ns=adc_age,
-            pressure_age_ns=adc_age,
-            valve_age_ns=valve_age,
-            io_age_ns=io_age,
-            height_valid=adc_fresh
-            and not (adc_fault or a["PotWireFault"] or a["PotAtRail"] or a["PotSupplyFault"]),
-            pressure_valid=adc_fresh and not (adc_fault or a["SpringPressureFault"]),
-            supply_pressure_valid=adc_fresh and not (adc_fault or a["SupplyPressureFault"]),
-            valve_faults=(VALVE_FAULT_STUCK if v["FaultStuck"] else 0)
-            | (VALVE_FAULT_NO_SUPPLY if v["FaultNoSupply"] else 0)
-            | (VALVE_FAULT_OVERTEMP if v["FaultOvertemp"] else 0)
-            | (VALVE_FAULT_WATCHDOG if v["WatchdogTrip"] else 0),
-            adc_node_ok=adc_ok,
-            valve_node_ok=valve_ok,
-            io_node_ok=io_ok,
-            bus_ok=self._bus_ok,
-            nodes_ok=adc_ok and valve_ok and io_ok,
-            io_errors=self._rejected,
-            foreign_frames=self._foreign_frames,
-            alive_anomalies=self._alive_anomalies,
-            node_rx_errors=self._node_rx_errors,
+            now_ns,  # t_ns
+            a["PotCounts"] * self._volts_per_count,  # height_v
+            float(adc_hb.values["PotSupplyVoltage"]),  # pot_supply_v
+            float(a["SpringPressureGauge"]),  # spring_pressure_gauge_pa
+            float(a["SupplyPressureGauge"]),  # supply_pressure_gauge_pa
+            float(v["ValvePosition"]),  # valve_position
+            s["BleedClosedFb"] != 0,  # bleed_closed
+            s["SupplyIsolationOpenFb"] != 0,  # supply_isolation_open
+            s["EstopChainOk"] != 0,  # estop_ok
+            s["PersonnelZoneClear"] != 0,  # zone_clear
+            s["ReliefValveOpen"] != 0,  # relief_open
+            s["SpringPressureSwitchHigh"] != 0,  # pressure_switch_high
+            s["ExciterEnabledFb"] != 0,  # exciter_on
+            adc_age,  # height_age_ns
+            adc_age,  # pressure_age_ns
+            valve_age,  # valve_age_ns
+            io_age,  # io_age_ns
+            # height_valid
+            (
+                adc_fresh
+                and not (adc_fault or a["PotWireFault"] or a["PotAtRail"] or a["PotSupplyFault"])
+            ),
+            adc_fresh and not (adc_fault or a["SpringPressureFault"]),  # pressure_valid
+            adc_fresh and not (adc_fault or a["SupplyPressureFault"]),  # supply_pressure_valid
+            # valve_faults
+            (
+                (VALVE_FAULT_STUCK if v["FaultStuck"] else 0)
+                | (VALVE_FAULT_NO_SUPPLY if v["FaultNoSupply"] else 0)
+                | (VALVE_FAULT_OVERTEMP if v["FaultOvertemp"] else 0)
+                | (VALVE_FAULT_WATCHDOG if v["WatchdogTrip"] else 0)
+            ),
+            adc_ok,  # adc_node_ok
+            valve_ok,  # valve_node_ok
+            io_ok,  # io_node_ok
+            self._bus_ok,  # bus_ok
+            adc_ok and valve_ok and io_ok,  # nodes_ok
+            self._rejected,  # io_errors
+            self._foreign_frames,  # foreign_frames
+            self._alive_anomalies,  # alive_anomalies
+            self._node_rx_errors,  # node_rx_errors
         )
+
+
+_MEASUREMENT_FIELDS: Final = (
+    "t_ns",
+    "height_v",
+    "pot_supply_v",
+    "spring_pressure_gauge_pa",
+    "supply_pressure_gauge_pa",
+    "valve_position",
+    "bleed_closed",
+    "supply_isolation_open",
+    "estop_ok",
+    "zone_clear",
+    "relief_open",
+    "pressure_switch_high",
+    "exciter_on",
+    "height_age_ns",
+    "pressure_age_ns",
+    "valve_age_ns",
+    "io_age_ns",
+    "height_valid",
+    "pressure_valid",
+    "supply_pressure_valid",
+    "valve_faults",
+    "adc_node_ok",
+    "valve_node_ok",
+    "io_node_ok",
+    "bus_ok",
+    "nodes_ok",
+    "io_errors",
+    "foreign_frames",
+    "alive_anomalies",
+    "node_rx_errors",
+)
+if tuple(f.name for f in dataclasses.fields(Measurements)) != _MEASUREMENT_FIELDS:
+    # CanIo._measurements passes the fields positionally: refuse to run on another order
+    raise ImportError("airspring_rt.io.Measurements changed its fields: update drivers/can_io.py")
 
 
 def _echoes_own_frames(bus: can.BusABC) -> bool:

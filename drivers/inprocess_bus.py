@@ -22,6 +22,7 @@ from can.bus import LOG as _LOG
 
 _channels: dict[str, list[InProcessBus]] = {}
 _lock = threading.Lock()
+_MESSAGE = can.Message
 
 
 class InProcessBus(can.BusABC):
@@ -55,7 +56,11 @@ class InProcessBus(can.BusABC):
         if not queue:  # (tested, not caught: an empty poll every cycle, an exception each)
             return None
         msg = queue.popleft()  # this end's only consumer: not empty between test and pop
-        if msg and self._matches_filters(msg):  # (BusABC.recv's test: an empty frame is falsy)
+        # BusABC.recv's test (an empty frame is falsy; a can.Message never is) and
+        # _matches_filters's own first test (no filters: everything matches), without calls
+        if (msg.__class__ is _MESSAGE or msg) and (
+            self._filters is None or self._matches_filters(msg)
+        ):
             level = self.RECV_LOGGING_LEVEL
             if _LOG.isEnabledFor(level):  # (Logger.log's own test, without its call)
                 _LOG.log(level, "Received: %s", msg)

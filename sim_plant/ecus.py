@@ -114,6 +114,7 @@ from typing import Any, Final
 import can
 
 from drivers.can_codec import FrameCodec, FrameError, RxChecker, TxSequencer
+from drivers.can_frame import data_frame
 from sim_plant.diagnostics import (
     INSTRUMENT_AIR_MIN_GAUGE_PA,
     POT_COUNTS_FULL_SCALE_V,
@@ -148,6 +149,54 @@ _IO_CMD = "IO_Command"
 _IO_STATUS = "IO_Status"
 _IO_HB = "IO_Heartbeat"
 _CTRL_HB = "CTRL_Heartbeat"
+
+
+# The values each node's frame builder passes, in this order (TxSequencer.sender maps them onto
+# the DBC's signal order, whatever it is).
+_ADC_SIGNALS: Final = (
+    "PotCounts",
+    "SpringPressureGauge",
+    "SupplyPressureGauge",
+    "AdcFault",
+    "PotWireFault",
+    "PotAtRail",
+    "PotSupplyFault",
+    "SpringPressureFault",
+    "SupplyPressureFault",
+)
+_ADC_HB_SIGNALS: Final = ("NodeState", "PotSupplyVoltage")
+_VALVE_FB_SIGNALS: Final = (
+    "ValvePosition",
+    "FaultStuck",
+    "FaultNoSupply",
+    "FaultOvertemp",
+    "WatchdogTrip",
+)
+_IO_STATUS_SIGNALS: Final = (
+    "EstopChainOk",
+    "PersonnelZoneClear",
+    "ReliefValveOpen",
+    "BleedClosedFb",
+    "ExciterEnabledFb",
+    "WatchdogTrip",
+    "SupplyIsolationOpenFb",
+    "SpringPressureSwitchHigh",
+)
+_NODE_HB_SIGNALS: Final = ("NodeState", "RxErrorCount")
+
+
+def _clamp(rng: tuple[float | None, float | None], value: float) -> tuple[float, bool]:
+    """Clamp to a DBC range ``(minimum, maximum)`` (a sender clamps, docs/CAN.md "Bus and
+    conventions"); the flag says whether a clamp was needed."""
+    lo = rng[0] if rng[0] is not None else value
+    hi = rng[1] if rng[1] is not None else value
+    if math.isnan(value):  # report the bottom of the range, flagged
+        return lo, True
+    if value < lo:
+        return lo, True
+    if value > hi:
+        return hi, True
+    return value, False
 
 
 class NodeState(enum.IntEnum):
@@ -328,7 +377,6 @@ class SimulatedEcus:
     ) -> None:
         if period_ns <= 0:
             raise ValueError("period_ns must be positive")
-        self._ranges: dict[tuple[str, str], tuple[float | None, float | None]] = {}
         self.stand = stand
         self.bus = bus
         self.codec = codec
@@ -381,8 +429,23 @@ class SimulatedEcus:
             codec.frame_id(_CTRL_HB): (self.valve, self.io),
         }
         self._known_ids = frozenset(m.frame_id for m in codec.messages)
-        self._ids = {name: codec.frame_id(name) for name in
-                     (_ADC_MEAS, _ADC_HB, _VALVE_FB, _VALVE_HB, _IO_STATUS, _IO_HB)}  # fmt: skip
+        self._adc_id = codec.frame_id(_ADC_MEAS)
+        self._adc_hb_id = codec.frame_id(_ADC_HB)
+        self._valve_fb_id = codec.frame_id(_VALVE_FB)
+        self._valve_hb_id = codec.frame_id(_VALVE_HB)
+        self._io_status_id = codec.frame_id(_IO_STATUS)
+        self._io_hb_id = codec.frame_id(_IO_HB)
+        # Each node's senders (its own TxSequencer: a reboot's reset restarts their counters).
+        self._send_adc = self.adc.tx.sender(_ADC_MEAS, _ADC_SIGNALS)
+        self._send_adc_hb = self.adc.tx.sender(_ADC_HB, _ADC_HB_SIGNALS)
+        self._send_valve_fb = self.valve.tx.sender(_VALVE_FB, _VALVE_FB_SIGNALS)
+        self._send_valve_hb = self.valve.tx.sender(_VALVE_HB, _NODE_HB_SIGNALS)
+        self._send_io_status = self.io.tx.sender(_IO_STATUS, _IO_STATUS_SIGNALS)
+        self._send_io_hb = self.io.tx.sender(_IO_HB, _NODE_HB_SIGNALS)
+        # The DBC ranges the nodes clamp to, looked up once.
+        self._spring_range = self._dbc_range(_ADC_MEAS, "SpringPressureGauge")
+        self._supply_range = self._dbc_range(_ADC_MEAS, "SupplyPressureGauge")
+        self._pot_supply_range = self._dbc_range(_ADC_HB, "PotSupplyVoltage")
 
         # Valve node state.
         self.valve_opening_cmd = 0.0
@@ -406,6 +469,10 @@ class SimulatedEcus:
         self.dropped = 0
         self.recv_errors = 0
         self.realtime = RealtimeStats()
+
+    def _dbc_range(self, message: str, signal: str) -> tuple[float | None, float | None]:
+        info = self.codec.message(message).signal(signal)
+        return info.minimum, info.maximum
 
     # ------------------------------------------------------------------ life cycle / faults
 
@@ -437,21 +504,26 @@ class SimulatedEcus:
 
     def transmit(self, t_ns: int) -> None:
         """Send the frames due at ``t_ns``: every cyclic frame of each live node (one per
-        period, docs/CAN.md "Messages" table), and each node's heartbeat every 100 ms."""
+        period, docs/CAN.md "Messages" table), and each node's heartbeat every 100 ms.
+
+        Each frame is encoded from positional values (:meth:`TxSequencer.sender`, the
+        signals of the ``_*_SIGNALS`` tuples below): the same bytes as ``encode`` of the
+        mapping of those names, without building one per frame."""
         self._update_life(t_ns)
-        if not self.adc.silent:
-            self._send(self.adc, _ADC_MEAS, self._adc_values())
-            if self._heartbeat_due(self.adc, _ADC_HB, t_ns):
-                self._send(self.adc, _ADC_HB, self._adc_heartbeat_values())
-        if not self.valve.silent:
+        adc, valve, io = self.adc, self.valve, self.io
+        if not adc.silent:
+            self._send(adc, self._adc_id, self._adc_frame())
+            if self._heartbeat_due(adc, _ADC_HB, t_ns):
+                self._send(adc, self._adc_hb_id, self._adc_heartbeat_frame())
+        if not valve.silent:
             self._update_stuck(t_ns)
-            self._send(self.valve, _VALVE_FB, self._valve_feedback_values())
-            if self._heartbeat_due(self.valve, _VALVE_HB, t_ns):
-                self._send(self.valve, _VALVE_HB, self._heartbeat_values(self.valve))
-        if not self.io.silent:
-            self._send(self.io, _IO_STATUS, self._io_status_values())
-            if self._heartbeat_due(self.io, _IO_HB, t_ns):
-                self._send(self.io, _IO_HB, self._heartbeat_values(self.io))
+            self._send(valve, self._valve_fb_id, self._valve_feedback_frame())
+            if self._heartbeat_due(valve, _VALVE_HB, t_ns):
+                self._send(valve, self._valve_hb_id, self._heartbeat_frame(valve))
+        if not io.silent:
+            self._send(io, self._io_status_id, self._io_status_frame())
+            if self._heartbeat_due(io, _IO_HB, t_ns):
+                self._send(io, self._io_hb_id, self._heartbeat_frame(io))
 
     def _heartbeat_due(self, node: _Node, name: str, t_ns: int) -> bool:
         period = self.heartbeat_period_ns[name]
@@ -467,8 +539,7 @@ class SimulatedEcus:
         node.next_heartbeat_ns = nxt
         return True
 
-    def _send(self, node: _Node, name: str, values: Mapping[str, float]) -> None:
-        data = node.tx.encode(name, values)
+    def _send(self, node: _Node, frame_id: int, data: bytes) -> None:
         rate = self.stand.faults.active.get("frame_corruption", 0.0)  # Faults.value
         if rate > 0.0 and self._corrupt_rng.random() < rate:
             bit = self._corrupt_rng.randrange(8 * len(data))
@@ -476,15 +547,15 @@ class SimulatedEcus:
             flipped[bit >> 3] ^= 1 << (bit & 7)
             data = bytes(flipped)
             node.counters.corrupted += 1
-        msg = can.Message(arbitration_id=self._ids[name], data=data, is_extended_id=False)
         try:
-            self.bus.send(msg, timeout=0.0)
+            self.bus.send(data_frame(frame_id, data), timeout=0.0)
         except can.CanError:
             node.counters.send_errors += 1
             return
         node.counters.sent += 1
 
-    def _adc_values(self) -> dict[str, float]:
+    def _adc_frame(self) -> bytes:
+        """The next ``ADC_Measurement`` (values in :data:`_ADC_SIGNALS` order)."""
         st = self.stand
         v, p_spring, p_supply = st.sensed()
         if st.faults.active:
@@ -497,44 +568,30 @@ class SimulatedEcus:
             abs(self.pot_supply_v - _POT_SUPPLY_NOMINAL_V)
             > _POT_SUPPLY_TOLERANCE * _POT_SUPPLY_NOMINAL_V
         )
-        spring, spring_clamped = self._clamp(_ADC_MEAS, "SpringPressureGauge", p_spring)
-        supply, supply_clamped = self._clamp(_ADC_MEAS, "SupplyPressureGauge", p_supply)
-        return {
-            "PotCounts": counts,
-            "SpringPressureGauge": spring,
-            "SupplyPressureGauge": supply,
-            "AdcFault": int(self.adc_fault),
-            "PotWireFault": int(not pot_ok),
-            "PotAtRail": int(at_rail),
-            "PotSupplyFault": int(supply_fault),
-            "SpringPressureFault": int(not spring_ok or spring_clamped),
-            "SupplyPressureFault": int(not supply_ok or supply_clamped),
-        }
+        spring, spring_clamped = _clamp(self._spring_range, p_spring)
+        supply, supply_clamped = _clamp(self._supply_range, p_supply)
+        return self._send_adc(
+            counts,
+            spring,
+            supply,
+            int(self.adc_fault),
+            int(not pot_ok),
+            int(at_rail),
+            int(supply_fault),
+            int(not spring_ok or spring_clamped),
+            int(not supply_ok or supply_clamped),
+        )
 
-    def _clamp(self, message: str, signal: str, value: float) -> tuple[float, bool]:
-        """Clamp to the DBC range (a sender clamps, docs/CAN.md "Bus and conventions")."""
-        key = (message, signal)
-        rng = self._ranges.get(key)
-        if rng is None:  # the DBC's range, looked up once per signal
-            info = self.codec.message(message).signal(signal)
-            rng = self._ranges[key] = (info.minimum, info.maximum)
-        lo = rng[0] if rng[0] is not None else value
-        hi = rng[1] if rng[1] is not None else value
-        if math.isnan(value):  # report the bottom of the range, flagged
-            return lo, True
-        if value < lo:
-            return lo, True
-        if value > hi:
-            return hi, True
-        return value, False
-
-    def _adc_heartbeat_values(self) -> dict[str, float]:
-        volts, _ = self._clamp(_ADC_HB, "PotSupplyVoltage", self.pot_supply_v)
+    def _adc_heartbeat_frame(self) -> bytes:
+        """The next ``ADC_Heartbeat`` (values in :data:`_ADC_HB_SIGNALS` order)."""
+        volts, _ = _clamp(self._pot_supply_range, self.pot_supply_v)
         state = NodeState.FAULT if self.adc_fault else NodeState.OPERATIONAL
-        return {"NodeState": int(state), "PotSupplyVoltage": volts}
+        return self._send_adc_hb(int(state), volts)
 
-    def _heartbeat_values(self, node: _CommandNode) -> dict[str, float]:
-        return {"NodeState": int(node.state), "RxErrorCount": node.rx_error_count}
+    def _heartbeat_frame(self, node: _CommandNode) -> bytes:
+        """The next heartbeat of a command node (values in :data:`_NODE_HB_SIGNALS` order)."""
+        send = self._send_valve_hb if node is self.valve else self._send_io_hb
+        return send(int(node.state), node.rx_error_count)
 
     def _update_stuck(self, t_ns: int) -> None:
         """``FaultStuck``: error beyond tolerance and the stem not moving, for too long (the
@@ -551,33 +608,38 @@ class SimulatedEcus:
             self.valve_opening_cmd, st.state.valve_position, round(st.t_s * 1e9)
         )
 
-    def _valve_feedback_values(self) -> dict[str, float]:
+    def _valve_feedback_frame(self) -> bytes:
+        """The next ``Valve_Feedback`` (values in :data:`_VALVE_FB_SIGNALS` order)."""
         st = self.stand
-        pos = min(max(st.state.valve_position, 0.0), 1.0)
+        state = st.state
+        pos = min(max(state.valve_position, 0.0), 1.0)
         no_supply = no_instrument_air(
-            st.state.supply_pressure_gauge_pa, self.instrument_air_min_gauge_pa
+            state.supply_pressure_gauge_pa, self.instrument_air_min_gauge_pa
         )
-        return {
-            "ValvePosition": pos,
-            "FaultStuck": int(self.valve_stuck_flag),
-            "FaultNoSupply": int(no_supply),
-            "FaultOvertemp": int(self.valve_overtemp),
-            "WatchdogTrip": int(self.valve.tripped),
-        }
+        return self._send_valve_fb(
+            pos,
+            int(self.valve_stuck_flag),
+            int(no_supply),
+            int(self.valve_overtemp),
+            int(self.valve.tripped),
+        )
 
-    def _io_status_values(self) -> dict[str, float]:
+    def _io_status_frame(self) -> bytes:
+        """The next ``IO_Status`` (values in :data:`_IO_STATUS_SIGNALS` order)."""
         st = self.stand
-        p_gauge = st.state.pressure_abs_pa - st.params.atmospheric_pressure_abs_pa
-        return {
-            "EstopChainOk": int(self.estop_ok),
-            "PersonnelZoneClear": int(self.zone_clear),
-            "ReliefValveOpen": int(p_gauge > st.params.relief_setpoint_gauge_pa),
-            "BleedClosedFb": int(not st.inputs.bleed_open),
-            "ExciterEnabledFb": int(st.exciter_enabled),
-            "WatchdogTrip": int(self.io.tripped),
-            "SupplyIsolationOpenFb": int(st.inputs.supply_isolation_open),
-            "SpringPressureSwitchHigh": int(st.pressure_switch_high()),
-        }
+        params = st.params
+        inputs = st.inputs
+        p_gauge = st.state.pressure_abs_pa - params.atmospheric_pressure_abs_pa
+        return self._send_io_status(
+            int(self.estop_ok),
+            int(self.zone_clear),
+            int(p_gauge > params.relief_setpoint_gauge_pa),
+            int(not inputs.bleed_open),
+            int(st.exciter_enabled),
+            int(self.io.tripped),
+            int(inputs.supply_isolation_open),
+            int(st.pressure_switch_high()),
+        )
 
     # ------------------------------------------------------------------ receive
 
