@@ -36,14 +36,18 @@ class InProcessBus(can.BusABC):
         self._queue: collections.deque[can.Message] = collections.deque()
         self._open = True
         with _lock:
-            _channels.setdefault(channel, []).append(self)
+            self._peers = _channels.setdefault(channel, [])
+            """Every open end of the channel, this one included (the channel's own list, kept
+            up to date in place; it leaves ``_channels`` only once empty, after this end's
+            shutdown)."""
+            self._peers.append(self)
         super().__init__(channel=channel)
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         del timeout
         if not self._open:
             raise can.CanOperationError("bus is shut down")
-        for bus in _channels.get(self._channel, ()):
+        for bus in self._peers:
             if bus is not self or self._own:
                 bus._queue.append(msg)
 

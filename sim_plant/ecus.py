@@ -113,7 +113,14 @@ from typing import Any, Final
 
 import can
 
-from drivers.can_codec import FrameCodec, FrameError, RxChecker, TxSequencer
+from drivers.can_codec import (
+    RESULT_UNKNOWN_ID,
+    RESULT_WRONG_DLC,
+    FrameCodec,
+    FrameError,
+    RxChecker,
+    TxSequencer,
+)
 from drivers.can_frame import data_frame
 from sim_plant.diagnostics import (
     INSTRUMENT_AIR_MIN_GAUGE_PA,
@@ -273,6 +280,7 @@ class _Node:
         self.fault_name = fault_name
         self.tx = TxSequencer(codec)
         self.rx = RxChecker(codec)
+        self.rx_parts = self.rx.inline_parts()
         self.counters = NodeCounters()
         self.state = NodeState.BOOT
         self.silent = False
@@ -513,16 +521,19 @@ class SimulatedEcus:
         adc, valve, io = self.adc, self.valve, self.io
         if not adc.silent:
             self._send(adc, self._adc_id, self._adc_frame())
-            if self._heartbeat_due(adc, _ADC_HB, t_ns):
+            nxt = adc.next_heartbeat_ns  # (not due: _heartbeat_due's first test)
+            if (nxt is None or t_ns >= nxt) and self._heartbeat_due(adc, _ADC_HB, t_ns):
                 self._send(adc, self._adc_hb_id, self._adc_heartbeat_frame())
         if not valve.silent:
             self._update_stuck(t_ns)
             self._send(valve, self._valve_fb_id, self._valve_feedback_frame())
-            if self._heartbeat_due(valve, _VALVE_HB, t_ns):
+            nxt = valve.next_heartbeat_ns  # (not due: _heartbeat_due's first test)
+            if (nxt is None or t_ns >= nxt) and self._heartbeat_due(valve, _VALVE_HB, t_ns):
                 self._send(valve, self._valve_hb_id, self._heartbeat_frame(valve))
         if not io.silent:
             self._send(io, self._io_status_id, self._io_status_frame())
-            if self._heartbeat_due(io, _IO_HB, t_ns):
+            nxt = io.next_heartbeat_ns  # (not due: _heartbeat_due's first test)
+            if (nxt is None or t_ns >= nxt) and self._heartbeat_due(io, _IO_HB, t_ns):
                 self._send(io, self._io_hb_id, self._heartbeat_frame(io))
 
     def _heartbeat_due(self, node: _Node, name: str, t_ns: int) -> bool:
@@ -649,9 +660,11 @@ class SimulatedEcus:
         "Timeouts"). Never raises for anything on the bus."""
         self._update_life(t_ns)
         errors = 0
+        recv = self.bus.recv
+        dispatch = self._dispatch
         for _ in range(self.max_frames_per_receive):
             try:
-                msg = self.bus.recv(timeout=0.0)
+                msg = recv(0.0)  # (timeout=0.0)
             except can.CanError:
                 # e.g. a foreign datagram on the udp_multicast port: consumed, counted
                 self.recv_errors += 1
@@ -661,7 +674,7 @@ class SimulatedEcus:
                 continue
             if msg is None:
                 break
-            self._dispatch(msg, t_ns)
+            dispatch(msg, t_ns)
         for node in (self.valve, self.io):
             if node.silent:
                 continue
@@ -679,17 +692,27 @@ class SimulatedEcus:
             self.dropped += 1
             return
         fid = msg.arbitration_id
-        nodes = self._accept.get(fid) if not msg.is_extended_id else None
+        ext = msg.is_extended_id
+        nodes = self._accept.get(fid) if not ext else None
         if nodes is None:
-            if fid in self._known_ids and not msg.is_extended_id:
+            if fid in self._known_ids and not ext:
                 self.ignored += 1  # someone else's frame of the map (or our own echo)
             else:
                 self.unknown_id += 1
             return
+        data = msg.data
         for node in nodes:
             if node.silent:
                 continue
-            error, values = node.rx.decode_checked(fid, msg.data, msg.is_extended_id)
+            # node.rx.decode_checked(fid, data, ext), inlined (RxChecker.inline_parts)
+            codecs, last = node.rx_parts
+            c = codecs.get(fid)
+            if c is None or c.is_extended_id != ext:
+                error, values = RESULT_UNKNOWN_ID
+            elif len(data) != c.length:
+                error, values = RESULT_WRONG_DLC
+            else:
+                error, values = c.rx(data, last)
             if error is not None:
                 node.count_error(error)
             if values is None:

@@ -23,8 +23,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import drivers.can_io as can_io
 from airspring_rt.io import Measurements
+from drivers import can_io
 from drivers.can_codec import ALIVE_SIGNAL, EncodeError, FrameCodec, TxSequencer
 from drivers.can_frame import FAST_DATA_FRAME, data_frame, data_frame_slow
 from drivers.can_io import BusFaults, FaultableBus
@@ -215,4 +215,4 @@ def test_the_inlined_polls_still_apply_the_filters() -> None:
 
 def test_the_measurement_field_order_can_io_passes_positionally_is_the_dataclasss() -> None:
     names = tuple(f.name for f in dataclasses.fields(Measurements))
-    assert can_io._MEASUREMENT_FIELDS == names
+    assert names == can_io._MEASUREMENT_FIELDS
