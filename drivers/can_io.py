@@ -757,8 +757,13 @@ class CanIo:
             state_error = bus.state is BusState.ERROR
         except Exception:
             state_error = False
-        self._hw_error = state_error or self._errframe_bus_off
-        self._update_bus_ok(now_ns)
+        self._hw_error = hw_error = state_error or self._errframe_bus_off
+        # _update_bus_ok(now_ns), inlined
+        ok = not (self._tx_failed or hw_error or self._rx_fail_streak >= RECV_FAILURE_STREAK)
+        if self._bus_ok and not ok:
+            self._bus_failures += 1
+            self._next_reconnect_ns = now_ns + self._backoff_ns
+        self._bus_ok = ok
         return self._measurements(now_ns)
 
     def write(self, outputs: Outputs, now_ns: int) -> None:
@@ -769,13 +774,25 @@ class CanIo:
         # the two command frames from positional values (TxSequencer.sender: the bytes
         # encode() makes of the same mapping); an EncodeError cannot happen for clamped
         # outputs, and is counted, never raised
+        # (_send_data inlined for these two)
+        bus = self._bus
+        ok = True
         try:
             data = self._send_valve_cmd(x, 1 if outputs.valve_enable else 0)
         except EncodeError:
             self._encode_failures += 1
             ok = False
         else:
-            ok = self._send_data(self._valve_cmd_id, data)
+            fid = self._valve_cmd_id
+            try:
+                bus.send(data_frame(fid, data), 0.0)
+            except Exception:
+                self._send_failures += 1
+                ok = False
+            else:
+                self._frames_tx += 1
+                if self._own_echo:
+                    self._sent[fid].append(data)
         try:
             data = self._send_io_cmd(
                 1 if outputs.bleed_energised else 0,
@@ -787,7 +804,16 @@ class CanIo:
             self._encode_failures += 1
             ok = False
         else:
-            ok &= self._send_data(self._io_cmd_id, data)
+            fid = self._io_cmd_id
+            try:
+                bus.send(data_frame(fid, data), 0.0)
+            except Exception:
+                self._send_failures += 1
+                ok = False
+            else:
+                self._frames_tx += 1
+                if self._own_echo:
+                    self._sent[fid].append(data)
         next_hb = self._next_hb_ns
         if next_hb is None or now_ns >= next_hb:
             ok &= self._send_frame(self._hb_id, "CTRL_Heartbeat", self._hb_values)

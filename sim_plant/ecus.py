@@ -517,7 +517,8 @@ class SimulatedEcus:
         Each frame is encoded from positional values (:meth:`TxSequencer.sender`, the
         signals of the ``_*_SIGNALS`` tuples below): the same bytes as ``encode`` of the
         mapping of those names, without building one per frame."""
-        self._update_life(t_ns)
+        if not self._life_steady or self.stand.faults.active:  # (_update_life's own test)
+            self._update_life(t_ns)
         adc, valve, io = self.adc, self.valve, self.io
         if not adc.silent:
             self._send(adc, self._adc_id, self._adc_frame())
@@ -579,8 +580,20 @@ class SimulatedEcus:
             abs(self.pot_supply_v - _POT_SUPPLY_NOMINAL_V)
             > _POT_SUPPLY_TOLERANCE * _POT_SUPPLY_NOMINAL_V
         )
-        spring, spring_clamped = _clamp(self._spring_range, p_spring)
-        supply, supply_clamped = _clamp(self._supply_range, p_supply)
+        # _clamp's answer for a value inside a full range, without the call (NaN, a value
+        # outside and a range without both bounds take the call)
+        rng = self._spring_range
+        lo, hi = rng
+        if lo is not None and hi is not None and lo <= p_spring <= hi:
+            spring, spring_clamped = p_spring, False
+        else:
+            spring, spring_clamped = _clamp(rng, p_spring)
+        rng = self._supply_range
+        lo, hi = rng
+        if lo is not None and hi is not None and lo <= p_supply <= hi:
+            supply, supply_clamped = p_supply, False
+        else:
+            supply, supply_clamped = _clamp(rng, p_supply)
         return self._send_adc(
             counts,
             spring,
@@ -658,7 +671,8 @@ class SimulatedEcus:
         """Drain the bus (``recv(timeout=0)``), apply the good commands in arrival order, then
         evaluate the watchdogs at ``t_ns`` (docs/CAN.md "What a receiver checks" and
         "Timeouts"). Never raises for anything on the bus."""
-        self._update_life(t_ns)
+        if not self._life_steady or self.stand.faults.active:  # (_update_life's own test)
+            self._update_life(t_ns)
         errors = 0
         recv = self.bus.recv
         dispatch = self._dispatch

@@ -64,7 +64,9 @@ class SimCanRig:
         then the rogue sender, if a ``rogue_*`` fault is set."""
         self.sync_faults()
         self.ecus.transmit(t_ns)
-        self.rogue.transmit(t_ns)
+        rogue = self.rogue
+        if rogue.active or self.stand.faults.active:  # (else its transmit does nothing)
+            rogue.transmit(t_ns)
 
     def after_cycle(self, t_ns: int, state: str, mode: str) -> None:
         """The controller's status goes into its heartbeat; the nodes take the commands."""
