@@ -493,7 +493,7 @@ class _Generator:
         self.fields = fields
         self.crc_seed = _crc_seed(frame_id, is_extended_id)
         self.ns: dict[str, Any] = {
-            "__builtins__": {"int": int, "round": round, "divmod": divmod},
+            "__builtins__": {"int": int, "float": float, "round": round, "divmod": divmod},
             "_T": _CRC8_TABLE,
             "_f32_from_bits": _f32_from_bits,
             "_f64_from_bits": _f64_from_bits,
@@ -707,9 +707,15 @@ class _Generator:
             if f.offset != 0:
                 lines.append(f"        t = v - {self.lit(f.offset)}")
                 t = "t"
+            # For a float, divmod's remainder is 0 exactly when the quotient is an integral
+            # float equal to t / scale (fmod is exact; the division is correctly rounded), so
+            # both branches are round(t / scale): a float takes it without the divmod.
             lines += [
-                f"        q, m = divmod({t}, {scale})",
-                f"        r = round(q) if m == 0 else round({t} / {scale})",
+                f"        if {t}.__class__ is float:",
+                f"            r = round({t} / {scale})",
+                "        else:",
+                f"            q, m = divmod({t}, {scale})",
+                f"            r = round(q) if m == 0 else round({t} / {scale})",
             ]
         else:
             offset = "v" if f.offset == 0 else f"(v - {self.lit(f.offset)})"

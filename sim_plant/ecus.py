@@ -594,16 +594,19 @@ class SimulatedEcus:
             supply, supply_clamped = p_supply, False
         else:
             supply, supply_clamped = _clamp(rng, p_supply)
+        # Flags this node computes are bools, passed as they are (the encoder lays True and
+        # False down as 1 and 0, the bits int() of them gives); a settable attribute goes
+        # through int(), as it always did (a scenario may set any number).
         return self._send_adc(
             counts,
             spring,
             supply,
             int(self.adc_fault),
-            int(not pot_ok),
-            int(at_rail),
-            int(supply_fault),
-            int(not spring_ok or spring_clamped),
-            int(not supply_ok or supply_clamped),
+            not pot_ok,
+            at_rail,
+            supply_fault,
+            not spring_ok or spring_clamped,
+            not supply_ok or supply_clamped,
         )
 
     def _adc_heartbeat_frame(self) -> bytes:
@@ -640,10 +643,10 @@ class SimulatedEcus:
         no_supply = no_instrument_air(
             state.supply_pressure_gauge_pa, self.instrument_air_min_gauge_pa
         )
-        return self._send_valve_fb(
+        return self._send_valve_fb(  # (bools as they are, see _adc_frame)
             pos,
             int(self.valve_stuck_flag),
-            int(no_supply),
+            no_supply,
             int(self.valve_overtemp),
             int(self.valve.tripped),
         )
@@ -657,8 +660,8 @@ class SimulatedEcus:
         return self._send_io_status(
             int(self.estop_ok),
             int(self.zone_clear),
-            int(p_gauge > params.relief_setpoint_gauge_pa),
-            int(not inputs.bleed_open),
+            p_gauge > params.relief_setpoint_gauge_pa,  # (bools as they are, see _adc_frame)
+            not inputs.bleed_open,
             int(st.exciter_enabled),
             int(self.io.tripped),
             int(inputs.supply_isolation_open),
