@@ -399,11 +399,12 @@ class FaultableBus(can.BusABC):
         self.inner.send(msg, timeout)
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
-        """``BusABC.recv``; for ``timeout=0`` (how the cycle polls) one call of
-        :meth:`_recv_internal`, without BusABC's clock reads: the same result."""
+        """``BusABC.recv``; for ``timeout=0`` (how the cycle polls) what one call of
+        :meth:`_recv_internal` does, inlined, without BusABC's clock reads: the same result.
+        (A subclass that overrides ``_recv_internal`` must override this too.)"""
         if timeout != 0.0:
             return super().recv(timeout)
-        # _recv_internal(0.0), inlined (one frame: one call fewer per frame on the hot path)
+        # _recv_internal(0.0), inlined (one call fewer per frame on the hot path)
         msg = self.inner.recv(0.0)
         if msg is None:
             return None
