@@ -82,9 +82,10 @@ DAMPER_SETTLE_NS = round(_SAFETY_DEFAULTS.damper_settle_s * 1e9)  # 2 s
 #: and let the undamped bounce strike the lower stop at 42 mm/s (100,000 lb); the bleed's own
 #: descent is 2.2 mm/s.
 LAND_STILL_RATE_M_S = _SAFETY_DEFAULTS.land_still_rate_m_s  # 5 mm/s
-#: A landing that went still while airborne brings its damper back for a bounce seen this long
-#: (10 periods; a fifth of the fastest bounce period, 0.47 s at 8,000 lb). A jump of the
-#: reading starts an envelope at once too; the height check trips on it within 8 ms first.
+#: A landing opens the supply for its damper only for a bounce seen this long (10 periods; a
+#: twelfth of the fastest bounce period, 0.47 s at 8,000 lb), and one that went still while
+#: airborne brings the damper back only then. A jump of the reading starts an envelope at
+#: once too; the height check trips on it within 8–12 ms first (seeds 25338, 30381).
 LAND_REENGAGE_NS = 40_000_000
 
 
@@ -657,9 +658,15 @@ class ControlCycle:
             return HOLD_OUTPUTS, _IDLE
         if reaction is Reaction.LAND:
             d = self._est.d
-            # the bounce reaching toward the upper stop: no air at all, the bleed lands it
-            damping = d.moving and (
-                d.dh_m - d.oscillation_m + d.amplitude_m <= self.safety.travel_limit_m
+            # the bounce reaching toward the upper stop: no air at all, the bleed lands it; and
+            # air only for a bounce seen for LAND_REENGAGE_NS (a jump of the reading starts an
+            # envelope at once: random seed 30381, a 0.39 in jump 62 ms after a disarm opened
+            # the supply for 8 ms until the jump check tripped; a disarm during a bounce has
+            # seen it for longer)
+            damping = (
+                d.moving
+                and 0 <= self._moving_since_ns <= now_ns - LAND_REENGAGE_NS
+                and d.dh_m - d.oscillation_m + d.amplitude_m <= self.safety.travel_limit_m
             )
             if not isolation_open(reaction, armed=False, trusted=self._bank.control_trusted,
                                   damping=damping):  # fmt: skip
