@@ -86,7 +86,15 @@ XFAIL_REGRESSIONS: dict[str, str] = {
 #: Reduced scenarios that a controller could pass but ours does not yet: a weakness of the loop,
 #: found by the random benchmark and kept (strict, like the above) until it is fixed; each with
 #: what was tried. Not physics: do not move one into XFAIL_REGRESSIONS without a measurement.
-WEAKNESS_REGRESSIONS: dict[str, str] = {}
+WEAKNESS_REGRESSIONS: dict[str, str] = {
+    "landing_sensor_step_below_jump_64421lb": (
+        "seed 34362: a height reading that steps back 0.0999 in in one sample (a drift fault set "
+        "again; just below the 0.1 in jump check) and then drifts at 1.9 mm/s: a still landing "
+        "takes it for a bounce and its damper opens the supply isolation valve for over 1 s "
+        "(valve 0.7 %) while the vehicle does not move. A per-sample change far beyond any "
+        "physical speed should hold the damper off"
+    ),
+}
 # (liftoff_blow_up_fall_back_8704lb and liftoff_false_drain_leak_8000lb were kept here until
 # the lift hand-over kept the float flow as the set-point ramp's feed-forward and withheld an
 # announced drain's feed-forward near the lower stop: control.step's docstring)
