@@ -94,6 +94,12 @@ WEAKNESS_REGRESSIONS: dict[str, str] = {
         "(valve 0.7 %) while the vehicle does not move. A per-sample change far beyond any "
         "physical speed should hold the damper off"
     ),
+    "drift_exciter_8000lb": (
+        "seed 36224: a height reading drifting at -0.055 in/s on 8,000 lb is named by no row "
+        "(gas_balance trips on it in 1.6 s at 41,500 lb, not at 8,000 lb; a leak warning comes "
+        "at 7.3 s); the loop raises the vehicle onto its upper stop and a requested exciter "
+        "(2,492 lbf, 26 Hz) shakes it there at 23.5-44 mm/s while armed until exciter_window"
+    ),
 }
 # (liftoff_blow_up_fall_back_8704lb and liftoff_false_drain_leak_8000lb were kept here until
 # the lift hand-over kept the float flow as the set-point ramp's feed-forward and withheld an
