@@ -265,6 +265,13 @@ class Estimators:
         self._was_armed = False
         self._valve_fresh = False
         self._io_fresh = False
+        # per-cycle constants of update()'s loop timing, integrity and lift-off checks
+        self._overrun_ns = p.overrun_factor * p.period_ns
+        self._over_n = p.overrun_window
+        self._int_n = len(self._int_foreign)
+        self._float_floor = (
+            4.0 * p.gamma * p.volume_slope_m2 * p.gas_floor_m / p.volume_design_m3
+        )  # the lift-off check's floor
         # per-period constants (recomputed when the period changes): _set_dt
         self._dt = math.nan
         self._decay = 1.0  # exp(−dt / 1 s), the envelopes' peak-hold decay
@@ -332,8 +339,27 @@ class Estimators:
         if not armed:
             self.disarmed()
         self._was_armed = armed
-        self._timing(dt_ns)
-        self._integrity(m)
+        # loop timing: late periods over the window; CAN integrity (_integrity, inlined once
+        # seeded)
+        over = 1 if dt_ns > self._overrun_ns else 0
+        ring = self._over
+        i = self._over_i
+        d.overruns += over - ring[i]
+        ring[i] = over
+        self._over_i = (i + 1) % self._over_n
+        if not self._int_seeded:
+            self._integrity(m)
+        else:
+            i = self._int_i
+            ff, fa, fn = m.foreign_frames, m.alive_anomalies, m.node_rx_errors
+            rf, ra, rn = self._int_foreign, self._int_alive, self._int_node
+            d.foreign_frames = ff - rf[i]
+            d.alive_anomalies = fa - ra[i]
+            d.node_rx_errors = fn - rn[i]
+            rf[i] = ff
+            ra[i] = fa
+            rn[i] = fn
+            self._int_i = (i + 1) % self._int_n
         h_ok = m.height_valid and p.height_v_min <= m.height_v <= p.height_v_max
         p_ok = m.pressure_valid and p.pressure_min_pa <= m.spring_pressure_gauge_pa <= (
             p.pressure_max_pa
@@ -363,8 +389,9 @@ class Estimators:
         else:
             self.gas.reset()
         g = self.gas
-        d.gas_ratio = g.ratio
-        d.gas_ratio_long = g.ratio_long
+        # (GasObserver.ratio and ratio_long inlined)
+        d.gas_ratio = abs(g.residual) / g.tolerance if g.ready else 0.0
+        d.gas_ratio_long = 0.0 if g._count <= g._nl else abs(g.residual_long) / g.tolerance_long
         d.gas_residual_m = g.residual_height_m(d.dh_m) if g.ready else 0.0
         d.leak_m2_s = g.leak_coefficient_m2_s()
         d.temperature_k = g.temperature_k
@@ -372,7 +399,17 @@ class Estimators:
         if not math.isnan(d.pressure_bound_pa):
             self._bleed_bound(m, dt)
         self._pressure_motion(pg, dt, p_ok)
-        self._lift_check(dt, lifting)
+        # lift-off: on the lower stop (by the reading) the volume is constant, so the pressure
+        # must rise as the inflow predicts. Rising at less than half that rate, the volume
+        # grows: the vehicle floats and the reading must leave the stop
+        floating = (
+            lifting
+            and d.on_lower_stop
+            and g.ready
+            and g.net_prediction > self._float_floor
+            and g.measured_change < 0.5 * g.net_prediction
+        )
+        d.float_static_cycles = d.float_static_cycles + 1 if floating else 0
         self._weight(m, dt, h_ok, p_ok)
         self._feedbacks(m, last, dt)
         self._context(m, p_ok)
@@ -438,13 +475,6 @@ class Estimators:
 
     # -- parts --------------------------------------------------------------------------------
 
-    def _timing(self, dt_ns: int) -> None:
-        p, d = self.p, self.d
-        over = 1 if dt_ns > p.overrun_factor * p.period_ns else 0
-        d.overruns += over - self._over[self._over_i]
-        self._over[self._over_i] = over
-        self._over_i = (self._over_i + 1) % p.overrun_window
-
     def _integrity(self, m: Measurements) -> None:
         d = self.d
         i = self._int_i
@@ -495,34 +525,71 @@ class Estimators:
         self._last_dh = dh if h_ok else math.nan
         if not h_ok:
             return
-        self._fast.step(dh, dt)
-        d.rate_m_s = self._fast.yd
+        # (_Svf.step, _Ring.push and _Ring.mean inlined: the same operations in the same order)
+        f = self._fast
+        fy = f.y
+        if math.isnan(fy):
+            f.reset(dh)
+        else:
+            fw = f.w
+            if fw * dt <= SVF_MAX_W_DT:  # _substeps(w, dt) == 1, the normal cycle
+                f.ydd = ydd = f.w2 * (dh - fy) - 2.0 * fw * f.yd
+                f.yd = fyd = f.yd + ydd * dt
+                f.y = fy + fyd * dt
+            else:
+                f.step(dh, dt)
+        d.rate_m_s = f.yd
         # the bounce's centre (start set-points): two cascaded moving averages over one
         # period at the reference weight (≈ triangular window; −35 dB there ±15 %)
-        self._center1.push(dh)
-        c1 = self._center1.mean()
-        self._center2.push(c1)
-        d.center_m = self._center2.mean()
+        r = self._center1
+        i = r.i
+        buf = r.buf
+        old = buf[i]
+        buf[i] = dh
+        r.sum += dh - old
+        r.i = i = (i + 1) % r.n
+        if i == 0:
+            r.full = True
+        c1 = r.sum / (r.n if r.full else (i if i > 1 else 1))  # max(i, 1)
+        r = self._center2
+        i = r.i
+        buf = r.buf
+        old = buf[i]
+        buf[i] = c1
+        r.sum += c1 - old
+        r.i = i = (i + 1) % r.n
+        if i == 0:
+            r.full = True
+        center = r.sum / (r.n if r.full else (i if i > 1 else 1))
+        d.center_m = center
         # the bounce itself: a band-pass (Q = 2) at ω_n of eq. (9) for the measured pressure.
         # The loop's own moves (steps, lift-off, drains: ≤ 0.3 Hz) pass at under a tenth, the
         # exciter (≥ 5 Hz) at under a fifth; at ω_n the output is the oscillation in phase.
         w = d.omega_n_rad_s
         bp = self._bp
-        bp.w, bp.w2 = w, w * w
+        w2 = w * w
+        bp.w, bp.w2 = w, w2
         if math.isnan(bp.y):
             bp.reset(dh)
         zeta = BAND_ZETA
-        n = _substeps(w, dt)  # a stalled loop: sub-steps, or a restart (see _Svf.step)
-        if n == 0:
-            bp.reset(dh)
-        h = dt / n if n > 1 else dt
-        for _ in range(n):
-            bp.ydd = bp.w2 * (dh - bp.y) - 2.0 * zeta * w * bp.yd
-            bp.yd += bp.ydd * h
-            bp.y += bp.yd * h
-        osc = 2.0 * zeta * bp.yd / w
+        if w * dt <= SVF_MAX_W_DT:  # _substeps(w, dt) == 1, the normal cycle
+            bp.ydd = ydd = w2 * (dh - bp.y) - 2.0 * zeta * w * bp.yd
+            bp.yd = yd = bp.yd + ydd * dt
+            bp.y += yd * dt
+        else:
+            n = _substeps(w, dt)  # a stalled loop: sub-steps, or a restart (see _Svf.step)
+            if n == 0:
+                bp.reset(dh)
+            h = dt / n if n > 1 else dt
+            for _ in range(n):
+                bp.ydd = bp.w2 * (dh - bp.y) - 2.0 * zeta * w * bp.yd
+                bp.yd += bp.ydd * h
+                bp.y += bp.yd * h
+            ydd = bp.ydd
+            yd = bp.yd
+        osc = 2.0 * zeta * yd / w
         d.oscillation_m = osc
-        amp = math.hypot(osc, 2.0 * zeta * bp.ydd / (w * w))
+        amp = math.hypot(osc, 2.0 * zeta * ydd / w2)
         decay = self._decay
         # (max(a, b) as b if b > a else a below: the same value, NaN included)
         held = d.amplitude_m * decay
@@ -530,17 +597,17 @@ class Estimators:
         # the envelope the exciter window watches must not wait for the band-pass to ring up
         # (a resonant drive on 8,000 lb reaches 0.25 in within a quarter period): the motion
         # about the slow centre in quadrature, (h − c)² + (ḣ/ω)², from the fast filters
-        x = dh - d.center_m
-        raw = math.sqrt(x * x + (d.rate_m_s / w) ** 2)
+        x = dh - center
+        raw = math.sqrt(x * x + (f.yd / w) ** 2)
         held = self._env * decay
         env = held if held > raw else raw
         self._env = env
         a = self._env_a
-        d.amplitude_rate_m_s += a * ((env - self._amp_prev) / dt - d.amplitude_rate_m_s)
+        ar = d.amplitude_rate_m_s
+        d.amplitude_rate_m_s = growth = ar + a * ((env - self._amp_prev) / dt - ar)
         self._amp_prev = env
-        growth = d.amplitude_rate_m_s
         growth = 0.0 if growth < 0.0 else growth
-        d.envelope_m = abs(d.center_m) + env + growth * p.envelope_horizon_s
+        d.envelope_m = abs(center) + env + growth * p.envelope_horizon_s
         if armed and not d.airborne and abs(dh) < p.exciter_window_m:
             d.airborne = True
 
@@ -554,21 +621,53 @@ class Estimators:
         p, d = self.p, self.d
         if not p_ok:
             return
-        self._p_fast.step(pg, dt)
-        self._p_center1.push(pg)
-        self._p_center2.push(self._p_center1.mean())
-        pc = self._p_center2.mean()
+        # (_Svf.step, _Ring.push/mean inlined, and max/min/exp as in _height: the same values)
+        f = self._p_fast
+        fy = f.y
+        if math.isnan(fy):
+            f.reset(pg)
+        else:
+            fw = f.w
+            if fw * dt <= SVF_MAX_W_DT:  # _substeps(w, dt) == 1, the normal cycle
+                f.ydd = ydd = f.w2 * (pg - fy) - 2.0 * fw * f.yd
+                f.yd = fyd = f.yd + ydd * dt
+                f.y = fy + fyd * dt
+            else:
+                f.step(pg, dt)
+        r = self._p_center1
+        i = r.i
+        buf = r.buf
+        old = buf[i]
+        buf[i] = pg
+        r.sum += pg - old
+        r.i = i = (i + 1) % r.n
+        if i == 0:
+            r.full = True
+        c1 = r.sum / (r.n if r.full else (i if i > 1 else 1))  # max(i, 1)
+        r = self._p_center2
+        i = r.i
+        buf = r.buf
+        old = buf[i]
+        buf[i] = c1
+        r.sum += c1 - old
+        r.i = i = (i + 1) % r.n
+        if i == 0:
+            r.full = True
+        pc = r.sum / (r.n if r.full else (i if i > 1 else 1))
         k = p.design_height_m / (p.gamma * (pc + p.atmospheric_pressure_abs_pa))
         x = -k * (pg - pc)
-        rate = -k * self._p_fast.yd
+        rate = -k * f.yd
         w = d.omega_n_rad_s
         raw = math.sqrt(x * x + (rate / w) ** 2)
-        env = max(raw, self._env_p * math.exp(-dt / 1.0))
+        held = self._env_p * self._decay  # exp(−dt / 1 s)
+        env = held if held > raw else raw  # max(raw, held)
         self._env_p = env
-        a = min(1.0, dt / ENVELOPE_RATE_TAU_S)
-        self._env_p_rate += a * ((env - self._env_p_prev) / dt - self._env_p_rate)
+        a = self._env_a  # min(1, dt / ENVELOPE_RATE_TAU_S)
+        er = self._env_p_rate
+        self._env_p_rate = er = er + a * ((env - self._env_p_prev) / dt - er)
         self._env_p_prev = env
-        d.envelope_p_m = env + max(self._env_p_rate, 0.0) * p.envelope_horizon_s
+        er = 0.0 if er < 0.0 else er  # max(er, 0.0)
+        d.envelope_p_m = env + er * p.envelope_horizon_s
 
     def _pressure(self, m: Measurements, p_ok: bool) -> None:
         p, d = self.p, self.d
@@ -607,22 +706,6 @@ class Estimators:
         elif d.switch_disagree_ns < 0:
             d.switch_disagree_ns = d.t_ns
 
-    def _lift_check(self, dt: float, lifting: bool) -> None:
-        """Lift-off: on the lower stop (by the reading) the volume is constant, so the pressure
-        must rise as the inflow predicts. Rising at less than half that rate, the volume
-        grows: the vehicle floats and the reading must leave the stop."""
-        p, d, g = self.p, self.d, self.gas
-        floor = 4.0 * p.gamma * p.volume_slope_m2 * p.gas_floor_m / p.volume_design_m3
-        floating = (
-            lifting
-            and d.on_lower_stop
-            and g.ready
-            and g.net_prediction > floor
-            and g.measured_change < 0.5 * g.net_prediction
-        )
-        d.float_static_cycles = d.float_static_cycles + 1 if floating else 0
-        del dt
-
     def _weight(self, m: Measurements, dt: float, h_ok: bool, p_ok: bool) -> None:
         p, d = self.p, self.d
         dh = d.dh_m
@@ -643,11 +726,36 @@ class Estimators:
             if not math.isnan(d.weight_known_n):
                 d.weight_known_n += d.weight_rate_cmd_n_s * dt
             return
-        self._slow.step(dh, dt)
-        d.slow_rate_m_s = self._slow.yd
-        ff = self._force.step(f, dt)
+        # (_Svf.step inlined for the normal cycle: the same operations in the same order)
+        s = self._slow
+        sy = s.y
+        if math.isnan(sy):
+            s.reset(dh)
+        else:
+            sw = s.w
+            if sw * dt <= SVF_MAX_W_DT:  # _substeps(w, dt) == 1
+                s.ydd = ydd = s.w2 * (dh - sy) - 2.0 * sw * s.yd
+                s.yd = syd = s.yd + ydd * dt
+                s.y = sy + syd * dt
+            else:
+                s.step(dh, dt)
+        syd = s.yd
+        d.slow_rate_m_s = syd
+        fl = self._force
+        fy = fl.y
+        if math.isnan(fy):
+            fl.reset(f)
+            ff = f
+        else:
+            fw = fl.w
+            if fw * dt <= SVF_MAX_W_DT:
+                fl.ydd = ydd = fl.w2 * (f - fy) - 2.0 * fw * fl.yd
+                fl.yd = fyd = fl.yd + ydd * dt
+                fl.y = ff = fy + fyd * dt
+            else:
+                ff = fl.step(f, dt)
         mass = (d.weight_known_n if d.weight_known_n > 0 else f) / p.gravity_m_s2
-        w_inst = ff - mass * self._slow.ydd - p.sidewall_damping_n_s_per_m * self._slow.yd
+        w_inst = ff - mass * s.ydd - p.sidewall_damping_n_s_per_m * syd
         if math.isnan(self._w_filt):
             self._w_filt = w_inst
             d.weight_valid_since_ns = now
