@@ -272,6 +272,17 @@ class Estimators:
         self._float_floor = (
             4.0 * p.gamma * p.volume_slope_m2 * p.gas_floor_m / p.volume_design_m3
         )  # the lift-off check's floor
+        # per-cycle constants of the parts (the same expressions as where they were)
+        self._w_pressure_min_pa = 0.05 * p.weight_min_n / p.area_m2  # _pressure
+        self._omega_cap = 4.0 * p.omega_ref_rad_s
+        self._p_stuck_floor = 2.0 * (p.pressure_max_pa / 65536.0)
+        self._weight_lo = WEIGHT_LOW_FRACTION * p.weight_min_n  # _weight
+        self._weight_hi = WEIGHT_HIGH_FRACTION * p.weight_max_n
+        self._falling_cmd = -0.1 * p.max_drain_rate_n_s  # _context
+        self._excess_band_n = p.pressure_switch_band_pa * p.area_m2
+        self._drain_p_floor = p.drain_floor_n / p.area_m2 + p.atmospheric_pressure_abs_pa
+        self._cool_exp = (p.gamma - 1.0) / p.gamma  # _bleed_capacity
+        self._residual_k = p.gamma * p.volume_slope_m2  # GasObserver.residual_height_m
         # per-period constants (recomputed when the period changes): _set_dt
         self._dt = math.nan
         self._decay = 1.0  # exp(−dt / 1 s), the envelopes' peak-hold decay
@@ -392,7 +403,12 @@ class Estimators:
         # (GasObserver.ratio and ratio_long inlined)
         d.gas_ratio = abs(g.residual) / g.tolerance if g.ready else 0.0
         d.gas_ratio_long = 0.0 if g._count <= g._nl else abs(g.residual_long) / g.tolerance_long
-        d.gas_residual_m = g.residual_height_m(d.dh_m) if g.ready else 0.0
+        if g.ready:  # g.residual_height_m(d.dh_m), inlined
+            vol = p.volume_design_m3 + p.volume_slope_m2 * d.dh_m
+            vol = 1e-9 if vol < 1e-9 else vol  # p.volume_m3_at
+            d.gas_residual_m = -g.residual * vol / self._residual_k
+        else:
+            d.gas_residual_m = 0.0
         d.leak_m2_s = g.leak_coefficient_m2_s()
         d.temperature_k = g.temperature_k
         self._pressure(m, p_ok)
@@ -501,7 +517,7 @@ class Estimators:
     ) -> None:
         p, d = self.p, self.d
         v = m.height_v
-        dh = p.dh_m(v)
+        dh = (v - p.voltage_at_design_height_v) / p.gain_v_per_m  # p.dh_m(v)
         d.dh_m = dh
         d.height_error_m = dh - command_m
         lim = p.stop_travel_m - p.on_stop_margin_m
@@ -672,7 +688,7 @@ class Estimators:
     def _pressure(self, m: Measurements, p_ok: bool) -> None:
         p, d = self.p, self.d
         pg = m.spring_pressure_gauge_pa
-        if p_ok and pg > 0.05 * p.weight_min_n / p.area_m2:
+        if p_ok and pg > self._w_pressure_min_pa:
             # eq. (9): ω_n² = g (γ A p / H + l p_g) / (A p_g)
             w2 = (
                 p.gravity_m_s2
@@ -683,9 +699,9 @@ class Estimators:
                 / (p.area_m2 * pg)
             )
             w_n = math.sqrt(w2)
-            cap = 4.0 * p.omega_ref_rad_s
+            cap = self._omega_cap
             d.omega_n_rad_s = cap if cap < w_n else w_n  # min(w_n, cap)
-        floor = 2.0 * (p.pressure_max_pa / 65536.0)
+        floor = self._p_stuck_floor
         if p.pressure_dithers and pg == self._last_p and pg > floor and m.pressure_valid:
             d.pressure_stuck_cycles += 1
         else:
@@ -709,7 +725,8 @@ class Estimators:
     def _weight(self, m: Measurements, dt: float, h_ok: bool, p_ok: bool) -> None:
         p, d = self.p, self.d
         dh = d.dh_m
-        f = m.spring_pressure_gauge_pa * p.area_m2_at(dh)
+        a = p.area_m2 - p.area_slope_m * dh  # p.area_m2_at(dh), inlined
+        f = m.spring_pressure_gauge_pa * (1e-9 if a < 1e-9 else a)
         d.spring_force_n = f
         now = d.t_ns
         inside = h_ok and p_ok and not (d.on_lower_stop or d.on_upper_stop)
@@ -775,9 +792,7 @@ class Estimators:
         # plausibility: the vehicle this spring carries, and how fast it may change
         rate_err = abs(d.weight_rate_est_n_s - d.weight_rate_cmd_n_s)
         bad = settled and (
-            not WEIGHT_LOW_FRACTION * p.weight_min_n
-            <= self._w_filt
-            <= WEIGHT_HIGH_FRACTION * p.weight_max_n
+            not self._weight_lo <= self._w_filt <= self._weight_hi
             or (rate_err > p.weight_rate_implausible_n_s and not d.exciter_requested)
         )
         if not bad:
@@ -852,24 +867,25 @@ class Estimators:
         if rate <= 0.0 or math.isnan(w) or w <= p.drain_floor_n or p_abs <= 0.0:
             d.drain_rise_m = -math.inf  # no drain announced: nothing to predict
             return
-        p_floor = p.drain_floor_n / p.area_m2 + p.atmospheric_pressure_abs_pa
-        cool = (p_floor / p_abs) ** ((p.gamma - 1.0) / p.gamma)
+        p_floor = self._drain_p_floor
+        cool = (p_floor / p_abs) ** self._cool_exp
         f_floor = k_follow * t * cool * p_floor
-        excess = max(0.0, rate - 0.5 * (d.followable_n_s + f_floor))
-        t_left = min((w - p.drain_floor_n) / rate, 120.0)
-        k_l = p.area_slope_m * max(0.5 * (w + p.drain_floor_n) / p.area_m2, 1.0)
+        excess = rate - 0.5 * (d.followable_n_s + f_floor)
+        excess = excess if excess > 0.0 else 0.0  # max(0.0, excess)
+        t_left = (w - p.drain_floor_n) / rate
+        t_left = 120.0 if t_left > 120.0 else t_left  # min(t_left, 120.0)
+        k_l = 0.5 * (w + p.drain_floor_n) / p.area_m2
+        k_l = p.area_slope_m * (1.0 if k_l < 1.0 else k_l)  # max(k_l, 1.0)
         d.drain_rise_m = d.dh_m + excess * t_left / k_l
 
     def _context(self, m: Measurements, p_ok: bool) -> None:
         p, d = self.p, self.d
         w = d.weight_known_n
-        d.weight_falling = d.weight_rate_cmd_n_s < -0.1 * p.max_drain_rate_n_s or (
+        d.weight_falling = d.weight_rate_cmd_n_s < self._falling_cmd or (
             not math.isnan(d.weight_est_n) and d.weight_rate_est_n_s < -p.weight_rate_warn_n_s
         )
         d.pressure_excess = (
-            p_ok
-            and not math.isnan(w)
-            and d.spring_force_n > 1.05 * w + p.pressure_switch_band_pa * p.area_m2
+            p_ok and not math.isnan(w) and d.spring_force_n > 1.05 * w + self._excess_band_n
         )
         # a bounce worth damping before the vehicle lands (hysteresis: on 0.03 in, off 0.015)
         d.moving = d.amplitude_m > (0.015 if d.moving else 0.03) * 0.0254

@@ -232,9 +232,11 @@ class SafetyParams:
     def bleed_flow_kg_s(self, p_abs_pa: float) -> float:
         """Eq. (8) choked, subsonic below the critical ratio (the plant's law, so the observer
         sees the vented spring right); negative (inflow) below atmospheric."""
-        return ph.orifice_mass_flow_kg_s(
-            self.bleed_kg_s_per_pa, p_abs_pa, self.atmospheric_pressure_abs_pa
-        )
+        k = self.bleed_kg_s_per_pa
+        atm = self.atmospheric_pressure_abs_pa
+        if p_abs_pa >= atm and atm / p_abs_pa <= ph.AIR_CRITICAL_PRESSURE_RATIO:
+            return k * p_abs_pa * 1.0  # choked: orifice_psi is 1 (the drain's common case)
+        return ph.orifice_mass_flow_kg_s(k, p_abs_pa, atm)
 
     def relief_flow_kg_s(self, p_gauge_pa: float) -> float:
         x = (p_gauge_pa - self.relief_setpoint_pa) / self.relief_full_open_pa
