@@ -469,12 +469,14 @@ class ControlCycle:
         armed = sup.state is State.ARMED
         reacting = self._reaction in _CONTROLLING and sup.state is not State.DISARMED
         cs = self._ctl
+        # positional (cheaper than keywords): armed, controlling, lifting, exciter_requested,
+        # last, height_command_m, flow_command_kg_s, weight_rate_cmd_n_s
         d = self._est.update(
-            m, dt_ns, armed=armed, controlling=reacting and self._controlling_mode(self._mode),
-            lifting=cs is not None and cs.lifting, exciter_requested=sup.exciter_requested,
-            last=self._last_outputs, height_command_m=self._cmd_dh_m,
-            flow_command_kg_s=self._last_out.flow_command_kg_s,
-            weight_rate_cmd_n_s=self._weight_rate_n_s,
+            m, dt_ns, armed, reacting and self._controlling_mode(self._mode),
+            cs is not None and cs.lifting, sup.exciter_requested,
+            self._last_outputs, self._cmd_dh_m,
+            self._last_out.flow_command_kg_s,
+            self._weight_rate_n_s,
         )  # fmt: skip
         if not self._io_up:
             # boot: until the I/O has delivered one complete, fresh set of measurements nothing

@@ -153,8 +153,9 @@ class InterlockBank:
                     events = events or []
                     events.append(self._event("trip", k, now_ns, m, d))
                 continue
-            cond[k] = False
-            since[k] = -1
+            if cond[k]:  # (a false condition's since is already −1: nothing to store)
+                cond[k] = False
+                since[k] = -1
             if not active[k]:
                 continue
             il = self.table[k]

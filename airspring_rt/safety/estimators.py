@@ -283,6 +283,7 @@ class Estimators:
         self._drain_p_floor = p.drain_floor_n / p.area_m2 + p.atmospheric_pressure_abs_pa
         self._cool_exp = (p.gamma - 1.0) / p.gamma  # _bleed_capacity
         self._residual_k = p.gamma * p.volume_slope_m2  # GasObserver.residual_height_m
+        self._leak_p_min = p.atmospheric_pressure_abs_pa * 1.05  # .leak_coefficient_m2_s
         # per-period constants (recomputed when the period changes): _set_dt
         self._dt = math.nan
         self._decay = 1.0  # exp(−dt / 1 s), the envelopes' peak-hold decay
@@ -322,7 +323,6 @@ class Estimators:
         self,
         m: Measurements,
         dt_ns: int,
-        *,
         armed: bool,
         controlling: bool,
         lifting: bool,
@@ -332,6 +332,7 @@ class Estimators:
         flow_command_kg_s: float,
         weight_rate_cmd_n_s: float,
     ) -> Derived:
+        """One cycle (the arguments positional in the cycle's call: cheaper than keywords)."""
         p, d = self.p, self.d
         now = m.t_ns
         d.t_ns = now
@@ -409,7 +410,13 @@ class Estimators:
             d.gas_residual_m = -g.residual * vol / self._residual_k
         else:
             d.gas_residual_m = 0.0
-        d.leak_m2_s = g.leak_coefficient_m2_s()
+        # g.leak_coefficient_m2_s(), inlined
+        p_abs = g._p_abs
+        if not p_abs > self._leak_p_min:
+            d.leak_m2_s = 0.0
+        else:
+            per = p.bleed_flow_kg_s(p_abs) / p.nozzle_coefficient_m2_s
+            d.leak_m2_s = g.leak_kg_s / per if per > 0 else 0.0
         d.temperature_k = g.temperature_k
         self._pressure(m, p_ok)
         if not math.isnan(d.pressure_bound_pa):
