@@ -722,48 +722,49 @@ class ControlCycle:
         sup = self._sup
         d = self._est.d
         trips = self._bank.active_names
+        # positional, in the field order (cheaper than 41 keywords): seq … events
         return CycleReport(
-            seq=self._seq,
-            t_ns=now_ns,
-            dt_ns=dt_ns,
-            state=sup.state,
-            mode=self._mode,
-            height_m=h,
-            height_command_m=cmd_m,
-            height_target_m=self._h_design_m + self._target_m,
-            height_error_m=h - cmd_m,
-            pressure_gauge_pa=m.spring_pressure_gauge_pa,
-            supply_pressure_gauge_pa=m.supply_pressure_gauge_pa,
-            valve_command=outputs.valve_opening,
-            valve_position=m.valve_position,
-            flow_command_kg_s=out.flow_command_kg_s,
-            flow_limit_kg_s=self._limit_kg_s,
-            bleed_open=outputs.bleed_open,
-            isolation_open=outputs.supply_isolation_open,
-            exciter_enabled=outputs.exciter_enable,
-            exciter_requested=sup.exciter_requested,
-            error_v=out.error_v,
-            e0_command_v=out.e0_command_v,
-            integral_vs=cs.integral_vs if cs is not None else 0.0,
-            gain_scale=out.gain_scale,
-            feedforward_kg_s=out.feedforward_kg_s,
-            weight_rate_n_s=self._weight_rate_n_s,
-            saturated=out.saturated,
-            io_errors=m.io_errors,
-            faults=faults + trips if faults else trips,
-            results=results,
-            exec_ns=self.exec_clock() - t0,
-            trips=trips,
-            safety_action=_ACTION_LABEL[action],
-            reaction=_REACTION_VALUE[self._reaction],
-            lift_phase=cs.lift_phase if cs is not None else 0,
-            weight_estimate_n=d.weight_est_n,
-            weight_rate_estimate_n_s=d.weight_rate_est_n_s,
-            gas_residual_m=d.gas_residual_m,
-            leak_m2_s=d.leak_m2_s,
-            gas_temperature_k=d.temperature_k,
-            bounce_amplitude_m=d.amplitude_m,
-            events=tuple(events) if events else (),
+            self._seq,  # seq
+            now_ns,  # t_ns
+            dt_ns,  # dt_ns
+            sup.state,  # state
+            self._mode,  # mode
+            h,  # height_m
+            cmd_m,  # height_command_m
+            self._h_design_m + self._target_m,  # height_target_m
+            h - cmd_m,  # height_error_m
+            m.spring_pressure_gauge_pa,  # pressure_gauge_pa
+            m.supply_pressure_gauge_pa,  # supply_pressure_gauge_pa
+            outputs.valve_opening,  # valve_command
+            m.valve_position,  # valve_position
+            out.flow_command_kg_s,  # flow_command_kg_s
+            self._limit_kg_s,  # flow_limit_kg_s
+            outputs.bleed_open,  # bleed_open
+            outputs.supply_isolation_open,  # isolation_open
+            outputs.exciter_enable,  # exciter_enabled
+            sup.exciter_requested,  # exciter_requested
+            out.error_v,  # error_v
+            out.e0_command_v,  # e0_command_v
+            cs.integral_vs if cs is not None else 0.0,  # integral_vs
+            out.gain_scale,  # gain_scale
+            out.feedforward_kg_s,  # feedforward_kg_s
+            self._weight_rate_n_s,  # weight_rate_n_s
+            out.saturated,  # saturated
+            m.io_errors,  # io_errors
+            faults + trips if faults else trips,  # faults
+            results,  # results
+            self.exec_clock() - t0,  # exec_ns
+            trips,  # trips
+            _ACTION_LABEL[action],  # safety_action
+            _REACTION_VALUE[self._reaction],  # reaction
+            cs.lift_phase if cs is not None else 0,  # lift_phase
+            d.weight_est_n,  # weight_estimate_n
+            d.weight_rate_est_n_s,  # weight_rate_estimate_n_s
+            d.gas_residual_m,  # gas_residual_m
+            d.leak_m2_s,  # leak_m2_s
+            d.temperature_k,  # gas_temperature_k
+            d.amplitude_m,  # bounce_amplitude_m
+            tuple(events) if events else (),  # events
         )
 
     def _failed(
