@@ -278,15 +278,16 @@ class ControlCycle:
         d = self._est.d
         gf = self.params.gain_v_per_m
         v0 = self.params.voltage_at_design_height_v
+        # positional, in the field order (cheaper than keywords)
         return ctl.ControlInput(
-            height_v=m.height_v,
-            spring_pressure_gauge_pa=m.spring_pressure_gauge_pa,
-            flow_limit_kg_s=limit,
-            weight_rate_n_s=self._weight_rate_n_s,
-            center_v=v0 + gf * d.center_m,
-            gas_temperature_k=d.temperature_k,
-            damping=damping,
-            oscillation_v=gf * d.oscillation_m,
+            m.height_v,  # height_v
+            m.spring_pressure_gauge_pa,  # spring_pressure_gauge_pa
+            limit,  # flow_limit_kg_s
+            self._weight_rate_n_s,  # weight_rate_n_s
+            v0 + gf * d.center_m,  # center_v
+            d.temperature_k,  # gas_temperature_k
+            damping,  # damping
+            gf * d.oscillation_m,  # oscillation_v
         )
 
     @staticmethod
@@ -689,14 +690,9 @@ class ControlCycle:
         else:
             w_max = self._limit_kg_s
             opening = 1.0 if w_max <= 0.0 else self.valve.opening_for_fraction(flow_kg_s / w_max)
-        return Outputs(
-            valve_opening=opening,
-            valve_enable=True,
-            bleed_energised=False,
-            exciter_enable=exciter,
-            beacon=True,
-            supply_isolation_open=isolation,
-        )
+        # positional: valve_opening, valve_enable, bleed_energised, exciter_enable, beacon,
+        # supply_isolation_open
+        return Outputs(opening, True, False, exciter, True, isolation)
 
     def _report(
         self,

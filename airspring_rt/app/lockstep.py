@@ -323,8 +323,9 @@ class LockstepRunner:
                     label,
                     ("accepted: " if res.accepted else "refused: ") + res.reason,
                 )
-            for ev in r.safety_events:  # trip / clear / refused / withdrawn / reset edges
-                self._event(t, ev.kind, ev.name, ev.detail)
+            if r.events:  # (most cycles have none)
+                for ev in r.safety_events:  # trip / clear / refused / withdrawn / reset edges
+                    self._event(t, ev.kind, ev.name, ev.detail)
             if r.state is not last_state:
                 self._event(t, "state", r.state.value, f"state {r.state.value}")
                 last_state = r.state
