@@ -278,7 +278,7 @@ class Estimators:
         self._p_stuck_floor = 2.0 * (p.pressure_max_pa / 65536.0)
         self._weight_lo = WEIGHT_LOW_FRACTION * p.weight_min_n  # _weight
         self._weight_hi = WEIGHT_HIGH_FRACTION * p.weight_max_n
-        self._falling_cmd = -0.1 * p.max_drain_rate_n_s  # _context
+        self._falling_cmd = -0.1 * p.max_drain_rate_n_s  # the context
         self._excess_band_n = p.pressure_switch_band_pa * p.area_m2
         self._drain_p_floor = p.drain_floor_n / p.area_m2 + p.atmospheric_pressure_abs_pa
         self._cool_exp = (p.gamma - 1.0) / p.gamma  # _bleed_capacity
@@ -434,8 +434,62 @@ class Estimators:
         )
         d.float_static_cycles = d.float_static_cycles + 1 if floating else 0
         self._weight(m, dt, h_ok, p_ok)
-        self._feedbacks(m, last, dt)
-        self._context(m, p_ok)
+        # each actuator's feedback against what it was commanded (last cycle's outputs)
+        now = d.t_ns
+        # the positioner: lag and rate limit toward the command (0 when disabled)
+        u = last.valve_opening if last.valve_enable else 0.0
+        x = d.valve_model
+        step = (u - x) * self._valve_gain
+        lim = p.valve_rate_per_s * dt
+        lo = -lim
+        step = lo if lo > step else step  # min(max(step, −lim), lim)
+        x += lim if lim < step else step
+        d.valve_model = x
+        dev = m.valve_position - x
+        d.valve_deviation = dev
+        # a silent node's last values are not a disagreement (node_lost says what happened)
+        if not self._valve_fresh or abs(dev) <= p.valve_tolerance + p.valve_band:
+            d.valve_bad_since_ns = -1
+        elif d.valve_bad_since_ns < 0:
+            d.valve_bad_since_ns = now
+        # a stem well *more open* than the model (stuck or driven open) pumps air at full
+        # valve capacity: a light vehicle crosses the travel limit in ~0.2 s, so it is named
+        # after valve_open_time, not valve_time
+        if not self._valve_fresh or dev <= p.valve_open_tolerance + p.valve_band:
+            d.valve_open_since_ns = -1
+        elif d.valve_open_since_ns < 0:
+            d.valve_open_since_ns = now
+        io = self._io_fresh
+        if not io or m.bleed_closed == last.bleed_energised:
+            d.bleed_bad_since_ns = -1
+        elif d.bleed_bad_since_ns < 0:
+            d.bleed_bad_since_ns = now
+        if not io or m.supply_isolation_open == last.supply_isolation_open:
+            d.isolation_bad_since_ns = -1
+        elif d.isolation_bad_since_ns < 0:
+            d.isolation_bad_since_ns = now
+        if not io or m.exciter_on == last.exciter_enable:
+            d.exciter_bad_since_ns = -1
+        elif d.exciter_bad_since_ns < 0:
+            d.exciter_bad_since_ns = now
+        # the context of the reactions
+        w = d.weight_known_n
+        d.weight_falling = d.weight_rate_cmd_n_s < self._falling_cmd or (
+            not math.isnan(d.weight_est_n) and d.weight_rate_est_n_s < -p.weight_rate_warn_n_s
+        )
+        d.pressure_excess = (
+            p_ok and not math.isnan(w) and d.spring_force_n > 1.05 * w + self._excess_band_n
+        )
+        # a bounce worth damping before the vehicle lands (hysteresis: on 0.03 in, off 0.015)
+        d.moving = d.amplitude_m > (0.015 if d.moving else 0.03) * 0.0254
+        stuck = d.pressure_stuck_cycles >= p.stuck_cycles
+        d.pressure_unproven = (
+            not p_ok
+            or stuck
+            or d.weight_bad_since_ns >= 0
+            or (d.switch_disagree_ns >= 0 and d.since(d.switch_disagree_ns) >= p.feedback_time_ns)
+            or d.pressure_bound_pa > p.personnel_pressure_pa  # False while nan
+        )
         self._bleed_capacity(pg)
         return d
 
@@ -812,47 +866,6 @@ class Estimators:
         elif d.weight_warn_since_ns < 0:
             d.weight_warn_since_ns = now
 
-    def _feedbacks(self, m: Measurements, last: Outputs, dt: float) -> None:
-        """Each actuator's feedback against what it was commanded (last cycle's outputs)."""
-        p, d = self.p, self.d
-        now = d.t_ns
-        # the positioner: lag and rate limit toward the command (0 when disabled)
-        u = last.valve_opening if last.valve_enable else 0.0
-        x = d.valve_model
-        step = (u - x) * self._valve_gain
-        lim = p.valve_rate_per_s * dt
-        lo = -lim
-        step = lo if lo > step else step  # min(max(step, −lim), lim)
-        x += lim if lim < step else step
-        d.valve_model = x
-        dev = m.valve_position - x
-        d.valve_deviation = dev
-        # a silent node's last values are not a disagreement (node_lost says what happened)
-        if not self._valve_fresh or abs(dev) <= p.valve_tolerance + p.valve_band:
-            d.valve_bad_since_ns = -1
-        elif d.valve_bad_since_ns < 0:
-            d.valve_bad_since_ns = now
-        # a stem well *more open* than the model (stuck or driven open) pumps air at full
-        # valve capacity: a light vehicle crosses the travel limit in ~0.2 s, so it is named
-        # after valve_open_time, not valve_time
-        if not self._valve_fresh or dev <= p.valve_open_tolerance + p.valve_band:
-            d.valve_open_since_ns = -1
-        elif d.valve_open_since_ns < 0:
-            d.valve_open_since_ns = now
-        io = self._io_fresh
-        if not io or m.bleed_closed == last.bleed_energised:
-            d.bleed_bad_since_ns = -1
-        elif d.bleed_bad_since_ns < 0:
-            d.bleed_bad_since_ns = now
-        if not io or m.supply_isolation_open == last.supply_isolation_open:
-            d.isolation_bad_since_ns = -1
-        elif d.isolation_bad_since_ns < 0:
-            d.isolation_bad_since_ns = now
-        if not io or m.exciter_on == last.exciter_enable:
-            d.exciter_bad_since_ns = -1
-        elif d.exciter_bad_since_ns < 0:
-            d.exciter_bad_since_ns = now
-
     def _bleed_capacity(self, pg: float) -> None:
         """Appendix A, inverse, at the observer's gas temperature: the drain rate the bleed
         follows now, and where the announced drain would take the vehicle with the valve shut
@@ -884,23 +897,3 @@ class Estimators:
         k_l = 0.5 * (w + p.drain_floor_n) / p.area_m2
         k_l = p.area_slope_m * (1.0 if k_l < 1.0 else k_l)  # max(k_l, 1.0)
         d.drain_rise_m = d.dh_m + excess * t_left / k_l
-
-    def _context(self, m: Measurements, p_ok: bool) -> None:
-        p, d = self.p, self.d
-        w = d.weight_known_n
-        d.weight_falling = d.weight_rate_cmd_n_s < self._falling_cmd or (
-            not math.isnan(d.weight_est_n) and d.weight_rate_est_n_s < -p.weight_rate_warn_n_s
-        )
-        d.pressure_excess = (
-            p_ok and not math.isnan(w) and d.spring_force_n > 1.05 * w + self._excess_band_n
-        )
-        # a bounce worth damping before the vehicle lands (hysteresis: on 0.03 in, off 0.015)
-        d.moving = d.amplitude_m > (0.015 if d.moving else 0.03) * 0.0254
-        stuck = d.pressure_stuck_cycles >= p.stuck_cycles
-        d.pressure_unproven = (
-            not p_ok
-            or stuck
-            or d.weight_bad_since_ns >= 0
-            or (d.switch_disagree_ns >= 0 and d.since(d.switch_disagree_ns) >= p.feedback_time_ns)
-            or d.pressure_bound_pa > p.personnel_pressure_pa  # False while nan
-        )
