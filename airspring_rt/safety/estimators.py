@@ -418,10 +418,96 @@ class Estimators:
             per = p.bleed_flow_kg_s(p_abs) / p.nozzle_coefficient_m2_s
             d.leak_m2_s = g.leak_kg_s / per if per > 0 else 0.0
         d.temperature_k = g.temperature_k
-        self._pressure(m, p_ok)
+        # the pressure reading: ω_n, stuck, the switch (_pressure, inlined)
+        if p_ok and pg > self._w_pressure_min_pa:
+            # eq. (9): ω_n² = g (γ A p / H + l p_g) / (A p_g)
+            w2 = (
+                p.gravity_m_s2
+                * (
+                    p.gamma * p.area_m2 * (pg + p.atmospheric_pressure_abs_pa) / p.design_height_m
+                    + p.area_slope_m * pg
+                )
+                / (p.area_m2 * pg)
+            )
+            w_n = math.sqrt(w2)
+            cap = self._omega_cap
+            d.omega_n_rad_s = cap if cap < w_n else w_n  # min(w_n, cap)
+        floor = self._p_stuck_floor
+        if p.pressure_dithers and pg == self._last_p and pg > floor and m.pressure_valid:
+            d.pressure_stuck_cycles += 1
+        else:
+            d.pressure_stuck_cycles = 0
+        self._last_p = pg
+        # the independent switch against the transducer (band around the switch point)
+        band = p.pressure_switch_band_pa
+        disagree = (
+            p_ok
+            and self._io_fresh
+            and (
+                (m.pressure_switch_high and pg < p.personnel_pressure_pa - band)
+                or (not m.pressure_switch_high and pg > p.personnel_pressure_pa + band)
+            )
+        )
+        if not disagree:
+            d.switch_disagree_ns = -1
+        elif d.switch_disagree_ns < 0:
+            d.switch_disagree_ns = d.t_ns
         if not math.isnan(d.pressure_bound_pa):
             self._bleed_bound(m, dt)
-        self._pressure_motion(pg, dt, p_ok)
+        # the vehicle's motion about its slow centre as the spring pressure sees it: over a
+        # bounce the spring is nearly sealed and adiabatic, Δp = −γ p ΔV/V with V = A H, so
+        # Δh ≈ −H Δp / (γ p_abs). In quadrature with its rate and with the envelope's growth
+        # term, as the height's envelope: a diverse view for the exciter window, which a stuck
+        # or frozen height reading cannot blind (a resonant drive on a light vehicle reaches
+        # the stop within a quarter period)
+        if p_ok:
+            # (_Svf.step, _Ring.push/mean inlined, and max/min/exp as in _height: the same values)
+            f = self._p_fast
+            fy = f.y
+            if math.isnan(fy):
+                f.reset(pg)
+            else:
+                fw = f.w
+                if fw * dt <= SVF_MAX_W_DT:  # _substeps(w, dt) == 1, the normal cycle
+                    f.ydd = ydd = f.w2 * (pg - fy) - 2.0 * fw * f.yd
+                    f.yd = fyd = f.yd + ydd * dt
+                    f.y = fy + fyd * dt
+                else:
+                    f.step(pg, dt)
+            r = self._p_center1
+            i = r.i
+            buf = r.buf
+            old = buf[i]
+            buf[i] = pg
+            r.sum += pg - old
+            r.i = i = (i + 1) % r.n
+            if i == 0:
+                r.full = True
+            c1 = r.sum / (r.n if r.full else (i if i > 1 else 1))  # max(i, 1)
+            r = self._p_center2
+            i = r.i
+            buf = r.buf
+            old = buf[i]
+            buf[i] = c1
+            r.sum += c1 - old
+            r.i = i = (i + 1) % r.n
+            if i == 0:
+                r.full = True
+            pc = r.sum / (r.n if r.full else (i if i > 1 else 1))
+            k = p.design_height_m / (p.gamma * (pc + p.atmospheric_pressure_abs_pa))
+            x = -k * (pg - pc)
+            rate = -k * f.yd
+            w = d.omega_n_rad_s
+            raw = math.sqrt(x * x + (rate / w) ** 2)
+            held = self._env_p * self._decay  # exp(−dt / 1 s)
+            env = held if held > raw else raw  # max(raw, held)
+            self._env_p = env
+            a = self._env_a  # min(1, dt / ENVELOPE_RATE_TAU_S)
+            er = self._env_p_rate
+            self._env_p_rate = er = er + a * ((env - self._env_p_prev) / dt - er)
+            self._env_p_prev = env
+            er = 0.0 if er < 0.0 else er  # max(er, 0.0)
+            d.envelope_p_m = env + er * p.envelope_horizon_s
         # lift-off: on the lower stop (by the reading) the volume is constant, so the pressure
         # must rise as the inflow predicts. Rising at less than half that rate, the volume
         # grows: the vehicle floats and the reading must leave the stop
@@ -687,101 +773,6 @@ class Estimators:
         d.envelope_m = abs(center) + env + growth * p.envelope_horizon_s
         if armed and not d.airborne and abs(dh) < p.exciter_window_m:
             d.airborne = True
-
-    def _pressure_motion(self, pg: float, dt: float, p_ok: bool) -> None:
-        """The vehicle's motion about its slow centre as the spring pressure sees it: over a
-        bounce the spring is nearly sealed and adiabatic, Δp = −γ p ΔV/V with V = A H, so
-        Δh ≈ −H Δp / (γ p_abs). In quadrature with its rate and with the envelope's growth
-        term, as the height's envelope: a diverse view for the exciter window, which a stuck
-        or frozen height reading cannot blind (a resonant drive on a light vehicle reaches
-        the stop within a quarter period)."""
-        p, d = self.p, self.d
-        if not p_ok:
-            return
-        # (_Svf.step, _Ring.push/mean inlined, and max/min/exp as in _height: the same values)
-        f = self._p_fast
-        fy = f.y
-        if math.isnan(fy):
-            f.reset(pg)
-        else:
-            fw = f.w
-            if fw * dt <= SVF_MAX_W_DT:  # _substeps(w, dt) == 1, the normal cycle
-                f.ydd = ydd = f.w2 * (pg - fy) - 2.0 * fw * f.yd
-                f.yd = fyd = f.yd + ydd * dt
-                f.y = fy + fyd * dt
-            else:
-                f.step(pg, dt)
-        r = self._p_center1
-        i = r.i
-        buf = r.buf
-        old = buf[i]
-        buf[i] = pg
-        r.sum += pg - old
-        r.i = i = (i + 1) % r.n
-        if i == 0:
-            r.full = True
-        c1 = r.sum / (r.n if r.full else (i if i > 1 else 1))  # max(i, 1)
-        r = self._p_center2
-        i = r.i
-        buf = r.buf
-        old = buf[i]
-        buf[i] = c1
-        r.sum += c1 - old
-        r.i = i = (i + 1) % r.n
-        if i == 0:
-            r.full = True
-        pc = r.sum / (r.n if r.full else (i if i > 1 else 1))
-        k = p.design_height_m / (p.gamma * (pc + p.atmospheric_pressure_abs_pa))
-        x = -k * (pg - pc)
-        rate = -k * f.yd
-        w = d.omega_n_rad_s
-        raw = math.sqrt(x * x + (rate / w) ** 2)
-        held = self._env_p * self._decay  # exp(−dt / 1 s)
-        env = held if held > raw else raw  # max(raw, held)
-        self._env_p = env
-        a = self._env_a  # min(1, dt / ENVELOPE_RATE_TAU_S)
-        er = self._env_p_rate
-        self._env_p_rate = er = er + a * ((env - self._env_p_prev) / dt - er)
-        self._env_p_prev = env
-        er = 0.0 if er < 0.0 else er  # max(er, 0.0)
-        d.envelope_p_m = env + er * p.envelope_horizon_s
-
-    def _pressure(self, m: Measurements, p_ok: bool) -> None:
-        p, d = self.p, self.d
-        pg = m.spring_pressure_gauge_pa
-        if p_ok and pg > self._w_pressure_min_pa:
-            # eq. (9): ω_n² = g (γ A p / H + l p_g) / (A p_g)
-            w2 = (
-                p.gravity_m_s2
-                * (
-                    p.gamma * p.area_m2 * (pg + p.atmospheric_pressure_abs_pa) / p.design_height_m
-                    + p.area_slope_m * pg
-                )
-                / (p.area_m2 * pg)
-            )
-            w_n = math.sqrt(w2)
-            cap = self._omega_cap
-            d.omega_n_rad_s = cap if cap < w_n else w_n  # min(w_n, cap)
-        floor = self._p_stuck_floor
-        if p.pressure_dithers and pg == self._last_p and pg > floor and m.pressure_valid:
-            d.pressure_stuck_cycles += 1
-        else:
-            d.pressure_stuck_cycles = 0
-        self._last_p = pg
-        # the independent switch against the transducer (band around the switch point)
-        band = p.pressure_switch_band_pa
-        disagree = (
-            p_ok
-            and self._io_fresh
-            and (
-                (m.pressure_switch_high and pg < p.personnel_pressure_pa - band)
-                or (not m.pressure_switch_high and pg > p.personnel_pressure_pa + band)
-            )
-        )
-        if not disagree:
-            d.switch_disagree_ns = -1
-        elif d.switch_disagree_ns < 0:
-            d.switch_disagree_ns = d.t_ns
 
     def _weight(self, m: Measurements, dt: float, h_ok: bool, p_ok: bool) -> None:
         p, d = self.p, self.d
