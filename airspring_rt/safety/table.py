@@ -93,12 +93,8 @@ def _overpressure(m: Measurements, d: Derived, p: SafetyParams) -> bool:
     return m.relief_open or m.spring_pressure_gauge_pa > p.overpressure_pa
 
 
-def _h_ok(m: Measurements, p: SafetyParams) -> bool:
-    return m.height_valid and p.height_v_min <= m.height_v <= p.height_v_max
-
-
 def _travel_limit(m: Measurements, d: Derived, p: SafetyParams) -> bool:
-    if not _h_ok(m, p):
+    if not (m.height_valid and p.height_v_min <= m.height_v <= p.height_v_max):  # plausible
         return False
     return d.dh_m > p.travel_limit_m or (d.airborne and d.dh_m < -p.travel_limit_m)
 
@@ -126,7 +122,7 @@ def _exciter_window_clear(m: Measurements, d: Derived, p: SafetyParams) -> bool:
 
 
 def _height_sensor(m: Measurements, d: Derived, p: SafetyParams) -> bool:
-    if not _h_ok(m, p):
+    if not (m.height_valid and p.height_v_min <= m.height_v <= p.height_v_max):  # plausible
         return True
     return (
         d.height_stuck_cycles >= p.stuck_cycles
@@ -135,13 +131,12 @@ def _height_sensor(m: Measurements, d: Derived, p: SafetyParams) -> bool:
     )
 
 
-def _p_ok(m: Measurements, p: SafetyParams) -> bool:
-    pg = m.spring_pressure_gauge_pa
-    return m.pressure_valid and p.pressure_min_pa <= pg <= p.pressure_max_pa
-
-
 def _pressure_sensor(m: Measurements, d: Derived, p: SafetyParams) -> bool:
-    return not _p_ok(m, p) or d.pressure_stuck_cycles >= p.stuck_cycles
+    pg = m.spring_pressure_gauge_pa
+    return (
+        not (m.pressure_valid and p.pressure_min_pa <= pg <= p.pressure_max_pa)
+        or d.pressure_stuck_cycles >= p.stuck_cycles
+    )
 
 
 def _gas_balance(m: Measurements, d: Derived, p: SafetyParams) -> bool:
@@ -153,19 +148,27 @@ def _gas_balance(m: Measurements, d: Derived, p: SafetyParams) -> bool:
     consistent: it is named ``weight_change``."""
     if d.gas_ratio > GAS_ALONE_RATIO:
         return True
-    if max(d.gas_ratio, d.gas_ratio_long) <= 1.0 or math.isnan(d.weight_est_n):
+    r, r_long = d.gas_ratio, d.gas_ratio_long
+    if (r_long if r_long > r else r) <= 1.0 or math.isnan(d.weight_est_n):  # max(r, r_long)
         return False
     return abs(d.weight_rate_est_n_s - d.weight_rate_cmd_n_s) > 0.5 * p.weight_rate_warn_n_s
 
 
 def _force_balance(m: Measurements, d: Derived, p: SafetyParams) -> bool:
-    return d.weight_bad_since_ns >= 0 and d.since(d.weight_bad_since_ns) >= p.force_balance_ns
+    t0 = d.weight_bad_since_ns  # (d.since(t0) inlined: t0 ≥ 0 here)
+    return t0 >= 0 and d.t_ns - t0 >= p.force_balance_ns
 
 
 def _node_lost(m: Measurements, d: Derived, p: SafetyParams) -> bool:
     flags = m.adc_node_ok and m.valve_node_ok and m.io_node_ok and m.bus_ok and m.nodes_ok
-    oldest = max(m.height_age_ns, m.pressure_age_ns, m.valve_age_ns, m.io_age_ns)
-    return not flags or oldest > p.stale_ns
+    stale = p.stale_ns  # (the oldest age > stale_ns, without max())
+    return (
+        not flags
+        or m.height_age_ns > stale
+        or m.pressure_age_ns > stale
+        or m.valve_age_ns > stale
+        or m.io_age_ns > stale
+    )
 
 
 def _bus_integrity(m: Measurements, d: Derived, p: SafetyParams) -> bool:
@@ -177,8 +180,10 @@ def _bus_integrity(m: Measurements, d: Derived, p: SafetyParams) -> bool:
 
 
 def _valve_feedback(m: Measurements, d: Derived, p: SafetyParams) -> bool:
-    return (d.valve_bad_since_ns >= 0 and d.since(d.valve_bad_since_ns) >= p.valve_time_ns) or (
-        d.valve_open_since_ns >= 0 and d.since(d.valve_open_since_ns) >= p.valve_open_time_ns
+    t0 = d.valve_bad_since_ns  # (d.since inlined: t0, t1 ≥ 0 where it is used)
+    t1 = d.valve_open_since_ns
+    return (t0 >= 0 and d.t_ns - t0 >= p.valve_time_ns) or (
+        t1 >= 0 and d.t_ns - t1 >= p.valve_open_time_ns
     )
 
 
@@ -186,20 +191,22 @@ def _valve_fault(m: Measurements, d: Derived, p: SafetyParams) -> bool:
     return m.valve_faults != 0
 
 
-def _held(since_ns: int, d: Derived, p: SafetyParams) -> bool:
-    return since_ns >= 0 and d.since(since_ns) >= p.feedback_time_ns
+# (the rows below: the feedback held for feedback_time; d.since inlined, t0 ≥ 0 there)
 
 
 def _bleed_feedback(m: Measurements, d: Derived, p: SafetyParams) -> bool:
-    return _held(d.bleed_bad_since_ns, d, p)
+    t0 = d.bleed_bad_since_ns
+    return t0 >= 0 and d.t_ns - t0 >= p.feedback_time_ns
 
 
 def _isolation_feedback(m: Measurements, d: Derived, p: SafetyParams) -> bool:
-    return _held(d.isolation_bad_since_ns, d, p)
+    t0 = d.isolation_bad_since_ns
+    return t0 >= 0 and d.t_ns - t0 >= p.feedback_time_ns
 
 
 def _exciter_feedback(m: Measurements, d: Derived, p: SafetyParams) -> bool:
-    return _held(d.exciter_bad_since_ns, d, p)
+    t0 = d.exciter_bad_since_ns
+    return t0 >= 0 and d.t_ns - t0 >= p.feedback_time_ns
 
 
 def _leak(m: Measurements, d: Derived, p: SafetyParams) -> bool:
@@ -226,7 +233,8 @@ def _valve_no_effect(m: Measurements, d: Derived, p: SafetyParams) -> bool:
 
 
 def _weight_change(m: Measurements, d: Derived, p: SafetyParams) -> bool:
-    return d.weight_warn_since_ns >= 0 and d.since(d.weight_warn_since_ns) >= p.weight_change_ns
+    t0 = d.weight_warn_since_ns  # (d.since(t0) inlined: t0 ≥ 0 here)
+    return t0 >= 0 and d.t_ns - t0 >= p.weight_change_ns
 
 
 def _bleed_capacity(m: Measurements, d: Derived, p: SafetyParams) -> bool:
@@ -251,7 +259,8 @@ def _loop_overrun(m: Measurements, d: Derived, p: SafetyParams) -> bool:
 
 
 def _pressure_switch(m: Measurements, d: Derived, p: SafetyParams) -> bool:
-    return _held(d.switch_disagree_ns, d, p)
+    t0 = d.switch_disagree_ns  # (held for feedback_time; d.since inlined)
+    return t0 >= 0 and d.t_ns - t0 >= p.feedback_time_ns
 
 
 # -- the values an event shows (rendered on edges only) -----------------------------------
