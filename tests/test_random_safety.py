@@ -81,6 +81,12 @@ XFAIL_REGRESSIONS: dict[str, str] = {
         "a blow while disarmed, was already making: 22.0 mm/s armed, 22.8 mm/s in the same run "
         "without the arm; the valve's lag lets no output add force within 74 ms"
     ),
+    "standby_blow_fill_beyond_rating_46705lb": (
+        "seed 35648: armed in standby (vented) with the vehicle resting on its stop under a "
+        "fill beyond the rating (1,253 lb/s), a blow up at the generator's bound throws it off "
+        "and it falls back at 23.0 mm/s; standby adds no air; 19.9 mm/s at the rating, 18.1 at "
+        "a 75 % blow, 3.4 without the blow (the class of seed 23303)"
+    ),
 }
 
 #: Reduced scenarios that a controller could pass but ours does not yet: a weakness of the loop,
