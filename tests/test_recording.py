@@ -284,7 +284,12 @@ def test_daemon_rotates_files_and_keeps_every_cycle_once(tmp_path: Path) -> None
     assert dmn.recorder is not None
     st = dmn.recorder.stats()
     files = list(rec_dir.glob("*.mcap"))
-    assert st.rotations >= 2 and len(files) == st.rotations + 1, (st, files)
+    # every file opened is on disk (none overwritten); the last rotation may be the last thing
+    # the recorder did (a write filled the file, then the stop came before the next write or
+    # idle tick opened a new one: the fresh-clone CI saw 52 rotations and 52 files), so the files
+    # are the rotations, or the rotations plus the file open at the stop
+    assert st.rotations >= 2 and len(files) == st.files_opened, (st, files)
+    assert st.files_opened in (st.rotations, st.rotations + 1), (st, files)
     assert st.errors == 0 and st.lost == 0 and st.dropped == 0, st
     assert all(NAME.match(f.name) for f in files), files
     assert all(is_complete(f) for f in files)  # rotation closes each file with its summary
