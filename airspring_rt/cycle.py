@@ -269,22 +269,15 @@ class ControlCycle:
 
     def _flow_limit(self, m: Measurements) -> float:
         """The valve's full-open flow at this cycle's pressures (computed once a cycle):
-        ValveModel.max_flow_kg_s and its flow_function inlined, the same operations."""
+        ValveModel.max_flow_kg_s unfolded, the same operations, one call fewer."""
         vm = self.valve
         spring = m.spring_pressure_gauge_pa + self._p_atm
         supply = m.supply_pressure_gauge_pa + self._p_atm
-        if supply <= 0.0 or spring >= supply:
-            phi = 0.0
-        else:
-            r = spring / supply
-            b = vm.critical_pressure_ratio
-            if r <= b:
-                phi = 1.0
-            else:
-                z = (r - b) / (1.0 - b)
-                q = 1.0 - z * z
-                phi = math.sqrt(q if q > 0.0 else 0.0)  # max(0, q)
-        return vm.flow_capacity_kg_s * (supply / vm.supply_rated_abs_pa) * phi
+        return (
+            vm.flow_capacity_kg_s
+            * (supply / vm.supply_rated_abs_pa)
+            * vm.flow_function(spring, supply)
+        )
 
     def _control_input(self, m: Measurements, damping: bool = False) -> ctl.ControlInput:
         limit = self._limit_kg_s

@@ -775,8 +775,6 @@ class CanIo:
         # the two command frames from positional values (TxSequencer.sender: the bytes
         # encode() makes of the same mapping); an EncodeError cannot happen for clamped
         # outputs, and is counted, never raised
-        # (_send_data inlined for these two)
-        bus = self._bus
         ok = True
         try:
             data = self._send_valve_cmd(x, 1 if outputs.valve_enable else 0)
@@ -784,16 +782,7 @@ class CanIo:
             self._encode_failures += 1
             ok = False
         else:
-            fid = self._valve_cmd_id
-            try:
-                bus.send(data_frame(fid, data), 0.0)
-            except Exception:
-                self._send_failures += 1
-                ok = False
-            else:
-                self._frames_tx += 1
-                if self._own_echo:
-                    self._sent[fid].append(data)
+            ok = self._send_data(self._valve_cmd_id, data)
         try:
             data = self._send_io_cmd(
                 1 if outputs.bleed_energised else 0,
@@ -805,16 +794,7 @@ class CanIo:
             self._encode_failures += 1
             ok = False
         else:
-            fid = self._io_cmd_id
-            try:
-                bus.send(data_frame(fid, data), 0.0)
-            except Exception:
-                self._send_failures += 1
-                ok = False
-            else:
-                self._frames_tx += 1
-                if self._own_echo:
-                    self._sent[fid].append(data)
+            ok &= self._send_data(self._io_cmd_id, data)
         next_hb = self._next_hb_ns
         if next_hb is None or now_ns >= next_hb:
             ok &= self._send_frame(self._hb_id, "CTRL_Heartbeat", self._hb_values)

@@ -163,31 +163,16 @@ class GasObserver:
         p_prev = self._p_abs
         w_in = 0.0
         if isolation_open:
-            # p.valve.flow_kg_s(valve_position, p_prev, p_sup), inlined: f(x) · C ·
-            # (p_sup / p_sup,rated) · φ, the same operations in the same order
+            # p.valve.flow_kg_s(valve_position, p_prev, p_sup) with its max_flow_kg_s
+            # unfolded (the same operations in the same order, one call fewer)
             p_sup = supply_gauge_pa + atm
             vm = p.valve
-            x = 0.0 if valve_position < 0.0 else valve_position  # min(max(x, 0), 1)
-            x = 1.0 if x > 1.0 else x
-            if vm.characteristic != "linear":
-                r = vm.rangeability
-                x = float((r**x - 1.0) / (r - 1.0))
-            if p_sup <= 0.0 or p_prev >= p_sup:
-                phi = 0.0
-            else:
-                r = p_prev / p_sup
-                b = vm.critical_pressure_ratio
-                if r <= b:
-                    phi = 1.0
-                else:
-                    z = (r - b) / (1.0 - b)
-                    q = 1.0 - z * z
-                    phi = math.sqrt(q if q > 0.0 else 0.0)  # max(0, q)
-            w_in = x * (vm.flow_capacity_kg_s * (p_sup / vm.supply_rated_abs_pa) * phi)
-        # p.relief_flow_kg_s(p_prev − p_atm), inlined
-        r = (p_prev - atm - p.relief_setpoint_pa) / p.relief_full_open_pa
-        r = 0.0 if r < 0.0 else r  # min(max(r, 0), 1)
-        w_out = p.relief_capacity_kg_s * (1.0 if r > 1.0 else r) + self.leak_kg_s
+            w_in = vm.characteristic_fraction(valve_position) * (
+                vm.flow_capacity_kg_s
+                * (p_sup / vm.supply_rated_abs_pa)
+                * vm.flow_function(p_prev, p_sup)
+            )
+        w_out = p.relief_flow_kg_s(p_prev - atm) + self.leak_kg_s
         if bleed_open:
             w_out += p.bleed_flow_kg_s(p_prev)
         m = self.mass_kg
